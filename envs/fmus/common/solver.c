@@ -78,8 +78,8 @@ OdeResult ode_integrate(OdeDerivatives f, OdeProject project, const void *ctx, i
             double sc = s->atol + s->rtol * fmax(fabs(x[i]), fabs(xn[i]));
             err += (ei / sc) * (ei / sc);
         }
-        err = sqrt(err / n);
-        if (!isfinite(err)) return ODE_NOT_FINITE;
+        /* a trial step that left the domain (NaN, overflow) is rejected like a large error */
+        err = isfinite(err) ? sqrt(err / n) : INFINITY;
 
         /* grow or shrink by at most 5x per step */
         double factor = (err == 0) ? 5.0 : fmin(5.0, fmax(0.2, 0.9 * pow(err, -0.2)));

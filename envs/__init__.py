@@ -1,0 +1,24 @@
+"""Pump-turbine environments over FMI co-simulation FMUs.
+
+Importing the package registers the Gymnasium ids:
+
+- ``BlowOut-v0``: the blow-out task of the thesis (120 steps of 1 s)
+- ``BlowOutStochastic-v0``: the same with plant parameters and initial level drawn at reset
+- ``FMU-v0``: any co-simulation FMU from a description file,
+  ``gym.make("FMU-v0", description="my_plant.toml")``
+"""
+
+import gymnasium as gym
+
+from envs.blow_out import STOCHASTIC_PARAMETERS as _BLOW_OUT_STOCHASTIC
+from envs.fmu_env import (BoxActions, DiscreteActions, FMUEnv, FMUEnvError,
+                          MultiDiscreteActions, Observation, Uniform)
+
+__all__ = ["FMUEnv", "FMUEnvError", "Observation", "DiscreteActions", "MultiDiscreteActions",
+           "BoxActions", "Uniform"]
+
+gym.register("BlowOut-v0", entry_point="envs.blow_out:BlowOutEnv", max_episode_steps=120)
+gym.register("BlowOutStochastic-v0", entry_point="envs.blow_out:BlowOutEnv",
+             max_episode_steps=120,
+             kwargs={"parameters": _BLOW_OUT_STOCHASTIC})
+gym.register("FMU-v0", entry_point="envs.description:DescribedFMUEnv")

@@ -1,0 +1,131 @@
+"""The blow-out task of the thesis (its Section 6.1) on the blow-out FMU."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from envs.build import fmu_path
+from envs.fmu_env import DiscreteActions, FMUEnv, Observation, ParameterValue, Uniform
+
+#: Plant parameters drawn at every reset by ``BlowOutStochastic-v0`` (physics.md): leakage
+#: ±30 %, valve conductance ±20 %, vessel charge 5-7 bar, submergence ±0.2 m, and any
+#: initial level.
+STOCHASTIC_PARAMETERS: dict[str, ParameterValue] = {
+    "k_leak": Uniform(0.7 * 2.5e-8, 1.3 * 2.5e-8),
+    "C_valve": Uniform(0.8 * 1.95e-9, 1.2 * 1.95e-9),
+    "p_vessel_0": Uniform(5.0e5, 7.0e5),
+    "z_tw": Uniform(1.3, 1.7),
+    "w_start": Uniform(0.0, 0.5),
+}
+
+
+class BlowOutEnv(FMUEnv):
+    """Blow the water out of a pump-turbine runner with compressed air, and keep it out.
+
+    The runner sits in the draft-tube cone, full of water. Opening the air valve lets
+    compressed air from a finite vessel into the cushion under the head cover, which
+    pushes the water level down; leakage lets it rise again, and below the cone lip air
+    escapes into the tailwater. The agent should bring the level into the band
+    [0.28, 0.79] w_max quickly and hold it there with as little air and as few valve
+    switches as possible.
+
+    Observation, ``Box(0, 1, (3,))`` (SI units with ``normalize_obs=False``):
+
+    | index | FMU variable | meaning | range |
+    |---|---|---|---|
+    | 0 | ``water_level`` | water level w above the cone lip | [0, 0.5] m |
+    | 1 | ``air_mass_total`` | air blown in since the start | [0, 0.25] kg |
+    | 2 | ``prev_air_valve_cmd`` | the previous action | {0, 1} |
+
+    Action, ``Discrete(2)``: the air valve command (``air_valve_cmd``) for the next
+    second, 0 closed or 1 open. The valve strokes with a 0.3 s time constant.
+
+    Reward (thesis Section 6.1), ``w1 r_level + w2 r_air + w3 r_switch`` with the level
+    after the step: ``r_level`` is 1 inside the band, -1 below it and ``-w`` (in metres)
+    above it; ``r_air = -a``; ``r_switch = -1`` when the action differs from the previous
+    one. The weighted terms are in ``info["reward_terms"]`` as ``water_level``, ``air``
+    and ``switch``; all FMU outputs are in ``info["outputs"]``.
+
+    Start: runner full (w = w_max), no air blown in, vessel charged to 6 bar, valve
+    closed. ``BlowOutStochastic-v0`` draws leakage, valve conductance, vessel pressure,
+    submergence and the initial level at every reset (`STOCHASTIC_PARAMETERS`).
+
+    End: truncation after 120 steps of 1 s (the registered ``TimeLimit``); the task has
+    no terminal state. An FMU failure ends the episode early (see `FMUEnv`).
+
+    Args:
+        fmu: an FMU to drive instead of the project's own (e.g. a Simulink export of the
+            real model); ``variable_names`` maps the names above onto its names.
+        w1, w2, w3: reward weights of the level, air and switch terms.
+        level_min, level_max: the band, as fractions of ``w_max``.
+        w_max: cone height in metres (the level of a full runner).
+        parameters: FMU parameters to set at every reset (values or distributions),
+            by the names above.
+        variable_names: our variable name -> the FMU's, for FMUs that name them otherwise.
+        observation_bounds: our observation name -> (low, high) in SI units, where the
+            FMU declares no min/max.
+        normalize_obs, step_size: see `FMUEnv`.
+    """
+
+    def __init__(
+        self,
+        fmu: str | None = None,
+        *,
+        w1: float = 1.0,
+        w2: float = 0.2,
+        w3: float = 0.8,
+        level_min: float = 0.28,
+        level_max: float = 0.79,
+        w_max: float = 0.5,
+        parameters: Mapping[str, ParameterValue] | None = None,
+        variable_names: Mapping[str, str] | None = None,
+        observation_bounds: Mapping[str, tuple[float, float]] | None = None,
+        normalize_obs: bool = True,
+        step_size: float = 1.0,
+    ):
+        names = dict(variable_names or {})
+
+        def fmu_name(ours: str) -> str:
+            return names.get(ours, ours)
+
+        bounds = dict(observation_bounds or {})
+        observations = [Observation(fmu_name(n), *bounds.get(n, (None, None)))
+                        for n in ("water_level", "air_mass_total", "prev_air_valve_cmd")]
+        super().__init__(
+            fmu if fmu is not None else fmu_path("BlowOut"),
+            observations=observations,
+            actions=DiscreteActions([fmu_name("air_valve_cmd")], [[0.0], [1.0]]),
+            step_size=step_size,
+            parameters={fmu_name(k): v for k, v in (parameters or {}).items()},
+            normalize_obs=normalize_obs,
+        )
+        self.w1, self.w2, self.w3 = w1, w2, w3
+        self.level_min, self.level_max, self.w_max = level_min, level_max, w_max
+        self._level_name = fmu_name("water_level")
+        self._prev_action_name = fmu_name("prev_air_valve_cmd")
+        self._previous_action = 0
+        # per-step bounds of each weighted term, for algorithms that size a support
+        terms = [sorted((-w1, w1)), sorted((-w2, 0.0)), sorted((-w3, 0.0))]
+        self.reward_range = (sum(t[0] for t in terms), sum(t[1] for t in terms))
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = super().reset(seed=seed, options=options)
+        self._previous_action = int(round(info["outputs"].get(self._prev_action_name, 0.0)))
+        return obs, info
+
+    def compute_reward(self, outputs, action):
+        action = int(action)
+        level = outputs[self._level_name]
+        fraction = level / self.w_max
+        if fraction < self.level_min:
+            r_level = -1.0
+        elif fraction <= self.level_max:
+            r_level = 1.0
+        else:
+            r_level = -level
+        r_switch = -1.0 if action != self._previous_action else 0.0
+        self._previous_action = action
+        terms = {"water_level": self.w1 * r_level, "air": self.w2 * -action,
+                 "switch": self.w3 * r_switch}
+        return terms["water_level"] + terms["air"] + terms["switch"], terms
+

@@ -1,0 +1,155 @@
+"""BlowOut-v0 and BlowOutStochastic-v0: the acceptance behaviours of physics.md (Model A)
+read through the environment, the thesis reward, and the Gymnasium contract."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import envs  # noqa: F401
+from envs.blow_out import STOCHASTIC_PARAMETERS
+from envs.fmu_env import FMUEnvError
+
+
+def run(actions, env_id="BlowOut-v0", seed=0, output_prefix="", **kwargs):
+    env = gym.make(env_id, normalize_obs=False, **kwargs)
+    obs, info = env.reset(seed=seed)
+    trace = {"level": [], "air": [], "vessel": [], "reward": [], "terms": [], "obs": [obs]}
+    truncated = False
+    for a in actions:
+        obs, reward, terminated, truncated, info = env.step(a)
+        assert not terminated
+        out = {k.removeprefix(output_prefix): v for k, v in info["outputs"].items()}
+        trace["level"].append(out["water_level_norm"])
+        trace["air"].append(out["air_mass_total"])
+        trace["vessel"].append(out["vessel_pressure"])
+        trace["reward"].append(reward)
+        trace["terms"].append(info["reward_terms"])
+        trace["obs"].append(obs)
+    env.close()
+    trace = {k: np.array(v) if k != "terms" else v for k, v in trace.items()}
+    trace["truncated"] = truncated
+    return trace
+
+
+def in_band(levels):
+    return int(np.sum((levels >= 0.28) & (levels <= 0.79)))
+
+
+def test_blow_for_40_seconds():
+    t = run([1] * 40 + [0] * 80)
+    level_at = {s: t["level"][s - 1] for s in (10, 20, 30, 40, 80, 120)}
+    expected = {10: 0.78, 20: 0.59, 30: 0.43, 40: 0.295, 80: 0.55, 120: 0.784}
+    for s, value in expected.items():
+        assert level_at[s] == pytest.approx(value, rel=0.02), s
+    assert t["level"].min() == pytest.approx(0.295, rel=0.02)
+    assert np.argmin(t["level"]) == 39
+    assert in_band(t["level"]) == 111
+    assert t["air"][-1] == pytest.approx(0.0459, rel=0.02)
+    assert t["vessel"][0] < 6.0e5 and t["vessel"][-1] == pytest.approx(4.1e5, rel=0.02)
+    assert t["reward"].sum() == pytest.approx(97.4, abs=0.5)  # physics.md: "about 97"
+    assert t["truncated"]  # 120 steps end by truncation
+
+
+def test_blow_for_45_seconds_drops_below_the_band():
+    t = run([1] * 45 + [0] * 75)
+    assert t["level"].min() < 0.28
+    assert t["level"].min() == pytest.approx(0.27, abs=0.005)
+
+
+def test_blowing_all_the_time_is_held_near_the_lip():
+    t = run([1] * 120)
+    first_below = int(np.argmax(t["level"] <= 0.28)) + 1
+    assert first_below == pytest.approx(42, abs=2)
+    assert np.all(np.abs(t["level"][50:] - 0.275) < 0.01)
+
+
+def test_never_blowing_stays_full():
+    t = run([0] * 120)
+    assert np.all(t["level"] == 1.0)
+    assert t["air"][-1] == 0.0
+
+
+def test_reward_terms_follow_the_thesis_and_sum_to_the_reward():
+    t = run([1, 1, 0, 0, 1] + [1] * 35 + [0] * 80)
+    for reward, terms in zip(t["reward"], t["terms"]):
+        assert sum(terms.values()) == pytest.approx(reward)
+    assert t["terms"][0] == pytest.approx({"water_level": -0.5, "air": -0.2, "switch": -0.8}, abs=0.01)
+    assert t["terms"][1]["switch"] == 0.0 and t["terms"][2]["switch"] == -0.8
+    assert t["terms"][2]["air"] == 0.0
+
+
+def test_reward_weights_are_keyword_arguments():
+    a = run([1] * 40 + [0] * 80, w1=2.0, w2=0.0, w3=0.0)
+    assert a["reward"].sum() == pytest.approx(2 * sum(t["water_level"] for t in run([1] * 40 + [0] * 80)["terms"]))
+
+
+def test_observation_is_level_air_and_previous_action():
+    raw = run([1, 1, 0])
+    norm_env = gym.make("BlowOut-v0")
+    obs, _ = norm_env.reset(seed=0)
+    assert norm_env.observation_space == gym.spaces.Box(0, 1, (3,), np.float32)
+    np.testing.assert_allclose(obs, [1.0, 0.0, 0.0])
+    for a, si in zip([1, 1, 0], raw["obs"][1:]):
+        obs, *_ = norm_env.step(a)
+        np.testing.assert_allclose(obs, si / np.array([0.5, 0.25, 1.0]), rtol=1e-6)
+        assert obs[2] == a
+    norm_env.close()
+
+
+@pytest.mark.parametrize("env_id", ["BlowOut-v0", "BlowOutStochastic-v0"])
+def test_passes_the_gymnasium_checker(env_id):
+    env = gym.make(env_id)
+    check_env(env.unwrapped, skip_render_check=True)
+    env.close()
+
+
+def test_stochastic_variant_draws_parameters_reproducibly():
+    env = gym.make("BlowOutStochastic-v0", normalize_obs=False)
+    first = [env.reset(seed=s)[0][0] for s in (1, 2, 1)]
+    assert first[0] == first[2] and first[0] != first[1]
+    starts = [env.reset()[0][0] for _ in range(200)]
+    assert 0.0 <= min(starts) < 0.05 and 0.45 < max(starts) <= 0.5
+    env.close()
+    # the same action sequence gives different returns on different plants
+    returns = {run([1] * 40 + [0] * 80, "BlowOutStochastic-v0", seed=s)["reward"].sum() for s in range(4)}
+    assert len(returns) == 4
+    assert set(STOCHASTIC_PARAMETERS) == {"k_leak", "C_valve", "p_vessel_0", "z_tw", "w_start"}
+
+
+def renamed_copy(fmu_path, directory, prefix="Plant."):
+    """Our FMU with every variable renamed, as a user's export would name them: the
+    binary addresses variables by value reference, so it runs unchanged."""
+    import re
+    import zipfile
+
+    target = directory / "RenamedBlowOut.fmu"
+    with zipfile.ZipFile(fmu_path) as src, zipfile.ZipFile(target, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "modelDescription.xml":
+                data = re.sub(rb'name="(?!time")([A-Za-z_0-9]+)"', rb'name="' + prefix.encode() + rb'\1"', data)
+            dst.writestr(item, data)
+    return target
+
+
+def test_a_users_own_export_with_other_variable_names(blow_out_fmu, tmp_path):
+    fmu = str(renamed_copy(blow_out_fmu, tmp_path))
+    with pytest.raises(FMUEnvError, match="'water_level'.*closest.*'Plant.water_level'"):
+        gym.make("BlowOut-v0", fmu=fmu)
+    names = {n: "Plant." + n for n in ("water_level", "air_mass_total", "prev_air_valve_cmd",
+                                       "air_valve_cmd", *STOCHASTIC_PARAMETERS)}
+    ours = run([1] * 40 + [0] * 80, "BlowOutStochastic-v0", seed=5)
+    theirs = run([1] * 40 + [0] * 80, "BlowOutStochastic-v0", seed=5, output_prefix="Plant.",
+                 fmu=fmu, variable_names=names)
+    for key in ("reward", "obs", "level", "air"):
+        np.testing.assert_array_equal(ours[key], theirs[key])
+
+
+def test_initial_state_can_be_chosen_per_reset():
+    env = gym.make("BlowOut-v0", normalize_obs=False)
+    obs, _ = env.reset(seed=0, options={"parameters": {"w_start": 0.2}})
+    assert obs[0] == pytest.approx(0.2)
+    obs, _ = env.reset()
+    assert obs[0] == pytest.approx(0.5)
+    env.close()

@@ -113,6 +113,12 @@ class BlowOutEnv(FMUEnv):
         self._previous_action = int(round(info["outputs"].get(self._prev_action_name, 0.0)))
         return obs, info
 
+    def task_state(self):
+        return self._previous_action
+
+    def restore_task_state(self, state):
+        self._previous_action = state
+
     def compute_reward(self, outputs, action):
         action = int(action)
         level = outputs[self._level_name]

@@ -110,6 +110,20 @@ class BoxActions:
 ActionSpec = Union[DiscreteActions, MultiDiscreteActions, BoxActions]
 
 
+@dataclass(eq=False)
+class Snapshot:
+    """A moment of an episode (`FMUEnv.save_state`): the FMU's own state and the
+    environment's. Valid for the FMU instance that made it; its memory is freed when the
+    snapshot is garbage-collected."""
+
+    fmu_state: Any
+    time: float
+    elapsed_steps: int
+    last_obs: np.ndarray
+    task_state: Any
+    instance: Any
+
+
 @functools.lru_cache(maxsize=32)
 def _read_model_description(path: str, mtime_ns: int, size: int) -> ModelDescription:
     return fmpy.read_model_description(path, validate=False)
@@ -158,6 +172,7 @@ class _Instance:
                  log_message: Callable[[int, str, str], None]):
         self.directory = tempfile.mkdtemp(prefix=f"fmuenv-{md.modelName}-")
         self.fmu = None
+        self.states: set[int] = set()  # FMU states handed out and not yet freed
         try:
             fmpy.extract(fmu_path, unzipdir=self.directory)
             self._instantiate(md, name, debug_logging, log_message)
@@ -189,8 +204,23 @@ class _Instance:
                                       modelIdentifier=identifier, instanceName=name)
             self.fmu.instantiate(callbacks=self.callbacks, loggingOn=debug_logging)
 
+    def save_state(self):
+        state = self.fmu.getFMUState() if hasattr(self.fmu, "getFMUState") else self.fmu.getFMUstate()
+        self.states.add(state.value)
+        return state
+
+    def free_state(self, state) -> None:
+        if self.fmu is not None and state.value in self.states:
+            self.states.discard(state.value)
+            if hasattr(self.fmu, "freeFMUState"):
+                self.fmu.freeFMUState(state)
+            else:
+                self.fmu.freeFMUstate(state)
+
     def release(self):
         _log_targets.pop(getattr(self, "log_key", None), None)
+        for value in list(self.states):  # before the library that allocated them goes
+            self.free_state(ctypes.c_void_p(value))
         fmu, self.fmu = self.fmu, None
         if fmu is not None:
             try:
@@ -534,6 +564,39 @@ class FMUEnv(gym.Env):
                             self.model_description.modelName, self._last_message)
         self._new_instance()
         self._initialize(values)
+
+    def save_state(self) -> Snapshot:
+        """Save the current moment of the episode, to branch from it with `restore_state`
+        (for FMUs with ``canGetAndSetFMUstate``; searches and what-if rollouts use it)."""
+        if self._last_obs is None:
+            raise gym.error.ResetNeeded("call reset() before save_state()")
+        if not self.model_description.coSimulation.canGetAndSetFMUstate:
+            raise FMUEnvError(f"{self.model_description.modelName} cannot save its state "
+                              "(canGetAndSetFMUstate is false)")
+        instance = self._instance
+        snapshot = Snapshot(instance.save_state(), self._time, self._elapsed_steps,
+                            self._last_obs.copy(), self.task_state(), instance)
+        weakref.finalize(snapshot, instance.free_state, snapshot.fmu_state)
+        return snapshot
+
+    def restore_state(self, snapshot: Snapshot) -> np.ndarray:
+        """Go back to a saved moment; returns its observation."""
+        if snapshot.instance is not self._instance or self._needs_fresh_instance:
+            raise FMUEnvError("this snapshot belongs to an FMU instance that is gone "
+                              "(a failure or close() replaced it); save a new one")
+        fmu = self._instance.fmu
+        (fmu.setFMUState if self._fmi3 else fmu.setFMUstate)(snapshot.fmu_state)
+        self._time, self._elapsed_steps = snapshot.time, snapshot.elapsed_steps
+        self._last_obs = snapshot.last_obs.copy()
+        self.restore_task_state(snapshot.task_state)
+        return self._last_obs.copy()
+
+    def task_state(self) -> Any:
+        """What a subclass keeps between steps (e.g. the previous action), for snapshots."""
+        return None
+
+    def restore_task_state(self, state: Any) -> None:
+        """Restore what `task_state` returned."""
 
     def set_values(self, values: Mapping[str, float]) -> None:
         """Write inputs or tunable parameters now, between steps (e.g. a plant change)."""

@@ -19,3 +19,16 @@ def blow_out_fmu() -> Path:
 @pytest.fixture(scope="session")
 def simulink_fmu() -> Path:
     return DATA_DIR / "SimulinkModel.fmu"
+
+
+def load_script(relative_path: str):
+    """Import a script (``scripts/x.py``, ``algos/x.py``) as a module, without running it."""
+    import importlib.util
+
+    path = TESTS_DIR.parent / relative_path
+    name = path.stem
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # dataclasses look their module up while being defined
+    spec.loader.exec_module(module)
+    return module

@@ -276,3 +276,36 @@ def test_one_do_step_per_environment_step_and_cheap_steps(blow_out_fmu):
     assert [r[3] for r in results] == [False, False, True]
     assert results[-1][4]["outputs"]["prev_air_valve_cmd"] == 1.0
     env.close()
+
+
+def test_snapshots_branch_an_episode_exactly():
+    env = gym.make("BlowOutStochastic-v0").unwrapped
+    env.reset(seed=4)
+    for _ in range(10):
+        env.step(1)
+    snapshot = env.save_state()
+    first = [env.step(k % 2)[:2] for k in range(20)]
+    assert np.array_equal(env.restore_state(snapshot), snapshot.last_obs)
+    again = [env.step(k % 2)[:2] for k in range(20)]
+    for (obs_a, r_a), (obs_b, r_b) in zip(first, again):
+        np.testing.assert_array_equal(obs_a, obs_b)
+        assert r_a == r_b  # the reward's switch term comes back with the snapshot too
+    env.unwrapped.set_values({"k_leak": math.nan})
+    env.step(1)  # an error replaces the instance at the next reset
+    env.reset()
+    with pytest.raises(FMUEnvError, match="instance that is gone"):
+        env.restore_state(snapshot)
+    env.close()
+
+
+def test_snapshots_free_their_memory(private_tempdir):
+    env = gym.make("BlowOut-v0").unwrapped
+    env.reset(seed=0)
+    for _ in range(1000):
+        env.save_state()
+    gc.collect()
+    assert env._instance.states == set()
+    kept = env.save_state()
+    env.close()  # frees the states it still holds before unloading the FMU
+    del kept
+    gc.collect()

@@ -1,0 +1,132 @@
+"""The best valve schedule for the deterministic blow-out task, by exhaustive search.
+
+The search covers every open/closed schedule of the 120 one-second steps with at most
+``--max-switches`` valve switches, and finds the one with the highest (undiscounted)
+return. It is a depth-first branch and bound over the schedule tree: at every step the
+schedule either keeps the valve as it is or switches it, the FMU's state is saved at the
+branch point and restored for the second branch (``FMUEnv.save_state``), and a branch is
+cut when even the maximal reward for every remaining step could not beat the best
+schedule found so far. Cutting only what provably cannot win keeps the search exact.
+
+Its best return is the reference every learning result on ``BlowOut-v0`` is compared with.
+
+    python scripts/best_schedule.py --max-switches 4
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+
+import gymnasium as gym
+import tyro
+
+import envs  # noqa: F401
+
+
+@dataclass
+class Args:
+    env_id: str = "BlowOut-v0"
+    """a deterministic environment with a Discrete(2) action space"""
+    max_switches: int = 4
+    """search every schedule with at most this many changes of the action"""
+    json_out: str | None = None
+    """also write the result to this JSON file"""
+
+
+@dataclass
+class Result:
+    best_return: float
+    schedule: list[int]
+    schedules_covered: int
+    steps_simulated: int
+    seconds: float
+
+
+def count_schedules(horizon: int, max_switches: int) -> int:
+    """Schedules of ``horizon`` binary actions with at most ``max_switches`` changes,
+    counting the change from the initial previous action (closed) at the first step."""
+    # a schedule is its first action and the set of steps at which it switches
+    total = 0
+    for switches in range(max_switches + 1):
+        for first in (0, 1):
+            initial_switch = first  # opening at t = 0 is already a switch from closed
+            if switches >= initial_switch:
+                total += math.comb(horizon - 1, switches - initial_switch)
+    return total
+
+
+def search(env: envs.FMUEnv, horizon: int, max_switches: int) -> Result:
+    r_max = env.reward_range[1]
+    best = {"return": -math.inf, "schedule": []}
+    steps = 0
+    schedule: list[int] = []
+
+    def explore(t: int, previous: int, switches: int, gained: float) -> None:
+        nonlocal steps
+        if t == horizon:
+            if gained > best["return"]:
+                best["return"], best["schedule"] = gained, list(schedule)
+            return
+        if gained + (horizon - t) * r_max <= best["return"]:
+            return  # even a perfect remainder cannot win
+        options = [previous] + ([1 - previous] if switches < max_switches else [])
+        snapshot = env.save_state() if len(options) > 1 else None
+        for i, action in enumerate(options):
+            if i > 0:
+                env.restore_state(snapshot)
+            _, reward, terminated, truncated, _ = env.step(action)
+            steps += 1
+            schedule.append(action)
+            if terminated:  # the task has none; a failure ends this branch
+                if gained + reward > best["return"]:
+                    best["return"], best["schedule"] = gained + reward, list(schedule)
+            else:
+                explore(t + 1, action, switches + (action != previous), gained + reward)
+            schedule.pop()
+
+    env.reset(seed=0)
+    sys.setrecursionlimit(max(1000, 4 * horizon))
+    start = time.perf_counter()
+    explore(0, 0, 0, 0.0)
+    return Result(best["return"], best["schedule"], count_schedules(horizon, max_switches),
+                  steps, time.perf_counter() - start)
+
+
+def intervals(schedule: list[int]) -> list[tuple[int, int]]:
+    """Open intervals [start, end) in seconds of a 0/1 schedule."""
+    out, start = [], None
+    for t, a in enumerate(schedule + [0]):
+        if a and start is None:
+            start = t
+        elif not a and start is not None:
+            out.append((start, t))
+            start = None
+    return out
+
+
+def main(args: Args) -> Result:
+    env = gym.make(args.env_id)
+    horizon = env.spec.max_episode_steps
+    if not isinstance(env.action_space, gym.spaces.Discrete) or env.action_space.n != 2:
+        raise SystemExit(f"{args.env_id}: the search needs a Discrete(2) action space")
+    if args.max_switches < 0:
+        raise SystemExit("--max-switches must be 0 or more")
+    result = search(env.unwrapped, horizon, args.max_switches)
+    env.close()
+    print(f"{args.env_id}: best return {result.best_return:.4f} over all "
+          f"{result.schedules_covered:,} schedules with <= {args.max_switches} switches "
+          f"({result.steps_simulated:,} steps simulated, {result.seconds:.1f} s)")
+    print("valve open during [s): " + ", ".join(f"[{a}, {b})" for a, b in intervals(result.schedule)))
+    if args.json_out:
+        with open(args.json_out, "w") as f:
+            json.dump({"env_id": args.env_id, "max_switches": args.max_switches,
+                       **result.__dict__, "open_intervals": intervals(result.schedule)}, f, indent=1)
+    return result
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))

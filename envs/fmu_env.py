@@ -250,6 +250,9 @@ class FMUEnv(gym.Env):
         max_episode_steps: truncate after this many steps (None: never; registered
             environments use Gymnasium's ``TimeLimit`` instead).
         start_time: simulation time at reset.
+        stop_time: end of the experiment, told to the FMU at initialization (None: not
+            defined). An FMI 3 FMU may request to terminate there, which ends the
+            episode as ``terminated`` with ``info["fmu_status"] == "terminate"``.
         debug_logging: ask the FMU for its debug messages (forwarded to ``logging``).
     """
 
@@ -266,6 +269,7 @@ class FMUEnv(gym.Env):
         normalize_obs: bool = True,
         max_episode_steps: int | None = None,
         start_time: float = 0.0,
+        stop_time: float | None = None,
         debug_logging: bool = False,
     ):
         self.fmu_path = str(Path(fmu))
@@ -281,6 +285,10 @@ class FMUEnv(gym.Env):
         self._variables = {v.name: v for v in md.modelVariables}
         self.step_size = self._check_step_size(float(step_size))
         self.start_time = float(start_time)
+        self.stop_time = None if stop_time is None else float(stop_time)
+        if self.stop_time is not None and not self.start_time < self.stop_time < math.inf:
+            raise FMUEnvError(f"stop_time {stop_time} must be finite and after start_time "
+                              f"{self.start_time}")
         self.max_episode_steps = max_episode_steps
         self.normalize_obs = normalize_obs
         self.debug_logging = debug_logging
@@ -543,10 +551,10 @@ class FMUEnv(gym.Env):
         if self._fmi3:
             if names:
                 fmu.setFloat64(vrs, numbers)
-            fmu.enterInitializationMode(startTime=self.start_time)
+            fmu.enterInitializationMode(startTime=self.start_time, stopTime=self.stop_time)
             fmu.exitInitializationMode()
         else:
-            fmu.setupExperiment(startTime=self.start_time)
+            fmu.setupExperiment(startTime=self.start_time, stopTime=self.stop_time)
             if names:
                 fmu.setReal(vrs, numbers)
             fmu.enterInitializationMode()

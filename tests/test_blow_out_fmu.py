@@ -115,3 +115,44 @@ def test_matches_the_reference_with_other_parameters():
     env.close()
     ref_level, _ = simulate(actions, **plant)
     assert np.max(np.abs(np.array(level) - ref_level)) < 5e-7
+
+
+def test_two_instances_of_one_loaded_library_share_nothing(blow_out_fmu, tmp_path):
+    """Unlike a Simulink export, our FMU keeps all state in the instance: two instances
+    from the same extracted folder (one loaded library) run independently."""
+    from fmpy import extract
+
+    md = read_model_description(str(blow_out_fmu))
+    unzipdir = extract(str(blow_out_fmu), unzipdir=str(tmp_path / "shared"))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+
+    def start(name):
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir,
+                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        fmu.instantiate()
+        fmu.setupExperiment(startTime=0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        return fmu
+
+    plans = ([1] * 30 + [0] * 30, [1, 0] * 30)
+    alone = []
+    for plan in plans:
+        fmu = start("alone")
+        for k, u in enumerate(plan):
+            fmu.setReal([vr["air_valve_cmd"]], [u])
+            fmu.doStep(k, 1.0)
+        alone.append(fmu.getReal([vr["water_level"], vr["air_mass_total"]]))
+        fmu.terminate()
+        fmu.freeInstance()
+    a, b = start("a"), start("b")
+    for k in range(60):
+        for fmu, plan in ((a, plans[0]), (b, plans[1])):
+            fmu.setReal([vr["air_valve_cmd"]], [plan[k]])
+            fmu.doStep(k, 1.0)
+    assert a.getReal([vr["water_level"], vr["air_mass_total"]]) == alone[0]
+    assert b.getReal([vr["water_level"], vr["air_mass_total"]]) == alone[1]
+    assert alone[0] != alone[1]
+    for fmu in (a, b):
+        fmu.terminate()
+        fmu.freeInstance()

@@ -275,7 +275,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
-    CHECK_INSTANCE(c);
+    if (c == NULL) return fmi2Error;
     if (FMUstate != NULL) {
         free(*FMUstate);
         *FMUstate = NULL;
@@ -284,7 +284,7 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size) {
-    CHECK_INSTANCE(c);
+    if (c == NULL) return fmi2Error;
     (void)FMUstate;
     *size = sizeof(ModelData);
     return fmi2OK;

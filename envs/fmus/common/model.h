@@ -1,5 +1,7 @@
-/* The interface between the generic FMI 2.0 co-simulation layer (fmi2_cosimulation.c)
- * and one model (the model's config.h and model.c).
+/* The interface between the generic FMI co-simulation layers (fmi2_cosimulation.c,
+ * fmi3_cosimulation.c; a build links one of them) and one model (the model's config.h and
+ * model.c). Statuses are FMI 2.0's; the FMI 3.0 layer passes them on as the equal fmi3
+ * codes.
  *
  * Every model variable is a Real addressed by its value reference, so one array
  * `r` holds inputs, outputs and parameters; `ModelState` (defined by the model's

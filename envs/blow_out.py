@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-from envs.build import fmu_path
 from envs.fmu_env import DiscreteActions, FMUEnv, Observation, ParameterValue, Uniform
 
 #: Plant parameters drawn at every reset by ``BlowOutStochastic-v0`` (physics.md): leakage
@@ -91,8 +90,14 @@ class BlowOutEnv(FMUEnv):
         bounds = dict(observation_bounds or {})
         observations = [Observation(fmu_name(n), *bounds.get(n, (None, None)))
                         for n in ("water_level", "air_mass_total", "prev_air_valve_cmd")]
+        if fmu is None:
+            # imported here, not at the top, so that `python -m envs.build` (which imports
+            # this package first) does not find itself imported twice
+            from envs.build import fmu_path
+
+            fmu = fmu_path("BlowOut")
         super().__init__(
-            fmu if fmu is not None else fmu_path("BlowOut"),
+            fmu,
             observations=observations,
             actions=DiscreteActions([fmu_name("air_valve_cmd")], [[0.0], [1.0]]),
             step_size=step_size,

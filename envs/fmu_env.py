@@ -651,20 +651,19 @@ class FMUEnv(gym.Env):
         self._last_obs = self._observe(values)
         return self._last_obs, {"outputs": self._outputs_dict(values)}
 
-    def _write_action(self, action) -> None:
+    def action_values(self, action) -> np.ndarray:
+        """The values an action writes to the FMU's inputs, in the order of ``inputs``."""
         spec = self.action_spec
         if isinstance(spec, DiscreteActions):
-            self._in_values[:] = self._action_table[int(action)]
-        elif isinstance(spec, MultiDiscreteActions):
-            for i, (choice, table) in enumerate(zip(np.asarray(action), self._action_table)):
-                self._in_values[i] = table[int(choice)]
-        else:
-            self._in_values[:] = np.clip(action, self.action_space.low, self.action_space.high)
+            return self._action_table[int(action)]
+        if isinstance(spec, MultiDiscreteActions):
+            return np.array([table[int(choice)] for choice, table in zip(action, self._action_table)])
+        return np.clip(action, self.action_space.low, self.action_space.high)
 
     def step(self, action):
         if self._last_obs is None:
             raise gym.error.ResetNeeded("call reset() before step()")
-        self._write_action(action)
+        self._in_values[:] = self.action_values(action)
         h = self.step_size
         status = self._set_inputs()
         if status <= fmi2.fmi2Warning:

@@ -4,6 +4,8 @@ Importing the package registers the Gymnasium ids:
 
 - ``BlowOut-v0``: the blow-out task of the thesis (120 steps of 1 s)
 - ``BlowOutStochastic-v0``: the same with plant parameters and initial level drawn at reset
+- ``PumpStartUp-v0``: the pump start-up task of the thesis (0.2 s steps, at most 150 s)
+- ``PumpStartUpStochastic-v0``: the same with plant parameters drawn at reset
 - ``FMU-v0``: any co-simulation FMU from a description file,
   ``gym.make("FMU-v0", description="my_plant.toml")``
 """
@@ -22,3 +24,11 @@ gym.register("BlowOutStochastic-v0", entry_point="envs.blow_out:BlowOutEnv",
              max_episode_steps=120,
              kwargs={"parameters": _BLOW_OUT_STOCHASTIC})
 gym.register("FMU-v0", entry_point="envs.description:DescribedFMUEnv")
+
+from envs.pump_start_up import STOCHASTIC_PARAMETERS as _PUMP_START_UP_STOCHASTIC  # noqa: E402
+
+gym.register("PumpStartUp-v0", entry_point="envs.pump_start_up:PumpStartUpEnv",
+             max_episode_steps=750)
+gym.register("PumpStartUpStochastic-v0", entry_point="envs.pump_start_up:PumpStartUpEnv",
+             max_episode_steps=750,
+             kwargs={"parameters": _PUMP_START_UP_STOCHASTIC})

@@ -1,6 +1,7 @@
 /* The FMI 2.0 co-simulation interface over the model interface of model.h: instance
  * life cycle, argument and phase checks, variable access, FMU state snapshots and
  * logging. Nothing here knows the model's equations. */
+#include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -350,10 +351,12 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     if (!(communicationStepSize > 0))
         return fail(m, "fmi2DoStep", "communication step size %g must be positive",
                     communicationStepSize);
+    /* relative: the model's time is a running sum that drifts by round-off */
     double drift = currentCommunicationPoint - m->data.time;
-    if (drift > 1e-9 * (1 + communicationStepSize) || drift < -1e-9 * (1 + communicationStepSize))
+    if (fabs(drift) > 1e-9 * fmax(1.0, fabs(currentCommunicationPoint)))
         return fail(m, "fmi2DoStep", "communication point %.17g differs from the model time %.17g",
                     currentCommunicationPoint, m->data.time);
+    m->data.time = currentCommunicationPoint;
     fmi2Status status = model_do_step(m, communicationStepSize);
     if (status == fmi2Discard) m->data.phase = PHASE_DISCARDED;
     if (status >= fmi2Error) m->data.phase = PHASE_ERROR;

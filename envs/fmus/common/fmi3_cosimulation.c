@@ -5,6 +5,7 @@
  * clocks, event mode, model exchange, scheduled execution, derivatives, configuration
  * mode) are exported too, because importers load them all, and they fail with a log
  * message that says why. */
+#include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -323,11 +324,13 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     if (!(communicationStepSize > 0))
         return fail(m, "fmi3DoStep", "communication step size %g must be positive",
                     communicationStepSize);
-    double tolerance = 1e-9 * (1 + communicationStepSize);
+    /* relative: the model's time is a running sum that drifts by round-off */
+    double tolerance = 1e-9 * fmax(1.0, fabs(currentCommunicationPoint));
     double drift = currentCommunicationPoint - m->data.time;
-    if (drift > tolerance || drift < -tolerance)
+    if (fabs(drift) > tolerance)
         return fail(m, "fmi3DoStep", "communication point %.17g differs from the model time %.17g",
                     currentCommunicationPoint, m->data.time);
+    m->data.time = currentCommunicationPoint;
     const Instance *self = instance;
     /* the standard makes computing past a defined stop time an error */
     if (self->stop_time_defined &&

@@ -13,6 +13,7 @@ Importing the package registers the Gymnasium ids:
 import gymnasium as gym
 
 from envs.blow_out import STOCHASTIC_PARAMETERS as _BLOW_OUT_STOCHASTIC
+from envs.pump_start_up import STOCHASTIC_PARAMETERS as _PUMP_START_UP_STOCHASTIC
 from envs.fmu_env import (BoxActions, DiscreteActions, FMUEnv, FMUEnvError,
                           MultiDiscreteActions, Observation, Uniform)
 
@@ -24,8 +25,6 @@ gym.register("BlowOutStochastic-v0", entry_point="envs.blow_out:BlowOutEnv",
              max_episode_steps=120,
              kwargs={"parameters": _BLOW_OUT_STOCHASTIC})
 gym.register("FMU-v0", entry_point="envs.description:DescribedFMUEnv")
-
-from envs.pump_start_up import STOCHASTIC_PARAMETERS as _PUMP_START_UP_STOCHASTIC  # noqa: E402
 
 gym.register("PumpStartUp-v0", entry_point="envs.pump_start_up:PumpStartUpEnv",
              max_episode_steps=750)

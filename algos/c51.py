@@ -1,0 +1,414 @@
+"""C51: categorical distributional DQN (Bellemare et al., 2017), thesis Algorithm 1.
+
+The return distribution of each action is a categorical distribution on fixed atoms
+z_1 < ... < z_N. The target is the Cramér projection of r + γ z under the target network's
+distribution at (s', a*), and the loss is its cross-entropy with the prediction.
+"""
+
+import os
+import random
+import time
+import warnings
+from collections import defaultdict
+from dataclasses import dataclass
+from typing import NamedTuple, Optional
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+import tyro
+from torch.utils.tensorboard import SummaryWriter
+
+import envs  # noqa: F401  (registers the project's environments)
+
+
+@dataclass
+class Args:
+    exp_name: str = os.path.basename(__file__)[: -len(".py")]
+    """the name of this experiment"""
+    seed: int = 1
+    """seed of the experiment"""
+    torch_deterministic: bool = True
+    """if toggled, `torch.backends.cudnn.deterministic=True`"""
+    cuda: bool = True
+    """if toggled, cuda will be used when available"""
+    save_model: bool = False
+    """whether to save the model (weights and args) to `runs/{run_name}` and evaluate it"""
+    eval_episodes: int = 10
+    """the number of greedy episodes the evaluation of the saved model runs"""
+    distribution_log_interval: int = 10_000
+    """every this many steps, log the predicted return distribution at the start state as a histogram"""
+
+    # Algorithm specific arguments (defaults: the thesis's Table 7.1)
+    env_id: str = "BlowOut-v0"
+    """the id of the environment"""
+    total_timesteps: int = 305_000
+    """total timesteps of the experiments"""
+    learning_rate: float = 4e-4
+    """the learning rate of the optimizer"""
+    num_envs: int = 1
+    """the number of parallel environments feeding the replay buffer"""
+    n_atoms: int = 500
+    """the number of atoms"""
+    v_min: Optional[float] = None
+    """the return lower bound (default: derived from the env's reward range, horizon and gamma)"""
+    v_max: Optional[float] = None
+    """the return upper bound (default: derived from the env's reward range, horizon and gamma)"""
+    buffer_size: int = 122_880
+    """the replay memory buffer size"""
+    gamma: float = 0.9995
+    """the discount factor gamma"""
+    target_network_frequency: int = 10_000
+    """the timesteps it takes to update the target network"""
+    batch_size: int = 1024
+    """the batch size of sample from the replay memory"""
+    start_e: float = 0.4
+    """the starting epsilon for exploration"""
+    end_e: float = 0.0
+    """the ending epsilon for exploration"""
+    exploration_fraction: float = 0.4
+    """the fraction of `total-timesteps` it takes from start-e to go end-e"""
+    learning_starts: int = 1
+    """timestep to start learning"""
+    train_frequency: int = 8
+    """the frequency of training"""
+
+
+def check_args(args: Args) -> None:
+    """Stop before anything runs on flag values that cannot work, saying what to change."""
+    errors = []
+    if args.n_atoms < 2:
+        errors.append(f"--n-atoms is {args.n_atoms}: a categorical support needs at least 2 atoms.")
+    if args.v_min is not None and args.v_max is not None and args.v_min >= args.v_max:
+        errors.append(f"--v-min ({args.v_min}) must be below --v-max ({args.v_max}).")
+    if args.batch_size > args.buffer_size:
+        errors.append(
+            f"--batch-size ({args.batch_size}) is larger than --buffer-size ({args.buffer_size}): "
+            "lower the batch size or enlarge the buffer."
+        )
+    if args.learning_starts >= args.total_timesteps:
+        errors.append(
+            f"--learning-starts ({args.learning_starts}) must be below --total-timesteps "
+            f"({args.total_timesteps}), or training never starts."
+        )
+    if not 0 < args.gamma <= 1:
+        errors.append(f"--gamma ({args.gamma}) must lie in (0, 1].")
+    if min(args.num_envs, args.train_frequency, args.target_network_frequency, args.distribution_log_interval) < 1:
+        errors.append("--num-envs, --train-frequency, --target-network-frequency and --distribution-log-interval must be >= 1.")
+    if errors:
+        raise SystemExit("error: " + "\n       ".join(errors))
+
+
+def check_spaces(envs: gym.vector.VectorEnv, env_id: str) -> None:
+    """The script needs a Discrete action space and flat Box observations."""
+    if not isinstance(envs.single_action_space, gym.spaces.Discrete):
+        raise SystemExit(
+            f"error: {env_id} has action space {envs.single_action_space}; this script needs a Discrete one: pick another --env-id."
+        )
+    if not isinstance(envs.single_observation_space, gym.spaces.Box) or len(envs.single_observation_space.shape) != 1:
+        raise SystemExit(
+            f"error: {env_id} has observation space {envs.single_observation_space}; this script needs a 1-D Box."
+        )
+
+
+def default_support(env: gym.Env, gamma: float) -> tuple[float, float]:
+    """[v_min, v_max] holding every discounted return: the per-step reward bounds times sum_{t<H} gamma^t."""
+    horizon = env.spec.max_episode_steps
+    if horizon is None and gamma == 1:
+        raise SystemExit(f"error: {env.spec.id} has no time limit and gamma is 1, so returns are unbounded: set --v-min and --v-max.")
+    if gamma == 1:
+        discounted_horizon = horizon
+    elif horizon is None:
+        discounted_horizon = 1 / (1 - gamma)
+    else:
+        discounted_horizon = (1 - gamma**horizon) / (1 - gamma)
+    reward_range = getattr(env.unwrapped, "reward_range", None)
+    declared = reward_range is not None and bool(np.all(np.isfinite(reward_range)))
+    r_low, r_high = reward_range if declared else (-1.0, 1.0)
+    v_min, v_max = min(0.0, r_low) * discounted_horizon, max(0.0, r_high) * discounted_horizon
+    if not declared:
+        warnings.warn(
+            f"{env.spec.id} declares no finite reward_range, so per-step rewards are assumed to lie in [-1, 1] and the "
+            f"support is [{v_min:.1f}, {v_max:.1f}]; set --v-min/--v-max if returns can leave it."
+        )
+    return v_min, v_max
+
+
+def make_env(env_id: str):
+    def thunk():
+        env = gym.make(env_id)
+        return gym.wrappers.RecordEpisodeStatistics(env)
+
+    return thunk
+
+
+class QNetwork(nn.Module):
+    """MLP from an observation to, for each action, log-probabilities over the atoms."""
+
+    def __init__(self, obs_dim: int, n_actions: int, n_atoms: int, v_min: float, v_max: float):
+        super().__init__()
+        self.n_actions, self.n_atoms = n_actions, n_atoms
+        self.register_buffer("atoms", torch.linspace(v_min, v_max, steps=n_atoms))
+        self.network = nn.Sequential(
+            nn.Linear(obs_dim, 120),
+            nn.ReLU(),
+            nn.Linear(120, 84),
+            nn.ReLU(),
+            nn.Linear(84, n_actions * n_atoms),
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Log-probabilities [batch, n_actions, n_atoms]."""
+        return F.log_softmax(self.network(x).view(len(x), self.n_actions, self.n_atoms), dim=-1)
+
+    def q_values(self, x: torch.Tensor) -> torch.Tensor:
+        """Expected returns [batch, n_actions]."""
+        return (self(x).exp() * self.atoms).sum(-1)
+
+    def return_distribution(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Atoms and their probabilities, both [batch, n_actions, n_atoms]."""
+        probs = self(x).exp()
+        return self.atoms.expand_as(probs), probs
+
+
+def project(values: torch.Tensor, probs: torch.Tensor, atoms: torch.Tensor) -> torch.Tensor:
+    """Cramér projection (thesis eq. 13) of the distributions sum_k probs[b, k] δ_{values[b, k]} onto the atoms.
+
+    Each value's mass is split between the atoms l and u = l + 1 around it, in proportion to closeness.
+    Taking u = l + 1 always (rather than ceil) keeps the whole mass of a value that lies on an atom:
+    its share b - l of u is 0, or 1 on the last atom. Values outside [z_1, z_N] go to the end atoms.
+    """
+    n_atoms = len(atoms)
+    b = ((values - atoms[0]) / (atoms[1] - atoms[0])).clamp(0, n_atoms - 1)  # fractional atom index
+    lower = b.floor().clamp(max=n_atoms - 2)
+    upper_mass = probs * (b - lower)
+    lower = lower.long()
+    target = torch.zeros(len(values), n_atoms, dtype=probs.dtype, device=probs.device)
+    target.scatter_add_(1, lower, probs - upper_mass)
+    return target.scatter_add_(1, lower + 1, upper_mass)
+
+
+def target_distribution(
+    rewards: torch.Tensor, terminations: torch.Tensor, next_probs: torch.Tensor, atoms: torch.Tensor, gamma: float
+) -> torch.Tensor:
+    """C51 target Π_C (b_{r,γ})# η(s', a*): next_probs [batch, n_atoms] is η(s', a*) on the atoms."""
+    values = rewards[:, None] + gamma * (1 - terminations[:, None]) * atoms
+    return project(values, next_probs, atoms)
+
+
+class Batch(NamedTuple):
+    obs: torch.Tensor
+    actions: torch.Tensor
+    next_obs: torch.Tensor
+    rewards: torch.Tensor
+    terminations: torch.Tensor
+
+
+class ReplayBuffer:
+    """Transitions in preallocated numpy arrays, overwriting the oldest; uniform sampling with replacement."""
+
+    def __init__(self, capacity: int, obs_dim: int, device: torch.device):
+        self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
+        self.actions = np.zeros(capacity, dtype=np.int64)
+        self.next_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
+        self.rewards = np.zeros(capacity, dtype=np.float32)
+        self.terminations = np.zeros(capacity, dtype=np.float32)
+        self.capacity, self.device, self.pos, self.size = capacity, device, 0, 0
+
+    def add(self, obs, actions, next_obs, rewards, terminations) -> None:
+        """Store one transition per environment (arrays with a leading env axis)."""
+        idx = np.arange(self.pos, self.pos + len(obs)) % self.capacity
+        self.obs[idx], self.actions[idx], self.next_obs[idx] = obs, actions, next_obs
+        self.rewards[idx], self.terminations[idx] = rewards, terminations
+        self.pos = (self.pos + len(obs)) % self.capacity
+        self.size = min(self.size + len(obs), self.capacity)
+
+    def sample(self, batch_size: int) -> Batch:
+        idx = np.random.randint(0, self.size, size=batch_size)
+        arrays = (self.obs, self.actions, self.next_obs, self.rewards, self.terminations)
+        return Batch(*(torch.from_numpy(array[idx]).to(self.device) for array in arrays))
+
+
+def linear_schedule(start_e: float, end_e: float, duration: float, t: int) -> float:
+    """ε moves linearly from start_e to end_e over `duration` steps, then stays at end_e."""
+    return end_e if t >= duration else start_e + (end_e - start_e) * t / duration
+
+
+def n_multiples(start: int, length: int, interval: int) -> int:
+    """How many multiples of `interval` lie in [start, start + length): one iteration of `length` envs."""
+    return (start + length - 1) // interval - (start - 1) // interval
+
+
+def load_model(path: str, device: str = "cpu") -> tuple[QNetwork, dict]:
+    """Rebuild the network saved by --save-model from the file alone, in eval mode."""
+    saved = torch.load(path, map_location=device)
+    args = saved["args"]
+    model = QNetwork(saved["obs_dim"], saved["n_actions"], args["n_atoms"], args["v_min"], args["v_max"]).to(device)
+    model.load_state_dict(saved["model_state_dict"])
+    return model.eval(), saved
+
+
+def evaluate(model_path: str, env_id: str, eval_episodes: int, seed: int, device: str = "cpu") -> list[float]:
+    """Returns of `eval_episodes` greedy (ε = 0) episodes of the saved model."""
+    model, _ = load_model(model_path, device)
+    env = gym.make(env_id)
+    episodic_returns = []
+    for episode in range(eval_episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        done, episodic_return = False, 0.0
+        while not done:
+            with torch.no_grad():
+                action = model.q_values(torch.as_tensor(obs, dtype=torch.float32, device=device)[None]).argmax(1).item()
+            obs, reward, terminated, truncated, _ = env.step(action)
+            episodic_return += float(reward)
+            done = terminated or truncated
+        episodic_returns.append(episodic_return)
+    env.close()
+    return episodic_returns
+
+
+def main(args: Args) -> None:
+    check_args(args)
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.backends.cudnn.deterministic = args.torch_deterministic
+    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+
+    # Autoreset disabled: the observation a step returns is always the one that step produced (the
+    # last one of an episode included), and finished environments are reset explicitly below.
+    envs = gym.vector.SyncVectorEnv(
+        [make_env(args.env_id) for _ in range(args.num_envs)], autoreset_mode=gym.vector.AutoresetMode.DISABLED
+    )
+    check_spaces(envs, args.env_id)
+    if args.v_min is None or args.v_max is None:
+        v_min, v_max = default_support(envs.envs[0], args.gamma)
+        args.v_min = v_min if args.v_min is None else args.v_min
+        args.v_max = v_max if args.v_max is None else args.v_max
+        check_args(args)
+    obs_dim, n_actions = envs.single_observation_space.shape[0], int(envs.single_action_space.n)
+
+    run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
+    writer = SummaryWriter(f"runs/{run_name}")
+    writer.add_text(
+        "hyperparameters",
+        "|param|value|\n|-|-|\n%s" % ("\n".join([f"|{key}|{value}|" for key, value in vars(args).items()])),
+    )
+
+    q_network = QNetwork(obs_dim, n_actions, args.n_atoms, args.v_min, args.v_max).to(device)
+    optimizer = torch.optim.Adam(q_network.parameters(), lr=args.learning_rate, eps=0.01 / args.batch_size)
+    target_network = QNetwork(obs_dim, n_actions, args.n_atoms, args.v_min, args.v_max).to(device)
+    target_network.load_state_dict(q_network.state_dict())
+    rb = ReplayBuffer(args.buffer_size, obs_dim, device)
+    batch_idx = torch.arange(args.batch_size, device=device)
+
+    obs, _ = envs.reset(seed=args.seed)
+    envs.action_space.seed(args.seed)
+    start_obs = torch.tensor(obs[:1], dtype=torch.float32, device=device)  # for the distribution histogram
+    reward_term_sums = defaultdict(lambda: np.zeros(args.num_envs))
+    fmu_failures = 0
+    start_time = time.time()
+    # global_step counts transitions; each iteration adds one per environment
+    for global_step in range(0, args.total_timesteps, args.num_envs):
+        # ALGO LOGIC: ε-greedy on the expected returns, a coin per environment; the untrained network
+        # has nothing to exploit, so actions are uniformly random until learning starts (as in SB3)
+        epsilon = linear_schedule(args.start_e, args.end_e, args.exploration_fraction * args.total_timesteps, global_step)
+        epsilon = 1.0 if global_step < args.learning_starts else epsilon
+        actions = envs.action_space.sample()
+        explore = np.random.random(args.num_envs) < epsilon
+        if not explore.all():
+            with torch.no_grad():
+                q_values = q_network.q_values(torch.as_tensor(obs, dtype=torch.float32, device=device))
+            actions = np.where(explore, actions, q_values.argmax(1).cpu().numpy())
+
+        next_obs, rewards, terminations, truncations, infos = envs.step(actions)
+        # Bootstrapping stops only at a true terminal state, not at a time-limit truncation.
+        rb.add(obs, actions, next_obs, rewards, terminations)
+
+        for name, values in infos.get("reward_terms", {}).items():
+            if not name.startswith("_"):  # "_name" masks the envs that reported the term
+                reward_term_sums[name] += np.where(infos["reward_terms"]["_" + name], values, 0.0)
+        if "fmu_error" in infos:
+            for message in infos["fmu_error"][infos["_fmu_error"]]:
+                fmu_failures += 1
+                print(f"global_step={global_step}, FMU error: {message}")
+            writer.add_scalar("charts/fmu_failures", fmu_failures, global_step)
+        dones = terminations | truncations
+        if dones.any():
+            for i in np.flatnonzero(dones):
+                print(f"global_step={global_step}, episodic_return={infos['episode']['r'][i]}")
+                writer.add_scalar("charts/episodic_return", infos["episode"]["r"][i], global_step)
+                writer.add_scalar("charts/episodic_length", infos["episode"]["l"][i], global_step)
+                for name, sums in reward_term_sums.items():
+                    writer.add_scalar(f"reward_terms/{name}", sums[i], global_step)
+                    sums[i] = 0.0
+            next_obs, _ = envs.reset(options={"reset_mask": dones})
+        obs = next_obs
+
+        # ALGO LOGIC: training
+        if global_step > args.learning_starts:
+            # with several envs an iteration spans several steps, so it may owe more than one update
+            n_updates = n_multiples(global_step, args.num_envs, args.train_frequency)
+            for _ in range(n_updates):
+                data = rb.sample(args.batch_size)
+                with torch.no_grad():
+                    next_probs = target_network(data.next_obs).exp()
+                    next_actions = (next_probs * target_network.atoms).sum(-1).argmax(1)
+                    target_probs = target_distribution(
+                        data.rewards, data.terminations, next_probs[batch_idx, next_actions], target_network.atoms, args.gamma
+                    )
+                log_probs = q_network(data.obs)[batch_idx, data.actions]
+                loss = -(target_probs * log_probs).sum(-1).mean()  # cross-entropy
+
+                optimizer.zero_grad()
+                loss.backward()
+                optimizer.step()
+
+            if n_updates and n_multiples(global_step, args.num_envs, 100):
+                writer.add_scalar("losses/loss", loss.item(), global_step)
+                old_q_values = (log_probs.detach().exp() * q_network.atoms).sum(-1)
+                writer.add_scalar("losses/q_values", old_q_values.mean().item(), global_step)
+
+            if n_multiples(global_step, args.num_envs, args.target_network_frequency):
+                target_network.load_state_dict(q_network.state_dict())
+
+        if n_multiples(global_step, args.num_envs, 100):
+            writer.add_scalar("charts/SPS", int((global_step + args.num_envs) / (time.time() - start_time)), global_step)
+            writer.add_scalar("charts/epsilon", epsilon, global_step)
+        if n_multiples(global_step, args.num_envs, args.distribution_log_interval):
+            # one bucket per atom holding that atom's probability: the categorical distribution itself
+            with torch.no_grad():
+                probs = q_network(start_obs).exp()[0]
+            probs = probs[(probs * q_network.atoms).sum(1).argmax()]
+            atoms = q_network.atoms
+            writer.add_histogram_raw(
+                "distributions/start_state_return",
+                min=atoms[0].item(),
+                max=atoms[-1].item(),
+                num=1,
+                sum=(probs * atoms).sum().item(),
+                sum_squares=(probs * atoms**2).sum().item(),
+                bucket_limits=(atoms + (atoms[1] - atoms[0]) / 2).tolist(),
+                bucket_counts=probs.tolist(),
+                global_step=global_step,
+            )
+
+    envs.close()
+    if args.save_model:
+        model_path = f"runs/{run_name}/{args.exp_name}.pt"
+        torch.save(
+            {"args": dict(vars(args)), "obs_dim": obs_dim, "n_actions": n_actions, "model_state_dict": q_network.state_dict()},
+            model_path,
+        )
+        print(f"model saved to {model_path}")
+        episodic_returns = evaluate(model_path, args.env_id, args.eval_episodes, args.seed, device=str(device))
+        for idx, episodic_return in enumerate(episodic_returns):
+            writer.add_scalar("eval/episodic_return", episodic_return, idx)
+
+    writer.close()
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))

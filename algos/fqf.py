@@ -1,0 +1,509 @@
+"""FQF: fully parameterized quantile function (Yang et al., 2019), thesis Algorithm 5.
+
+A fraction proposal network ξ gives each state N + 1 fractions 0 = τ_0 < ... < τ_N = 1; the quantile
+network ψ (IQN's: state embedding ⊙ cosine embedding of a level, thesis eq. 25) evaluates F⁻¹ at
+their midpoints τ̂_i = (τ_i + τ_{i+1}) / 2, so the return distribution of (s, a) is
+Σ_i (τ_{i+1} - τ_i) δ_{F⁻¹(τ̂_i | s, a)} (thesis eq. 26). ψ learns by the quantile Huber loss against
+the target r + γ F⁻¹_target(τ̂ | s', a*) at the same τ̂ (detached); ξ, fed a detached state embedding
+and trained by its own optimizer, follows the 1-Wasserstein gradient of the fractions (thesis eq. 28).
+"""
+
+import copy
+import os
+import random
+import time
+from collections import defaultdict
+from dataclasses import dataclass
+from typing import Literal, NamedTuple, Optional
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+import tyro
+from torch.utils.tensorboard import SummaryWriter
+
+import envs  # noqa: F401  (registers the project's environments)
+
+EMBEDDING_DIM = 64  # the width of the state embedding, which both networks read
+
+
+@dataclass
+class Args:
+    exp_name: str = os.path.basename(__file__)[: -len(".py")]
+    """the name of this experiment"""
+    seed: int = 1
+    """seed of the experiment"""
+    torch_deterministic: bool = True
+    """if toggled, `torch.backends.cudnn.deterministic=True`"""
+    cuda: bool = True
+    """if toggled, cuda will be used when available"""
+    save_model: bool = False
+    """whether to save the model (weights and args) to `runs/{run_name}` and evaluate it"""
+    eval_episodes: int = 10
+    """the number of greedy episodes the evaluation of the saved model runs"""
+    distribution_log_interval: int = 10_000
+    """every this many steps, log the predicted return distribution at the start state as a histogram"""
+
+    # Algorithm specific arguments (defaults: the thesis's Table 7.1, except the three marked)
+    env_id: str = "BlowOut-v0"
+    """the id of the environment"""
+    total_timesteps: int = 305_000
+    """total timesteps of the experiments"""
+    learning_rate: float = 5e-4
+    """the learning rate of the quantile network's Adam. Not Table 7.1's 0.02: Adam moves every weight by about
+    the rate each step, and 0.02 kills the state embedding (on CartPole-v1, 89% of its ReLUs dead after 20k steps
+    against 19% at 1e-3, greedy returns 91 against 500); 5e-4 is QR-DQN's Table 7.1 rate"""
+    num_envs: int = 1
+    """the number of parallel environments feeding the replay buffer"""
+    fraction_lr: float = 2.5e-5
+    """the learning rate of the fraction proposal network's RMSprop. Not Table 7.1's 1e-8: RMSprop moves each
+    weight by about the rate per update, so 305k steps move them by 4e-4 at most and the fractions stay uniform
+    (their entropy stays log N): FQF becomes QR-DQN. At 2.5e-5 they move within a CartPole-v1 run"""
+    num_fractions: int = 32
+    """the number N of fractions per state (not Table 7.1's 128: the FQF paper's 32, at a quarter of the cost)"""
+    ent_coef: float = 0.0
+    """the weight of the fractions' entropy bonus in the fraction loss (> 0 counters collapsing fractions)"""
+    num_cosines: int = 64
+    """the number n of cosines cos(π i τ) embedding a level τ (thesis eq. 25)"""
+    kappa: float = 1.0
+    """the threshold kappa of the quantile Huber loss (quadratic for |error| <= kappa, linear beyond)"""
+    risk_measure: Literal["neutral", "cvar", "wang", "cpw", "pow"] = "neutral"
+    """the distortion risk measure β of the actions (greedy and target), applied to the fractions they use"""
+    risk_eta: Optional[float] = None
+    """the parameter η of the risk measure (default: Dabney et al.'s CVaR 0.25, Wang -0.75, CPW 0.71, Pow -2)"""
+    buffer_size: int = 122_880
+    """the replay memory buffer size"""
+    gamma: float = 0.9995
+    """the discount factor gamma"""
+    target_network_frequency: int = 10_000
+    """the timesteps it takes to update the target network"""
+    tau: float = 1.0
+    """the soft update coefficient of the target network (1: copy the weights); not a fraction"""
+    batch_size: int = 1024
+    """the batch size of sample from the replay memory"""
+    start_e: float = 0.6
+    """the starting epsilon for exploration"""
+    end_e: float = 0.0
+    """the ending epsilon for exploration"""
+    exploration_fraction: float = 0.5
+    """the fraction of `total-timesteps` it takes from start-e to go end-e"""
+    learning_starts: int = 30_700
+    """timestep to start learning"""
+    train_frequency: int = 8
+    """the frequency of training"""
+    gradient_steps: int = 1
+    """the number of gradient steps each training round"""
+
+
+DEFAULT_RISK_ETA = {"neutral": None, "cvar": 0.25, "wang": -0.75, "cpw": 0.71, "pow": -2.0}
+
+
+def distort(taus: torch.Tensor, risk_measure: str, eta: Optional[float]) -> torch.Tensor:
+    """β(τ) of the distortion risk measures of Dabney et al. (2018); E[F⁻¹(β(τ))] is the distorted expectation."""
+    if risk_measure == "cvar":  # the mean of the worst η-fraction of returns
+        return eta * taus
+    if risk_measure == "wang":  # shifts the normal score of τ; η < 0 is risk-averse
+        return torch.special.ndtr(torch.special.ndtri(taus) + eta)
+    if risk_measure == "cpw":  # Tversky and Kahneman's probability weighting, monotone for η >= 0.28
+        return taus**eta / (taus**eta + (1 - taus) ** eta) ** (1 / eta)
+    if risk_measure == "pow":  # η < 0 is risk-averse, η > 0 risk-seeking
+        exponent = 1 / (1 + abs(eta))
+        return taus**exponent if eta >= 0 else 1 - (1 - taus) ** exponent
+    return taus  # neutral
+
+
+def midpoints(n: int, device=None) -> torch.Tensor:
+    """The levels (2i + 1) / 2n, i = 0..n-1: n equally likely quantile levels, a deterministic sample of U[0, 1]."""
+    return (torch.arange(n, dtype=torch.float32, device=device) + 0.5) / n
+
+
+def check_args(args: Args) -> None:
+    """Stop before anything runs on flag values that cannot work, saying what to change."""
+    errors = []
+    if args.num_fractions < 2:
+        errors.append(f"--num-fractions is {args.num_fractions}: at least 2 are needed for a fraction to move.")
+    if args.num_cosines < 1:
+        errors.append(f"--num-cosines is {args.num_cosines}: at least 1 cosine is needed.")
+    if args.fraction_lr < 0:
+        errors.append(f"--fraction-lr ({args.fraction_lr}) must not be negative (0 freezes the fractions).")
+    if args.ent_coef < 0:
+        errors.append(f"--ent-coef ({args.ent_coef}) must not be negative: it rewards spread-out fractions.")
+    if args.kappa <= 0:
+        errors.append(f"--kappa ({args.kappa}) must be positive (a small kappa approaches the plain quantile loss).")
+    if args.risk_measure == "cvar" and not 0 < args.risk_eta <= 1:
+        errors.append(f"--risk-eta ({args.risk_eta}) of cvar is the fraction of worst returns: it must lie in (0, 1].")
+    if args.risk_measure == "cpw" and args.risk_eta < 0.28:
+        errors.append(f"--risk-eta ({args.risk_eta}) of cpw must be >= 0.28, below that the weighting is not monotone.")
+    if not 0 < args.tau <= 1:
+        errors.append(f"--tau ({args.tau}) must lie in (0, 1].")
+    if args.batch_size > args.buffer_size:
+        errors.append(
+            f"--batch-size ({args.batch_size}) is larger than --buffer-size ({args.buffer_size}): "
+            "lower the batch size or enlarge the buffer."
+        )
+    if args.learning_starts >= args.total_timesteps:
+        errors.append(
+            f"--learning-starts ({args.learning_starts}) must be below --total-timesteps "
+            f"({args.total_timesteps}), or training never starts."
+        )
+    if not 0 < args.gamma <= 1:
+        errors.append(f"--gamma ({args.gamma}) must lie in (0, 1].")
+    if min(args.num_envs, args.train_frequency, args.gradient_steps, args.target_network_frequency, args.distribution_log_interval) < 1:
+        errors.append(
+            "--num-envs, --train-frequency, --gradient-steps, --target-network-frequency "
+            "and --distribution-log-interval must be >= 1."
+        )
+    if errors:
+        raise SystemExit("error: " + "\n       ".join(errors))
+
+
+def check_spaces(envs: gym.vector.VectorEnv, env_id: str) -> None:
+    """The script needs a Discrete action space and flat Box observations."""
+    if not isinstance(envs.single_action_space, gym.spaces.Discrete):
+        raise SystemExit(
+            f"error: {env_id} has action space {envs.single_action_space}; this script needs a Discrete one: pick another --env-id."
+        )
+    if not isinstance(envs.single_observation_space, gym.spaces.Box) or len(envs.single_observation_space.shape) != 1:
+        raise SystemExit(
+            f"error: {env_id} has observation space {envs.single_observation_space}; this script needs a 1-D Box."
+        )
+
+
+def make_env(env_id: str):
+    def thunk():
+        env = gym.make(env_id)
+        return gym.wrappers.RecordEpisodeStatistics(env)
+
+    return thunk
+
+
+class QuantileNetwork(nn.Module):
+    """ψ: F⁻¹(τ | s, a) for every action, from the state embedding ⊙ the cosine embedding of τ."""
+
+    def __init__(self, obs_dim: int, n_actions: int, num_cosines: int):
+        super().__init__()
+        self.state_embedding = nn.Sequential(
+            nn.Linear(obs_dim, 64), nn.ReLU(), nn.Linear(64, EMBEDDING_DIM), nn.ReLU()
+        )  # fmt: skip
+        self.tau_embedding = nn.Sequential(nn.Linear(num_cosines, EMBEDDING_DIM), nn.ReLU())
+        self.head = nn.Sequential(nn.Linear(EMBEDDING_DIM, 64), nn.ReLU(), nn.Linear(64, n_actions))
+        # cos(π i τ) for i = 1..n: the i = 0 term of eq. 25 is a constant, which the bias already is
+        self.register_buffer("frequencies", torch.pi * torch.arange(1, num_cosines + 1), persistent=False)
+
+    def embed(self, obs: torch.Tensor) -> torch.Tensor:
+        """The state embedding [batch, EMBEDDING_DIM], which the fraction proposal network reads too."""
+        return self.state_embedding(obs)
+
+    def forward(self, embedding: torch.Tensor, taus: torch.Tensor) -> torch.Tensor:
+        """Quantiles [batch, n_taus, n_actions] at the levels taus [batch, n_taus]."""
+        cosines = torch.cos(taus[..., None] * self.frequencies)
+        return self.head(embedding[:, None] * self.tau_embedding(cosines))
+
+
+class FractionProposalNetwork(nn.Module):
+    """ξ: the fractions 0 = τ_0 < τ_1 < ... < τ_N = 1 of a state, as cumulative sums of a softmax."""
+
+    def __init__(self, num_fractions: int):
+        super().__init__()
+        self.logits = nn.Linear(EMBEDDING_DIM, num_fractions)
+        # near-zero logits: training starts from uniform fractions, QR-DQN's
+        nn.init.xavier_uniform_(self.logits.weight, gain=0.01)
+        nn.init.zeros_(self.logits.bias)
+        # every interval keeps at least 1% of its uniform width, so the fractions stay strictly
+        # increasing in float32 however far the logits drift
+        self.min_width = 0.01 / num_fractions
+
+    def forward(self, embedding: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The fractions [batch, N + 1] and the entropy [batch] of the widths τ_{i+1} - τ_i."""
+        n = self.logits.out_features
+        widths = self.min_width + (1 - n * self.min_width) * torch.softmax(self.logits(embedding), dim=1)
+        zeros, ones = torch.zeros_like(widths[:, :1]), torch.ones_like(widths[:, :1])
+        taus = torch.cat([zeros, torch.cumsum(widths[:, :-1], dim=1), ones], dim=1)
+        return taus, -(widths * widths.log()).sum(1)
+
+
+def distorted_q(quantile_network: QuantileNetwork, embedding, taus, risk_measure: str, risk_eta) -> torch.Tensor:
+    """Q_β(s, a) = Σ_i (τ_{i+1} - τ_i) F⁻¹(β(τ̂_i) | s, a) [batch, n_actions] on the fractions taus [batch, N + 1]:
+    the midpoint rule for E[F⁻¹(β(τ))] (thesis eq. 23) on the proposed partition; neutral β gives Algorithm 5's Q."""
+    tau_hats = (taus[:, :-1] + taus[:, 1:]) / 2
+    quantiles = quantile_network(embedding, distort(tau_hats, risk_measure, risk_eta))
+    return (taus.diff(dim=1)[:, :, None] * quantiles).sum(1)
+
+
+class FQF(nn.Module):
+    """The agent as --save-model stores it: ψ and ξ, acting on the distorted expected return."""
+
+    def __init__(self, quantile_network: QuantileNetwork, fraction_network: FractionProposalNetwork, risk_measure: str, risk_eta):
+        super().__init__()
+        self.quantile_network, self.fraction_network = quantile_network, fraction_network
+        self.risk_measure, self.risk_eta = risk_measure, risk_eta
+
+    def q_values(self, obs: torch.Tensor) -> torch.Tensor:
+        """Distorted expected returns [batch, n_actions]; their argmax is the greedy action."""
+        embedding = self.quantile_network.embed(obs)
+        taus, _ = self.fraction_network(embedding)
+        return distorted_q(self.quantile_network, embedding, taus, self.risk_measure, self.risk_eta)
+
+    def return_distribution(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The quantiles at τ̂ and their probabilities τ_{i+1} - τ_i, both [batch, n_actions, N] (thesis eq. 26)."""
+        embedding = self.quantile_network.embed(obs)
+        taus, _ = self.fraction_network(embedding)
+        values = self.quantile_network(embedding, (taus[:, :-1] + taus[:, 1:]) / 2).transpose(1, 2)
+        return values, taus.diff(dim=1)[:, None].expand_as(values)
+
+
+def quantile_huber_loss(quantiles, tau_hats, target_quantiles, target_weights, kappa: float) -> torch.Tensor:
+    """Quantile Huber loss of quantiles [batch, N] at the levels tau_hats [batch, N] against the target
+    distribution Σ_j w_j δ_{target_j}, target_quantiles and target_weights [batch, N']. With
+    δ[b, i, j] = target_j - pred_i, ρ = |τ̂_i - 1{δ < 0}| L_κ(δ) / κ is summed over i, averaged over j
+    with the weights w_j and over the batch. The weights are the target's probabilities τ_{j+1} - τ_j:
+    Yang et al.'s 1/N equals them only while the fractions are uniform."""
+    n, n_target = quantiles.shape[1], target_quantiles.shape[1]
+    # [batch, N, N'] views, no copies: huber_loss forms δ in the same pass
+    pred = quantiles[:, :, None].expand(-1, -1, n_target)
+    target = target_quantiles[:, None, :].expand(-1, n, -1)
+    weight = torch.where(target < pred, 1 - tau_hats[:, :, None], tau_hats[:, :, None])
+    per_target = (weight * F.huber_loss(pred, target, reduction="none", delta=kappa)).sum(1)
+    return (per_target * target_weights).sum(1).mean() / kappa
+
+
+def fraction_loss(taus: torch.Tensor, quantiles_at_taus: torch.Tensor, quantiles: torch.Tensor) -> torch.Tensor:
+    """A loss whose gradient with respect to the inner fractions τ_1..τ_{N-1} is the 1-Wasserstein gradient
+    |F⁻¹(τ_i) - F⁻¹(τ̂_{i-1})| - |F⁻¹(τ_i) - F⁻¹(τ̂_i)|, averaged over the batch; taus [batch, N + 1],
+    quantiles_at_taus [batch, N - 1] at τ_1..τ_{N-1} and quantiles [batch, N] at τ̂. Where F⁻¹ is monotone
+    this is thesis eq. 28, 2 F⁻¹(τ_i) - F⁻¹(τ̂_i) - F⁻¹(τ̂_{i-1}); where a learnt F⁻¹ crosses, eq. 28 no longer
+    is the derivative of W_1 and can push fractions the wrong way, which diverged an FQF on CartPole-v1."""
+    w1_gradient = (quantiles_at_taus - quantiles[:, :-1]).abs() - (quantiles_at_taus - quantiles[:, 1:]).abs()
+    return (w1_gradient.detach() * taus[:, 1:-1]).sum(1).mean()
+
+
+class Batch(NamedTuple):
+    obs: torch.Tensor
+    actions: torch.Tensor
+    next_obs: torch.Tensor
+    rewards: torch.Tensor
+    terminations: torch.Tensor
+
+
+class ReplayBuffer:
+    """Transitions in preallocated numpy arrays, overwriting the oldest; uniform sampling with replacement."""
+
+    def __init__(self, capacity: int, obs_dim: int, device: torch.device):
+        self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
+        self.actions = np.zeros(capacity, dtype=np.int64)
+        self.next_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
+        self.rewards = np.zeros(capacity, dtype=np.float32)
+        self.terminations = np.zeros(capacity, dtype=np.float32)
+        self.capacity, self.device, self.pos, self.size = capacity, device, 0, 0
+
+    def add(self, obs, actions, next_obs, rewards, terminations) -> None:
+        """Store one transition per environment (arrays with a leading env axis)."""
+        idx = np.arange(self.pos, self.pos + len(obs)) % self.capacity
+        self.obs[idx], self.actions[idx], self.next_obs[idx] = obs, actions, next_obs
+        self.rewards[idx], self.terminations[idx] = rewards, terminations
+        self.pos = (self.pos + len(obs)) % self.capacity
+        self.size = min(self.size + len(obs), self.capacity)
+
+    def sample(self, batch_size: int) -> Batch:
+        idx = np.random.randint(0, self.size, size=batch_size)
+        arrays = (self.obs, self.actions, self.next_obs, self.rewards, self.terminations)
+        return Batch(*(torch.from_numpy(array[idx]).to(self.device) for array in arrays))
+
+
+def linear_schedule(start_e: float, end_e: float, duration: float, t: int) -> float:
+    """ε moves linearly from start_e to end_e over `duration` steps, then stays at end_e."""
+    return end_e if t >= duration else start_e + (end_e - start_e) * t / duration
+
+
+def n_multiples(start: int, length: int, interval: int) -> int:
+    """How many multiples of `interval` lie in [start, start + length): one iteration of `length` envs."""
+    return (start + length - 1) // interval - (start - 1) // interval
+
+
+def load_model(path: str, device: str = "cpu") -> tuple[FQF, dict]:
+    """Rebuild the quantile and fraction networks saved by --save-model from the file alone, in eval mode."""
+    saved = torch.load(path, map_location=device)
+    args = saved["args"]
+    quantile_network = QuantileNetwork(saved["obs_dim"], saved["n_actions"], args["num_cosines"])
+    quantile_network.load_state_dict(saved["model_state_dict"])
+    fraction_network = FractionProposalNetwork(args["num_fractions"])
+    fraction_network.load_state_dict(saved["fraction_state_dict"])
+    model = FQF(quantile_network, fraction_network, args["risk_measure"], args["risk_eta"]).to(device)
+    return model.eval(), saved
+
+
+def evaluate(model_path: str, env_id: str, eval_episodes: int, seed: int, device: str = "cpu") -> list[float]:
+    """Returns of `eval_episodes` greedy (ε = 0) episodes of the saved model."""
+    model, _ = load_model(model_path, device)
+    env = gym.make(env_id)
+    episodic_returns = []
+    for episode in range(eval_episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        done, episodic_return = False, 0.0
+        while not done:
+            with torch.no_grad():
+                action = model.q_values(torch.as_tensor(obs, dtype=torch.float32, device=device)[None]).argmax(1).item()
+            obs, reward, terminated, truncated, _ = env.step(action)
+            episodic_return += float(reward)
+            done = terminated or truncated
+        episodic_returns.append(episodic_return)
+    env.close()
+    return episodic_returns
+
+
+def main(args: Args) -> None:
+    if args.risk_eta is None:
+        args.risk_eta = DEFAULT_RISK_ETA[args.risk_measure]
+    check_args(args)
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.backends.cudnn.deterministic = args.torch_deterministic
+    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+
+    # Autoreset disabled: the observation a step returns is always the one that step produced (the
+    # last one of an episode included), and finished environments are reset explicitly below.
+    envs = gym.vector.SyncVectorEnv(
+        [make_env(args.env_id) for _ in range(args.num_envs)], autoreset_mode=gym.vector.AutoresetMode.DISABLED
+    )
+    check_spaces(envs, args.env_id)
+    obs_dim, n_actions = envs.single_observation_space.shape[0], int(envs.single_action_space.n)
+
+    run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
+    writer = SummaryWriter(f"runs/{run_name}")
+    writer.add_text(
+        "hyperparameters",
+        "|param|value|\n|-|-|\n%s" % ("\n".join([f"|{key}|{value}|" for key, value in vars(args).items()])),
+    )
+
+    q_network = QuantileNetwork(obs_dim, n_actions, args.num_cosines).to(device)
+    fraction_network = FractionProposalNetwork(args.num_fractions).to(device)
+    agent = FQF(q_network, fraction_network, args.risk_measure, args.risk_eta)
+    # fused: one kernel for all parameters, a third of an update's time on small networks
+    optimizer = torch.optim.Adam(q_network.parameters(), lr=args.learning_rate, eps=0.01 / args.batch_size, fused=True)
+    # the FQF paper's optimizer for ξ: RMSprop, whose steps are about lr whatever the gradient's scale
+    fraction_optimizer = torch.optim.RMSprop(fraction_network.parameters(), lr=args.fraction_lr, alpha=0.95, eps=1e-5)
+    target_network = copy.deepcopy(q_network)
+    rb = ReplayBuffer(args.buffer_size, obs_dim, device)
+    batch_idx = torch.arange(args.batch_size, device=device)
+
+    obs, _ = envs.reset(seed=args.seed)
+    envs.action_space.seed(args.seed)
+    start_obs = torch.tensor(obs[:1], dtype=torch.float32, device=device)  # for the distribution histogram
+    reward_term_sums = defaultdict(lambda: np.zeros(args.num_envs))
+    fmu_failures = 0
+    start_time = time.time()
+    # global_step counts transitions; each iteration adds one per environment
+    for global_step in range(0, args.total_timesteps, args.num_envs):
+        # ALGO LOGIC: ε-greedy on the distorted expected returns, a coin per environment
+        epsilon = linear_schedule(args.start_e, args.end_e, args.exploration_fraction * args.total_timesteps, global_step)
+        actions = envs.action_space.sample()
+        explore = np.random.random(args.num_envs) < epsilon
+        if not explore.all():
+            with torch.no_grad():
+                q_values = agent.q_values(torch.as_tensor(obs, dtype=torch.float32, device=device))
+            actions = np.where(explore, actions, q_values.argmax(1).cpu().numpy())
+
+        next_obs, rewards, terminations, truncations, infos = envs.step(actions)
+        # Bootstrapping stops only at a true terminal state, not at a time-limit truncation.
+        rb.add(obs, actions, next_obs, rewards, terminations)
+
+        if "reward_terms" in infos:
+            terms = infos["reward_terms"]
+            for name in (key for key in terms if not key.startswith("_")):
+                reward_term_sums[name] += np.where(terms["_" + name], terms[name], 0.0)
+        if "fmu_error" in infos:
+            for message in infos["fmu_error"][infos["_fmu_error"]]:
+                fmu_failures += 1
+                print(f"global_step={global_step}, FMU error: {message}")
+            writer.add_scalar("charts/fmu_failures", fmu_failures, global_step)
+        dones = terminations | truncations
+        if dones.any():
+            for i in np.flatnonzero(dones):
+                print(f"global_step={global_step}, episodic_return={infos['episode']['r'][i]}")
+                writer.add_scalar("charts/episodic_return", infos["episode"]["r"][i], global_step)
+                writer.add_scalar("charts/episodic_length", infos["episode"]["l"][i], global_step)
+                for name, sums in reward_term_sums.items():
+                    writer.add_scalar(f"reward_terms/{name}", sums[i], global_step)
+                    sums[i] = 0.0
+            next_obs, _ = envs.reset(options={"reset_mask": dones})
+        obs = next_obs
+
+        # ALGO LOGIC: training
+        if global_step > args.learning_starts:
+            # with several envs an iteration spans several steps, so it may owe more than one update
+            n_updates = n_multiples(global_step, args.num_envs, args.train_frequency)
+            for _ in range(n_updates * args.gradient_steps):
+                data = rb.sample(args.batch_size)
+                embedding = q_network.embed(data.obs)
+                # ξ reads a detached embedding: the fraction loss must not move ψ
+                taus, entropy = fraction_network(embedding.detach())
+                tau_hats = ((taus[:, :-1] + taus[:, 1:]) / 2).detach()
+                quantiles = q_network(embedding, tau_hats)[batch_idx, :, data.actions]
+                with torch.no_grad():
+                    # a* maximises the target network's distorted Q on the fractions ξ proposes for s'
+                    next_taus, _ = fraction_network(q_network.embed(data.next_obs))
+                    next_embedding = target_network.embed(data.next_obs)
+                    next_q = distorted_q(target_network, next_embedding, next_taus, args.risk_measure, args.risk_eta)
+                    # the target distribution on the same τ̂ as the prediction, with their probabilities
+                    next_quantiles = target_network(next_embedding, tau_hats)[batch_idx, :, next_q.argmax(1)]
+                    target_quantiles = (
+                        data.rewards[:, None] + args.gamma * (1 - data.terminations[:, None]) * next_quantiles
+                    )
+                    quantiles_at_taus = q_network(embedding, taus[:, 1:-1])[batch_idx, :, data.actions]
+                loss = quantile_huber_loss(quantiles, tau_hats, target_quantiles, taus.diff(dim=1).detach(), args.kappa)
+                fraction_objective = fraction_loss(taus, quantiles_at_taus, quantiles) - args.ent_coef * entropy.mean()
+
+                optimizer.zero_grad()
+                loss.backward()
+                optimizer.step()
+                fraction_optimizer.zero_grad()
+                fraction_objective.backward()
+                fraction_optimizer.step()
+
+            if n_updates and n_multiples(global_step, args.num_envs, 100):
+                writer.add_scalar("losses/loss", loss.item(), global_step)
+                writer.add_scalar("losses/q_values", quantiles.detach().mean().item(), global_step)
+                writer.add_scalar("losses/fraction_loss", fraction_objective.item(), global_step)
+                # log N for uniform fractions, towards 0 as they collapse onto one interval
+                writer.add_scalar("losses/fraction_entropy", entropy.mean().item(), global_step)
+                writer.add_scalar("charts/fraction_max_width", taus.diff(dim=1).max(1).values.mean().item(), global_step)
+
+            if n_multiples(global_step, args.num_envs, args.target_network_frequency):
+                with torch.no_grad():
+                    for param, target_param in zip(q_network.parameters(), target_network.parameters()):
+                        target_param.lerp_(param, args.tau)
+
+        if n_multiples(global_step, args.num_envs, 100):
+            writer.add_scalar("charts/SPS", int((global_step + args.num_envs) / (time.time() - start_time)), global_step)
+            writer.add_scalar("charts/epsilon", epsilon, global_step)
+        if n_multiples(global_step, args.num_envs, args.distribution_log_interval):
+            # 1000 equally likely returns: the staircase quantile function of eq. 26 at 1000 midpoint levels
+            with torch.no_grad():
+                values, weights = agent.return_distribution(start_obs)
+                greedy = agent.q_values(start_obs).argmax(1).item()
+            steps = torch.searchsorted(weights[0, greedy].cumsum(0), midpoints(1000, device)).clamp(max=args.num_fractions - 1)
+            writer.add_histogram("distributions/start_state_return", values[0, greedy][steps], global_step)
+
+    if args.save_model:
+        model_path = f"runs/{run_name}/{args.exp_name}.pt"
+        torch.save(
+            {
+                "args": dict(vars(args)), "obs_dim": obs_dim, "n_actions": n_actions,
+                "model_state_dict": q_network.state_dict(), "fraction_state_dict": fraction_network.state_dict(),
+            },
+            model_path,
+        )  # fmt: skip
+        print(f"model saved to {model_path}")
+        episodic_returns = evaluate(model_path, args.env_id, args.eval_episodes, args.seed, device=str(device))
+        for idx, episodic_return in enumerate(episodic_returns):
+            writer.add_scalar("eval/episodic_return", episodic_return, idx)
+
+    envs.close()
+    writer.close()
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))

@@ -1,0 +1,426 @@
+"""IQN: implicit quantile networks (Dabney et al., 2018), thesis Algorithm 4.
+
+The network maps a state s and a quantile level τ ∈ [0, 1] to F⁻¹(τ | s, a) for every action: the
+state embedding times a cosine embedding of τ (thesis eq. 25), then an MLP head. Each update draws
+N levels τ for the prediction and N' levels τ' for the target r + γ F⁻¹_target(τ' | s', a*), and the
+quantile Huber loss (thesis eq. 24) weights prediction i with exactly the τ_i it was evaluated at.
+Actions, greedy and a* alike, maximise a distorted expectation over K levels β(τ̃) (thesis eq. 23):
+the risk measure β shapes the policy and never enters the loss.
+"""
+
+import copy
+import os
+import random
+import time
+from collections import defaultdict
+from dataclasses import dataclass
+from typing import Literal, NamedTuple, Optional
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+import tyro
+from torch.utils.tensorboard import SummaryWriter
+
+import envs  # noqa: F401  (registers the project's environments)
+
+
+@dataclass
+class Args:
+    exp_name: str = os.path.basename(__file__)[: -len(".py")]
+    """the name of this experiment"""
+    seed: int = 1
+    """seed of the experiment"""
+    torch_deterministic: bool = True
+    """if toggled, `torch.backends.cudnn.deterministic=True`"""
+    cuda: bool = True
+    """if toggled, cuda will be used when available"""
+    save_model: bool = False
+    """whether to save the model (weights and args) to `runs/{run_name}` and evaluate it"""
+    eval_episodes: int = 10
+    """the number of greedy episodes the evaluation of the saved model runs"""
+    distribution_log_interval: int = 10_000
+    """every this many steps, log the predicted return distribution at the start state as a histogram"""
+
+    # Algorithm specific arguments (defaults: the thesis's Table 7.1)
+    env_id: str = "BlowOut-v0"
+    """the id of the environment"""
+    total_timesteps: int = 305_000
+    """total timesteps of the experiments"""
+    learning_rate: float = 4e-4
+    """the learning rate of the optimizer"""
+    num_envs: int = 1
+    """the number of parallel environments feeding the replay buffer"""
+    num_tau_samples: int = 64
+    """N: the number of levels τ drawn for the predicted quantiles of each transition"""
+    num_tau_prime_samples: int = 64
+    """N': the number of levels τ' drawn for the target quantiles of each transition"""
+    num_quantile_samples: int = 100
+    """K: the number of levels τ̃ that estimate Q for choosing an action, greedy or a* (Table 7.1's
+    "100 quantiles" of IQN: the count its SB3-contrib branch used for exactly these two choices)"""
+    num_cosines: int = 64
+    """the number n of cosines cos(π i τ) embedding a level τ (thesis eq. 25)"""
+    kappa: float = 1.0
+    """the threshold kappa of the quantile Huber loss (quadratic for |error| <= kappa, linear beyond)"""
+    risk_measure: Literal["neutral", "cvar", "wang", "cpw", "pow"] = "neutral"
+    """the distortion risk measure β of the actions (greedy and target): the policy maximises E[F⁻¹(β(τ))]"""
+    risk_eta: Optional[float] = None
+    """the parameter η of the risk measure (default: Dabney et al.'s CVaR 0.25, Wang -0.75, CPW 0.71, Pow -2)"""
+    buffer_size: int = 122_880
+    """the replay memory buffer size"""
+    gamma: float = 0.9995
+    """the discount factor gamma"""
+    target_network_frequency: int = 10_000
+    """the timesteps it takes to update the target network"""
+    tau: float = 1.0
+    """the soft update coefficient of the target network (1: copy the weights); not a quantile level"""
+    batch_size: int = 1024
+    """the batch size of sample from the replay memory"""
+    start_e: float = 0.4
+    """the starting epsilon for exploration"""
+    end_e: float = 0.0
+    """the ending epsilon for exploration"""
+    exploration_fraction: float = 0.6
+    """the fraction of `total-timesteps` it takes from start-e to go end-e"""
+    learning_starts: int = 122_880
+    """timestep to start learning"""
+    train_frequency: int = 8
+    """the frequency of training"""
+    gradient_steps: int = 1
+    """the number of gradient steps each training round"""
+
+
+DEFAULT_RISK_ETA = {"neutral": None, "cvar": 0.25, "wang": -0.75, "cpw": 0.71, "pow": -2.0}
+
+
+def distort(taus: torch.Tensor, risk_measure: str, eta: Optional[float]) -> torch.Tensor:
+    """β(τ) of the distortion risk measures of Dabney et al. (2018); E[F⁻¹(β(τ))] is the distorted expectation."""
+    if risk_measure == "cvar":  # the mean of the worst η-fraction of returns
+        return eta * taus
+    if risk_measure == "wang":  # shifts the normal score of τ; η < 0 is risk-averse
+        return torch.special.ndtr(torch.special.ndtri(taus) + eta)
+    if risk_measure == "cpw":  # Tversky and Kahneman's probability weighting, monotone for η >= 0.28
+        return taus**eta / (taus**eta + (1 - taus) ** eta) ** (1 / eta)
+    if risk_measure == "pow":  # η < 0 is risk-averse, η > 0 risk-seeking
+        exponent = 1 / (1 + abs(eta))
+        return taus**exponent if eta >= 0 else 1 - (1 - taus) ** exponent
+    return taus  # neutral
+
+
+def midpoints(n: int, device=None) -> torch.Tensor:
+    """The levels (2i + 1) / 2n, i = 0..n-1: n equally likely quantile levels, a deterministic sample of U[0, 1]."""
+    return (torch.arange(n, dtype=torch.float32, device=device) + 0.5) / n
+
+
+def check_args(args: Args) -> None:
+    """Stop before anything runs on flag values that cannot work, saying what to change."""
+    errors = []
+    if min(args.num_tau_samples, args.num_tau_prime_samples, args.num_quantile_samples, args.num_cosines) < 1:
+        errors.append("--num-tau-samples, --num-tau-prime-samples, --num-quantile-samples and --num-cosines must be >= 1.")
+    if args.kappa <= 0:
+        errors.append(f"--kappa ({args.kappa}) must be positive (a small kappa approaches the plain quantile loss).")
+    if args.risk_measure == "cvar" and not 0 < args.risk_eta <= 1:
+        errors.append(f"--risk-eta ({args.risk_eta}) of cvar is the fraction of worst returns: it must lie in (0, 1].")
+    if args.risk_measure == "cpw" and args.risk_eta < 0.28:
+        errors.append(f"--risk-eta ({args.risk_eta}) of cpw must be >= 0.28, below that the weighting is not monotone.")
+    if not 0 < args.tau <= 1:
+        errors.append(f"--tau ({args.tau}) must lie in (0, 1].")
+    if args.batch_size > args.buffer_size:
+        errors.append(
+            f"--batch-size ({args.batch_size}) is larger than --buffer-size ({args.buffer_size}): "
+            "lower the batch size or enlarge the buffer."
+        )
+    if args.learning_starts >= args.total_timesteps:
+        errors.append(
+            f"--learning-starts ({args.learning_starts}) must be below --total-timesteps "
+            f"({args.total_timesteps}), or training never starts."
+        )
+    if not 0 < args.gamma <= 1:
+        errors.append(f"--gamma ({args.gamma}) must lie in (0, 1].")
+    if min(args.num_envs, args.train_frequency, args.gradient_steps, args.target_network_frequency, args.distribution_log_interval) < 1:
+        errors.append(
+            "--num-envs, --train-frequency, --gradient-steps, --target-network-frequency "
+            "and --distribution-log-interval must be >= 1."
+        )
+    if errors:
+        raise SystemExit("error: " + "\n       ".join(errors))
+
+
+def check_spaces(envs: gym.vector.VectorEnv, env_id: str) -> None:
+    """The script needs a Discrete action space and flat Box observations."""
+    if not isinstance(envs.single_action_space, gym.spaces.Discrete):
+        raise SystemExit(
+            f"error: {env_id} has action space {envs.single_action_space}; this script needs a Discrete one: pick another --env-id."
+        )
+    if not isinstance(envs.single_observation_space, gym.spaces.Box) or len(envs.single_observation_space.shape) != 1:
+        raise SystemExit(
+            f"error: {env_id} has observation space {envs.single_observation_space}; this script needs a 1-D Box."
+        )
+
+
+def make_env(env_id: str):
+    def thunk():
+        env = gym.make(env_id)
+        return gym.wrappers.RecordEpisodeStatistics(env)
+
+    return thunk
+
+
+class QuantileNetwork(nn.Module):
+    """F⁻¹(τ | s, a) for every action: state embedding ⊙ cosine embedding of τ, then an MLP head."""
+
+    def __init__(self, obs_dim, n_actions, num_cosines, num_tau_samples, num_quantile_samples, risk_measure, risk_eta):
+        super().__init__()
+        self.state_embedding = nn.Sequential(nn.Linear(obs_dim, 64), nn.ReLU(), nn.Linear(64, 64), nn.ReLU())
+        self.tau_embedding = nn.Sequential(nn.Linear(num_cosines, 64), nn.ReLU())
+        self.head = nn.Sequential(nn.Linear(64, 64), nn.ReLU(), nn.Linear(64, n_actions))
+        # cos(π i τ) for i = 1..n: the i = 0 term of eq. 25 is a constant, which the bias already is
+        self.register_buffer("frequencies", torch.pi * torch.arange(1, num_cosines + 1), persistent=False)
+        self.num_tau_samples, self.num_quantile_samples = num_tau_samples, num_quantile_samples
+        self.risk_measure, self.risk_eta = risk_measure, risk_eta
+
+    def forward(self, obs: torch.Tensor, taus: torch.Tensor) -> torch.Tensor:
+        """Quantiles [batch, n_taus, n_actions] at the levels taus [batch, n_taus]."""
+        cosines = torch.cos(taus[..., None] * self.frequencies)
+        return self.head(self.state_embedding(obs)[:, None] * self.tau_embedding(cosines))
+
+    def q_values(self, obs: torch.Tensor, taus: Optional[torch.Tensor] = None) -> torch.Tensor:
+        """Distorted expected returns [batch, n_actions], the mean of F⁻¹(β(τ̃)) over the levels taus [batch, K].
+        Training draws them (Algorithm 4); by default the K midpoints, a deterministic estimate of eq. 23."""
+        if taus is None:
+            taus = midpoints(self.num_quantile_samples, obs.device).expand(len(obs), -1)
+        return self(obs, distort(taus, self.risk_measure, self.risk_eta)).mean(1)
+
+    def return_distribution(self, obs: torch.Tensor, n: Optional[int] = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """The quantiles at n (default N) midpoint levels and their weights 1/n, both [batch, n_actions, n]."""
+        n = n or self.num_tau_samples
+        values = self(obs, midpoints(n, obs.device).expand(len(obs), -1)).transpose(1, 2)
+        return values, torch.full_like(values, 1 / n)
+
+
+def quantile_huber_loss(quantiles: torch.Tensor, taus: torch.Tensor, target_quantiles: torch.Tensor, kappa: float) -> torch.Tensor:
+    """Quantile Huber loss (thesis eq. 24) of quantiles [batch, N] at the levels taus [batch, N] against
+    target samples [batch, N']. With δ[b, i, j] = target_j - pred_i, ρ = |τ_i - 1{δ < 0}| L_κ(δ) / κ is
+    summed over i and averaged over j and the batch."""
+    n, n_target = quantiles.shape[1], target_quantiles.shape[1]
+    # [batch, N, N'] views, no copies: huber_loss forms δ in the same pass
+    pred = quantiles[:, :, None].expand(-1, -1, n_target)
+    target = target_quantiles[:, None, :].expand(-1, n, -1)
+    weight = torch.where(target < pred, 1 - taus[:, :, None], taus[:, :, None])
+    return (weight * F.huber_loss(pred, target, reduction="none", delta=kappa)).sum(1).mean() / kappa
+
+
+class Batch(NamedTuple):
+    obs: torch.Tensor
+    actions: torch.Tensor
+    next_obs: torch.Tensor
+    rewards: torch.Tensor
+    terminations: torch.Tensor
+
+
+class ReplayBuffer:
+    """Transitions in preallocated numpy arrays, overwriting the oldest; uniform sampling with replacement."""
+
+    def __init__(self, capacity: int, obs_dim: int, device: torch.device):
+        self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
+        self.actions = np.zeros(capacity, dtype=np.int64)
+        self.next_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
+        self.rewards = np.zeros(capacity, dtype=np.float32)
+        self.terminations = np.zeros(capacity, dtype=np.float32)
+        self.capacity, self.device, self.pos, self.size = capacity, device, 0, 0
+
+    def add(self, obs, actions, next_obs, rewards, terminations) -> None:
+        """Store one transition per environment (arrays with a leading env axis)."""
+        idx = np.arange(self.pos, self.pos + len(obs)) % self.capacity
+        self.obs[idx], self.actions[idx], self.next_obs[idx] = obs, actions, next_obs
+        self.rewards[idx], self.terminations[idx] = rewards, terminations
+        self.pos = (self.pos + len(obs)) % self.capacity
+        self.size = min(self.size + len(obs), self.capacity)
+
+    def sample(self, batch_size: int) -> Batch:
+        idx = np.random.randint(0, self.size, size=batch_size)
+        arrays = (self.obs, self.actions, self.next_obs, self.rewards, self.terminations)
+        return Batch(*(torch.from_numpy(array[idx]).to(self.device) for array in arrays))
+
+
+def linear_schedule(start_e: float, end_e: float, duration: float, t: int) -> float:
+    """ε moves linearly from start_e to end_e over `duration` steps, then stays at end_e."""
+    return end_e if t >= duration else start_e + (end_e - start_e) * t / duration
+
+
+def n_multiples(start: int, length: int, interval: int) -> int:
+    """How many multiples of `interval` lie in [start, start + length): one iteration of `length` envs."""
+    return (start + length - 1) // interval - (start - 1) // interval
+
+
+def load_model(path: str, device: str = "cpu") -> tuple[QuantileNetwork, dict]:
+    """Rebuild the network saved by --save-model from the file alone, in eval mode."""
+    saved = torch.load(path, map_location=device)
+    args = saved["args"]
+    model = QuantileNetwork(
+        saved["obs_dim"], saved["n_actions"], args["num_cosines"], args["num_tau_samples"],
+        args["num_quantile_samples"], args["risk_measure"], args["risk_eta"],
+    ).to(device)  # fmt: skip
+    model.load_state_dict(saved["model_state_dict"])
+    return model.eval(), saved
+
+
+def evaluate(model_path: str, env_id: str, eval_episodes: int, seed: int, device: str = "cpu") -> list[float]:
+    """Returns of `eval_episodes` greedy (ε = 0) episodes of the saved model."""
+    model, _ = load_model(model_path, device)
+    env = gym.make(env_id)
+    episodic_returns = []
+    for episode in range(eval_episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        done, episodic_return = False, 0.0
+        while not done:
+            with torch.no_grad():
+                action = model.q_values(torch.as_tensor(obs, dtype=torch.float32, device=device)[None]).argmax(1).item()
+            obs, reward, terminated, truncated, _ = env.step(action)
+            episodic_return += float(reward)
+            done = terminated or truncated
+        episodic_returns.append(episodic_return)
+    env.close()
+    return episodic_returns
+
+
+def main(args: Args) -> None:
+    if args.risk_eta is None:
+        args.risk_eta = DEFAULT_RISK_ETA[args.risk_measure]
+    check_args(args)
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.backends.cudnn.deterministic = args.torch_deterministic
+    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+
+    # Autoreset disabled: the observation a step returns is always the one that step produced (the
+    # last one of an episode included), and finished environments are reset explicitly below.
+    envs = gym.vector.SyncVectorEnv(
+        [make_env(args.env_id) for _ in range(args.num_envs)], autoreset_mode=gym.vector.AutoresetMode.DISABLED
+    )
+    check_spaces(envs, args.env_id)
+    obs_dim, n_actions = envs.single_observation_space.shape[0], int(envs.single_action_space.n)
+
+    run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
+    writer = SummaryWriter(f"runs/{run_name}")
+    writer.add_text(
+        "hyperparameters",
+        "|param|value|\n|-|-|\n%s" % ("\n".join([f"|{key}|{value}|" for key, value in vars(args).items()])),
+    )
+
+    q_network = QuantileNetwork(
+        obs_dim, n_actions, args.num_cosines, args.num_tau_samples, args.num_quantile_samples,
+        args.risk_measure, args.risk_eta,
+    ).to(device)  # fmt: skip
+    # fused: one kernel for all parameters, a third of an update's time on small networks
+    optimizer = torch.optim.Adam(q_network.parameters(), lr=args.learning_rate, eps=0.01 / args.batch_size, fused=True)
+    target_network = copy.deepcopy(q_network)
+    rb = ReplayBuffer(args.buffer_size, obs_dim, device)
+    batch_idx = torch.arange(args.batch_size, device=device)
+    N, N_prime, K = args.num_tau_samples, args.num_tau_prime_samples, args.num_quantile_samples
+
+    obs, _ = envs.reset(seed=args.seed)
+    envs.action_space.seed(args.seed)
+    start_obs = torch.tensor(obs[:1], dtype=torch.float32, device=device)  # for the distribution histogram
+    reward_term_sums = defaultdict(lambda: np.zeros(args.num_envs))
+    fmu_failures = 0
+    start_time = time.time()
+    # global_step counts transitions; each iteration adds one per environment
+    for global_step in range(0, args.total_timesteps, args.num_envs):
+        # ALGO LOGIC: ε-greedy on the distorted expected returns over K fresh levels, a coin per environment
+        epsilon = linear_schedule(args.start_e, args.end_e, args.exploration_fraction * args.total_timesteps, global_step)
+        actions = envs.action_space.sample()
+        explore = np.random.random(args.num_envs) < epsilon
+        if not explore.all():
+            with torch.no_grad():
+                obs_tensor = torch.as_tensor(obs, dtype=torch.float32, device=device)
+                q_values = q_network.q_values(obs_tensor, torch.rand(args.num_envs, K, device=device))
+            actions = np.where(explore, actions, q_values.argmax(1).cpu().numpy())
+
+        next_obs, rewards, terminations, truncations, infos = envs.step(actions)
+        # Bootstrapping stops only at a true terminal state, not at a time-limit truncation.
+        rb.add(obs, actions, next_obs, rewards, terminations)
+
+        if "reward_terms" in infos:
+            terms = infos["reward_terms"]
+            for name in (key for key in terms if not key.startswith("_")):
+                reward_term_sums[name] += np.where(terms["_" + name], terms[name], 0.0)
+        if "fmu_error" in infos:
+            for message in infos["fmu_error"][infos["_fmu_error"]]:
+                fmu_failures += 1
+                print(f"global_step={global_step}, FMU error: {message}")
+            writer.add_scalar("charts/fmu_failures", fmu_failures, global_step)
+        dones = terminations | truncations
+        if dones.any():
+            for i in np.flatnonzero(dones):
+                print(f"global_step={global_step}, episodic_return={infos['episode']['r'][i]}")
+                writer.add_scalar("charts/episodic_return", infos["episode"]["r"][i], global_step)
+                writer.add_scalar("charts/episodic_length", infos["episode"]["l"][i], global_step)
+                for name, sums in reward_term_sums.items():
+                    writer.add_scalar(f"reward_terms/{name}", sums[i], global_step)
+                    sums[i] = 0.0
+            next_obs, _ = envs.reset(options={"reset_mask": dones})
+        obs = next_obs
+
+        # ALGO LOGIC: training
+        if global_step > args.learning_starts:
+            # with several envs an iteration spans several steps, so it may owe more than one update
+            n_updates = n_multiples(global_step, args.num_envs, args.train_frequency)
+            for _ in range(n_updates * args.gradient_steps):
+                data = rb.sample(args.batch_size)
+                with torch.no_grad():
+                    # a* maximises the distorted Q of the target network over K fresh levels (Algorithm 4, l. 17-19)
+                    next_q = target_network.q_values(data.next_obs, torch.rand(args.batch_size, K, device=device))
+                    next_quantiles = target_network(data.next_obs, torch.rand(args.batch_size, N_prime, device=device))
+                    target_quantiles = (
+                        data.rewards[:, None]
+                        + args.gamma * (1 - data.terminations[:, None]) * next_quantiles[batch_idx, :, next_q.argmax(1)]
+                    )
+                # the loss weights each prediction with the very level it was embedded at
+                taus = torch.rand(args.batch_size, N, device=device)
+                quantiles = q_network(data.obs, taus)[batch_idx, :, data.actions]
+                loss = quantile_huber_loss(quantiles, taus, target_quantiles, args.kappa)
+
+                optimizer.zero_grad()
+                loss.backward()
+                optimizer.step()
+
+            if n_updates and n_multiples(global_step, args.num_envs, 100):
+                writer.add_scalar("losses/loss", loss.item(), global_step)
+                writer.add_scalar("losses/q_values", quantiles.detach().mean().item(), global_step)
+
+            if n_multiples(global_step, args.num_envs, args.target_network_frequency):
+                with torch.no_grad():
+                    for param, target_param in zip(q_network.parameters(), target_network.parameters()):
+                        target_param.lerp_(param, args.tau)
+
+        if n_multiples(global_step, args.num_envs, 100):
+            writer.add_scalar("charts/SPS", int((global_step + args.num_envs) / (time.time() - start_time)), global_step)
+            writer.add_scalar("charts/epsilon", epsilon, global_step)
+        if n_multiples(global_step, args.num_envs, args.distribution_log_interval):
+            # the quantiles at 1000 midpoint levels: 1000 equally likely returns of the implicit distribution
+            with torch.no_grad():
+                values, _ = q_network.return_distribution(start_obs, n=1000)
+                greedy = q_network.q_values(start_obs).argmax(1).item()
+            writer.add_histogram("distributions/start_state_return", values[0, greedy], global_step)
+
+    if args.save_model:
+        model_path = f"runs/{run_name}/{args.exp_name}.pt"
+        torch.save(
+            {"args": dict(vars(args)), "obs_dim": obs_dim, "n_actions": n_actions, "model_state_dict": q_network.state_dict()},
+            model_path,
+        )
+        print(f"model saved to {model_path}")
+        episodic_returns = evaluate(model_path, args.env_id, args.eval_episodes, args.seed, device=str(device))
+        for idx, episodic_return in enumerate(episodic_returns):
+            writer.add_scalar("eval/episodic_return", episodic_return, idx)
+
+    envs.close()
+    writer.close()
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))

@@ -1,0 +1,436 @@
+"""Tests of algos/fqf.py: the fractions and their W1 gradient, the risk distortions, the loss, which
+networks see which fractions, the collection loop, flag checks, end-to-end runs, learning."""
+
+import importlib.util
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+import tyro
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+SCRIPT = Path(__file__).resolve().parents[1] / "algos" / "fqf.py"
+spec = importlib.util.spec_from_file_location("algos_fqf", SCRIPT)
+fqf = importlib.util.module_from_spec(spec)
+sys.modules[spec.name] = fqf
+spec.loader.exec_module(fqf)
+
+CLEANRL_TAGS = {
+    "charts/episodic_return",
+    "charts/episodic_length",
+    "charts/SPS",
+    "charts/epsilon",
+    "losses/loss",
+    "losses/q_values",
+    "eval/episodic_return",
+}
+FRACTION_TAGS = {"losses/fraction_loss", "losses/fraction_entropy", "charts/fraction_max_width"}
+HISTOGRAM_TAG = "distributions/start_state_return"
+ENV_IDS = ["CartPole-v1", "BlowOut-v0", "PumpStartUp-v0"]
+RISK_AVERSE = [("cvar", 0.25), ("wang", -0.75), ("cpw", 0.71), ("pow", -2.0)]
+
+
+def run_script(cwd: Path, *flags: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    # one thread: these networks are too small to gain from two, and a busy machine makes OpenMP spin
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), *flags], cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env
+    )
+
+
+def read_events(tmp_path: Path) -> tuple[Path, EventAccumulator]:
+    (run_dir,) = (tmp_path / "runs").iterdir()
+    events = EventAccumulator(str(run_dir), size_guidance={"scalars": 0, "histograms": 0})
+    events.Reload()
+    return run_dir, events
+
+
+# --- the fraction proposal network and the W1 gradient (thesis eq. 28) ---------------------------
+
+
+@pytest.mark.parametrize("case", ["initial", "extreme", "collapsed"])
+def test_fractions_increase_strictly_from_0_to_1(case):
+    torch.manual_seed(0)
+    network = fqf.FractionProposalNetwork(32)
+    with torch.no_grad():
+        if case == "extreme":  # logits hundreds apart: a softmax of ones and underflowed zeros
+            network.logits.weight.mul_(1e4)
+        if case == "collapsed":  # all the probability on one interval
+            network.logits.weight.zero_()
+            network.logits.bias[3] = 1e3
+        taus, entropy = network(torch.randn(256, fqf.EMBEDDING_DIM) * 3)
+    assert taus.shape == (256, 33)
+    assert (taus[:, 0] == 0).all() and (taus[:, -1] == 1).all()
+    assert (taus.diff(dim=1) > 0).all()
+    if case == "initial":  # training starts from QR-DQN's uniform fractions, entropy log N
+        torch.testing.assert_close(taus, torch.linspace(0, 1, 33).expand(256, -1), atol=0.01, rtol=0)
+        torch.testing.assert_close(entropy, torch.full((256,), np.log(32)), atol=5e-3, rtol=0)
+    if case == "collapsed":  # shows in the entropy, far below log 32 = 3.47
+        assert entropy.max() < 0.1
+        assert taus.diff(dim=1).max() > 0.99
+
+
+def quantile_function(taus: torch.Tensor) -> torch.Tensor:
+    """A known, skewed F⁻¹: the exponential distribution's."""
+    return -torch.log1p(-taus)
+
+
+def w1_of_staircase(taus: torch.Tensor, grid_size: int = 200_000) -> torch.Tensor:
+    """W_1 between F⁻¹ and its staircase on taus [N + 1] at the midpoints: Σ_i ∫_{τ_i}^{τ_i+1} |F⁻¹(ω) - F⁻¹(τ̂_i)| dω."""
+    omega = fqf.midpoints(grid_size).double()
+    cell = torch.searchsorted(taus[1:-1], omega, right=True)
+    tau_hats = (taus[:-1] + taus[1:]) / 2
+    return (quantile_function(omega) - quantile_function(tau_hats)[cell]).abs().mean()
+
+
+def test_fraction_loss_gradient_is_eq_28_and_the_derivative_of_w1():
+    torch.manual_seed(0)
+    network = fqf.FractionProposalNetwork(6).double()
+    with torch.no_grad():
+        network.logits.weight.normal_(0, 0.5)  # uneven fractions
+    taus, _ = network(torch.randn(3, fqf.EMBEDDING_DIM, dtype=torch.float64))
+    taus.retain_grad()
+    tau_hats = (taus[:, :-1] + taus[:, 1:]) / 2
+    loss = fqf.fraction_loss(taus, quantile_function(taus[:, 1:-1]), quantile_function(tau_hats))
+    loss.backward()
+
+    inner = taus[:, 1:-1].detach()
+    eq_28 = 2 * quantile_function(inner) - quantile_function(tau_hats[:, 1:]) - quantile_function(tau_hats[:, :-1])
+    torch.testing.assert_close(taus.grad[:, 1:-1] * 3, eq_28.detach())  # the batch mean over 3 states
+    assert (taus.grad[:, [0, -1]] == 0).all()  # τ_0 = 0 and τ_N = 1 are fixed
+
+    # eq. 28 is the derivative of W1: central differences of the quadrature of W1
+    fractions, h = taus[0].detach().clone(), 1e-4
+    for i in range(1, 6):
+        up, down = fractions.clone(), fractions.clone()
+        up[i] += h
+        down[i] -= h
+        numeric = (w1_of_staircase(up) - w1_of_staircase(down)) / (2 * h)
+        assert numeric.item() == pytest.approx(eq_28[0, i - 1].item(), abs=2e-3)
+
+
+def test_where_a_learnt_quantile_function_crosses_the_gradient_is_still_that_of_w1():
+    """F⁻¹ = 2 sin 6τ falls between 0.26 and 0.79: there eq. 28 has the wrong sign, the loss's gradient
+    is still the derivative of W1 with the quantile values held at F⁻¹(τ̂)."""
+
+    def crossing(taus):
+        return 2 * torch.sin(6 * taus)
+
+    taus = torch.tensor([[0, 0.15, 0.3, 0.5, 0.7, 0.85, 1.0]], dtype=torch.float64, requires_grad=True)
+    theta = crossing((taus[:, :-1] + taus[:, 1:]) / 2).detach()
+    fqf.fraction_loss(taus, crossing(taus[:, 1:-1]), theta).backward()
+
+    def w1_held(fractions):
+        omega = fqf.midpoints(400_000).double()
+        return (crossing(omega) - theta[0, torch.searchsorted(fractions[1:-1], omega, right=True)]).abs().mean()
+
+    fractions, h = taus[0].detach(), 1e-4
+    eq_28 = 2 * crossing(fractions[1:-1]) - theta[0, 1:] - theta[0, :-1]
+    for i in range(1, 6):
+        up, down = fractions.clone(), fractions.clone()
+        up[i] += h
+        down[i] -= h
+        numeric = (w1_held(up) - w1_held(down)) / (2 * h)
+        assert taus.grad[0, i].item() == pytest.approx(numeric.item(), abs=1e-4)
+    assert (torch.sign(eq_28) != torch.sign(taus.grad[0, 1:-1])).sum() == 3  # at τ = 0.3, 0.5, 0.7
+
+
+def test_descending_the_fraction_loss_lowers_w1():
+    torch.manual_seed(0)
+    network = fqf.FractionProposalNetwork(8).double()
+    optimizer = torch.optim.RMSprop(network.parameters(), lr=1e-2, alpha=0.95, eps=1e-5)
+    embedding = torch.ones(1, fqf.EMBEDDING_DIM, dtype=torch.float64)
+    with torch.no_grad():
+        uniform_w1 = w1_of_staircase(network(embedding)[0][0])
+    for _ in range(300):
+        taus, _ = network(embedding)
+        tau_hats = (taus[:, :-1] + taus[:, 1:]) / 2
+        loss = fqf.fraction_loss(taus, quantile_function(taus[:, 1:-1]), quantile_function(tau_hats))
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    with torch.no_grad():
+        taus = network(embedding)[0][0]
+    assert w1_of_staircase(taus) < 0.85 * uniform_w1  # 0.118 against 0.151
+    assert taus[-2] > 0.95  # the long right tail takes the finest fractions
+
+
+# --- distortion risk measures on the fractions -----------------------------------------------------
+
+
+@pytest.mark.parametrize("measure, eta", [("neutral", None), *RISK_AVERSE])
+def test_distortion_maps_the_unit_interval_monotonically_into_itself(measure, eta):
+    grid = torch.linspace(0, 1, 10_001, dtype=torch.float64)
+    distorted = fqf.distort(grid, measure, eta)
+    assert distorted[0] == 0 and distorted.max() <= 1 and (distorted.diff() >= 0).all()
+    assert distorted[-1].item() == pytest.approx(eta if measure == "cvar" else 1.0)
+    if measure == "neutral":
+        assert torch.equal(distorted, grid)
+    if measure == "cvar":
+        torch.testing.assert_close(distorted, eta * grid)
+
+
+class KnownQuantiles(torch.nn.Module):
+    """A stand-in quantile network: action 0 returns Exp(1), action 1 the constant 0.9."""
+
+    def embed(self, obs):
+        return obs
+
+    def forward(self, embedding, taus):
+        return torch.stack([-torch.log1p(-taus), torch.full_like(taus, 0.9)], dim=-1)
+
+
+@pytest.mark.parametrize("measure, eta", RISK_AVERSE)
+def test_risk_averse_q_values_prefer_the_sure_return(measure, eta):
+    """Exp(1) has mean 1 > 0.9: neutral picks it, a risk-averse agent picks the sure 0.9."""
+    taus = torch.linspace(0, 1, 1001)[None]
+    neutral = fqf.distorted_q(KnownQuantiles(), None, taus, "neutral", None)[0]
+    averse = fqf.distorted_q(KnownQuantiles(), None, taus, measure, eta)[0]
+    assert neutral[0] == pytest.approx(1.0, abs=0.01) and neutral.argmax() == 0
+    assert averse[0] < 0.85 and averse.argmax() == 1
+    assert averse[1] == pytest.approx(0.9)
+
+
+# --- the quantile Huber loss against a weighted target ------------------------------------------
+
+
+def reference_loss(pred, tau_hats, target, weights, kappa):
+    batch, n = pred.shape
+    total = 0.0
+    for b in range(batch):
+        for i in range(n):
+            for j in range(target.shape[1]):
+                u = target[b, j] - pred[b, i]
+                huber = 0.5 * u**2 if abs(u) <= kappa else kappa * (abs(u) - 0.5 * kappa)
+                total += abs(tau_hats[b, i] - float(u < 0)) * huber / kappa * weights[b, j]
+    return total / batch
+
+
+@pytest.mark.parametrize("kappa", [0.3, 1.0, 5.0])
+def test_quantile_huber_loss_matches_its_definition(kappa):
+    generator = torch.Generator().manual_seed(0)
+    pred = torch.randn(3, 4, generator=generator, dtype=torch.float64) * 2
+    tau_hats = torch.rand(3, 4, generator=generator, dtype=torch.float64).sort(1).values
+    target = torch.randn(3, 4, generator=generator, dtype=torch.float64) * 2
+    weights = torch.softmax(torch.randn(3, 4, generator=generator, dtype=torch.float64), 1)
+    loss = fqf.quantile_huber_loss(pred, tau_hats, target, weights, kappa).item()
+    assert loss == pytest.approx(reference_loss(pred, tau_hats, target, weights, kappa).item())
+
+
+def test_minimising_the_loss_recovers_the_quantiles_of_a_weighted_target():
+    """Targets 0, 1, 2, 3 with probabilities 0.1, 0.2, 0.3, 0.4: the τ̂-quantiles of that distribution."""
+    target = torch.tensor([[0.0, 1.0, 2.0, 3.0]])
+    weights = torch.tensor([[0.1, 0.2, 0.3, 0.4]])
+    tau_hats = torch.tensor([[0.05, 0.2, 0.45, 0.8]])  # CDF 0.1, 0.3, 0.6, 1: inside steps 0, 1, 2, 3
+    pred = torch.full((1, 4), 1.5, requires_grad=True)
+    optimizer = torch.optim.Adam([pred], lr=0.05)
+    for _ in range(1500):
+        loss = fqf.quantile_huber_loss(pred, tau_hats, target, weights, kappa=0.01)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    torch.testing.assert_close(pred.detach(), target, atol=0.05, rtol=0)
+
+
+# --- which networks see which fractions ------------------------------------------------------------
+
+
+class CounterEnv(gym.Env):
+    """obs = [t, episode]; even episodes terminate at t = 4, odd ones are truncated by the time limit (6)."""
+
+    observation_space = gym.spaces.Box(-np.inf, np.inf, (2,), np.float32)
+    action_space = gym.spaces.Discrete(2)
+
+    def __init__(self):
+        self.episode = -1
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.episode += 1
+        self.t = 0
+        return np.array([self.t, self.episode], np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        terminated = self.episode % 2 == 0 and self.t == 4
+        info = {"reward_terms": {"alive": 1.0, "bonus": 0.5}}
+        return np.array([self.t, self.episode], np.float32), 1.0, terminated, False, info
+
+
+gym.register("CounterForFQF-v0", entry_point=CounterEnv, max_episode_steps=6)
+COUNTER_ARGS = dict(
+    env_id="CounterForFQF-v0", total_timesteps=60, num_envs=2, learning_starts=10, batch_size=8, buffer_size=64,
+    num_fractions=5, target_network_frequency=10, distribution_log_interval=20, cuda=False,
+)  # fmt: skip
+
+
+def test_prediction_and_target_share_the_detached_tau_hats(tmp_path, monkeypatch):
+    quantile_calls, fraction_inputs, losses = [], [], []
+    quantile_forward, fraction_forward, loss_fn = fqf.QuantileNetwork.forward, fqf.FractionProposalNetwork.forward, fqf.quantile_huber_loss
+
+    def recording_quantiles(self, embedding, taus):
+        quantile_calls.append((self, taus))
+        return quantile_forward(self, embedding, taus)
+
+    def recording_fractions(self, embedding):
+        fraction_inputs.append(embedding)
+        return fraction_forward(self, embedding)
+
+    def recording_loss(quantiles, tau_hats, target_quantiles, target_weights, kappa):
+        losses.append((tau_hats, target_weights))
+        return loss_fn(quantiles, tau_hats, target_quantiles, target_weights, kappa)
+
+    monkeypatch.setattr(fqf.QuantileNetwork, "forward", recording_quantiles)
+    monkeypatch.setattr(fqf.FractionProposalNetwork, "forward", recording_fractions)
+    monkeypatch.setattr(fqf, "quantile_huber_loss", recording_loss)
+    monkeypatch.chdir(tmp_path)
+    fqf.main(fqf.Args(**COUNTER_ARGS, train_frequency=2))
+
+    assert len(losses) == 24  # an update every 2 of the steps 12..58 after learning starts
+    assert not any(embedding.requires_grad for embedding in fraction_inputs)  # ξ never moves ψ
+    for tau_hats, target_weights in losses:
+        assert not tau_hats.requires_grad and tau_hats.shape == (8, 5)
+        networks = {id(network) for network, taus in quantile_calls if taus is tau_hats}
+        assert len(networks) == 2  # the online prediction and the target, at the very same τ̂
+        torch.testing.assert_close(target_weights.sum(1), torch.ones(8))
+        # τ̂ are the midpoints of the fractions whose widths weight the target
+        lower = tau_hats - target_weights / 2
+        torch.testing.assert_close(lower[:, 0], torch.zeros(8), atol=1e-6, rtol=0)
+        torch.testing.assert_close(lower[:, 1:], (tau_hats + target_weights / 2)[:, :-1], atol=1e-6, rtol=0)
+
+
+# --- the collection loop: Gymnasium 1.x vector envs -------------------------------------------
+
+
+def test_collection_stores_true_next_states_and_sums_reward_terms(tmp_path, monkeypatch):
+    stored = []
+
+    class RecordingBuffer(fqf.ReplayBuffer):
+        def add(self, obs, actions, next_obs, rewards, terminations):
+            stored.append((obs.copy(), next_obs.copy(), terminations.copy()))
+            super().add(obs, actions, next_obs, rewards, terminations)
+
+    monkeypatch.setattr(fqf, "ReplayBuffer", RecordingBuffer)
+    monkeypatch.chdir(tmp_path)
+    fqf.main(fqf.Args(**COUNTER_ARGS))
+
+    obs, next_obs, terminations = (np.concatenate(x) for x in zip(*stored))
+    assert len(obs) == 60  # every iteration stores one transition per env, none is skipped
+    np.testing.assert_array_equal(next_obs[:, 0], obs[:, 0] + 1)  # never a reset observation
+    np.testing.assert_array_equal(next_obs[:, 1], obs[:, 1])
+    ends_by_termination = (next_obs[:, 0] == 4) & (next_obs[:, 1] % 2 == 0)
+    np.testing.assert_array_equal(terminations, ends_by_termination)  # truncation at t = 6 bootstraps
+    assert (next_obs[:, 0] == 6).any()
+
+    _, events = read_events(tmp_path)
+    lengths = [e.value for e in events.Scalars("charts/episodic_length")]
+    assert set(lengths) == {4, 6}
+    assert [e.value for e in events.Scalars("reward_terms/alive")] == lengths
+    assert [e.value for e in events.Scalars("reward_terms/bonus")] == [0.5 * n for n in lengths]
+
+
+# --- flag checks -------------------------------------------------------------------------------
+
+BAD_FLAGS = [
+    (["--num-fractions", "1"], "at least 2 are needed"),
+    (["--num-cosines", "0"], "at least 1 cosine"),
+    (["--fraction-lr", "-1e-5"], "--fraction-lr (-1e-05) must not be negative"),
+    (["--ent-coef", "-0.1"], "--ent-coef (-0.1) must not be negative"),
+    (["--kappa", "0"], "--kappa (0.0) must be positive"),
+    (["--risk-measure", "cvar", "--risk-eta", "0"], "--risk-eta (0.0) of cvar"),
+    (["--risk-measure", "cpw", "--risk-eta", "0.1"], "--risk-eta (0.1) of cpw must be >= 0.28"),
+    (["--batch-size", "256", "--buffer-size", "128"], "lower the batch size or enlarge the buffer"),
+    (["--learning-starts", "1000", "--total-timesteps", "1000"], "must be below --total-timesteps"),
+    (["--env-id", "Pendulum-v1"], "needs a Discrete one"),
+]
+BAD_FLAG_IDS = ["fractions", "cosines", "fraction_lr", "ent_coef", "kappa", "cvar", "cpw", "batch", "learning_starts", "actions"]
+
+
+@pytest.mark.parametrize("flags, message", BAD_FLAGS, ids=BAD_FLAG_IDS)
+def test_bad_flags_stop_before_training(tmp_path, monkeypatch, flags, message):
+    monkeypatch.chdir(tmp_path)
+    env_flags = [] if "--env-id" in flags else ["--env-id", "CartPole-v1"]
+    with pytest.raises(SystemExit) as exit_info:
+        fqf.main(tyro.cli(fqf.Args, args=[*env_flags, *flags]))
+    assert message in str(exit_info.value.code)
+    assert not (tmp_path / "runs").exists()
+
+
+def test_bad_flag_exits_nonzero_from_the_command_line(tmp_path):
+    result = run_script(tmp_path, "--env-id", "CartPole-v1", "--num-fractions", "1")
+    assert result.returncode != 0
+    assert "--num-fractions is 1: at least 2 are needed" in result.stderr
+    assert not (tmp_path / "runs").exists()
+
+
+# --- end to end: TensorBoard tags, saved model, evaluation ------------------------------------
+
+SMOKE_FLAGS = [
+    "--total-timesteps", "3000", "--learning-starts", "500", "--batch-size", "64", "--buffer-size", "3000",
+    "--num-fractions", "16", "--target-network-frequency", "500", "--distribution-log-interval", "1000",
+    "--save-model", "--eval-episodes", "2",
+]  # fmt: skip
+E2E_CASES = [(env_id, 1, []) for env_id in ENV_IDS] + [("CartPole-v1", 3, ["--risk-measure", "cvar"])]
+
+
+@pytest.mark.parametrize("env_id, num_envs, extra", E2E_CASES, ids=ENV_IDS + ["CartPole-v1-3envs-cvar"])
+def test_end_to_end(tmp_path, env_id, num_envs, extra):
+    result = run_script(tmp_path, "--env-id", env_id, "--num-envs", str(num_envs), *SMOKE_FLAGS, *extra)
+    assert result.returncode == 0, result.stderr[-3000:]
+    run_dir, events = read_events(tmp_path)
+
+    scalars = set(events.Tags()["scalars"])
+    assert CLEANRL_TAGS | FRACTION_TAGS <= scalars
+    assert len(events.Scalars("eval/episodic_return")) == 2
+    entropy = [e.value for e in events.Scalars("losses/fraction_entropy")]
+    assert all(0 < value <= np.log(16) + 1e-4 for value in entropy)
+    if env_id != "CartPole-v1":  # the project's environments report their reward terms in info
+        assert any(tag.startswith("reward_terms/") for tag in scalars)
+    histograms = events.Histograms(HISTOGRAM_TAG)
+    assert [h.step for h in histograms] == ([0, 999, 1998] if num_envs == 3 else [0, 1000, 2000])
+    assert histograms[-1].histogram_value.num == 1000  # the staircase of eq. 26 at 1000 levels
+
+    model, saved = fqf.load_model(str(run_dir / "fqf.pt"))
+    args = saved["args"]
+    assert args["env_id"] == env_id
+    obs = torch.randn(5, saved["obs_dim"])
+    with torch.no_grad():
+        values, weights = model.return_distribution(obs)
+        q_values = model.q_values(obs)
+        embedding = model.quantile_network.embed(obs)
+        taus, _ = model.fraction_network(embedding)
+        expected = fqf.distorted_q(model.quantile_network, embedding, taus, args["risk_measure"], args["risk_eta"])
+    assert values.shape == weights.shape == (5, saved["n_actions"], 16)
+    assert (weights > 0).all()
+    torch.testing.assert_close(weights.sum(-1), torch.ones(5, saved["n_actions"]))
+    assert args["risk_eta"] == (0.25 if extra else None)  # the measure's default, as it was used
+    torch.testing.assert_close(q_values, expected)
+    if not extra:
+        torch.testing.assert_close(q_values, (values * weights).sum(-1))
+
+
+# --- learning ----------------------------------------------------------------------------------
+
+
+def test_learns_cartpole(tmp_path):
+    """Greedy returns of the saved model after 40k steps (about a minute on two idle cores). A random policy
+    lasts 22 steps on average; 150 means the pole is balanced for over seven times as long. This run
+    scores 500 (seed 2: 500); the replay schedule is SB3-zoo's for CartPole, 64 updates every 256 steps."""
+    result = run_script(
+        tmp_path, "--env-id", "CartPole-v1", "--seed", "1", "--total-timesteps", "40000", "--learning-starts", "1000",
+        "--batch-size", "128", "--buffer-size", "40000", "--train-frequency", "256", "--gradient-steps", "64",
+        "--target-network-frequency", "256", "--gamma", "0.99", "--learning-rate", "1e-3", "--start-e", "1",
+        "--end-e", "0.04", "--exploration-fraction", "0.16", "--num-fractions", "8", "--save-model",
+        "--eval-episodes", "10",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr[-3000:]
+    _, events = read_events(tmp_path)
+    eval_returns = [e.value for e in events.Scalars("eval/episodic_return")]
+    assert np.mean(eval_returns) >= 150, eval_returns
+    entropy = [e.value for e in events.Scalars("losses/fraction_entropy")]
+    assert entropy[-1] < entropy[0] - 0.05  # the fractions moved away from uniform (log 8 = 2.08)

@@ -1,0 +1,355 @@
+"""Tests of algos/iqn.py: the risk distortions, the loss at sampled levels, which levels go where,
+the collection loop, flag checks, end-to-end runs, learning."""
+
+import importlib.util
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+import tyro
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+SCRIPT = Path(__file__).resolve().parents[1] / "algos" / "iqn.py"
+spec = importlib.util.spec_from_file_location("algos_iqn", SCRIPT)
+iqn = importlib.util.module_from_spec(spec)
+sys.modules[spec.name] = iqn
+spec.loader.exec_module(iqn)
+
+CLEANRL_TAGS = {
+    "charts/episodic_return",
+    "charts/episodic_length",
+    "charts/SPS",
+    "charts/epsilon",
+    "losses/loss",
+    "losses/q_values",
+    "eval/episodic_return",
+}
+HISTOGRAM_TAG = "distributions/start_state_return"
+ENV_IDS = ["CartPole-v1", "BlowOut-v0", "PumpStartUp-v0"]
+RISK_AVERSE = [("cvar", 0.25), ("wang", -0.75), ("cpw", 0.71), ("pow", -2.0)]
+ALL_MEASURES = [("neutral", None), *RISK_AVERSE, ("wang", 0.75), ("pow", 2.0)]
+
+
+def run_script(cwd: Path, *flags: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    # one thread: these networks are too small to gain from two, and a busy machine makes OpenMP spin
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), *flags], cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env
+    )
+
+
+def read_events(tmp_path: Path) -> tuple[Path, EventAccumulator]:
+    (run_dir,) = (tmp_path / "runs").iterdir()
+    events = EventAccumulator(str(run_dir), size_guidance={"scalars": 0, "histograms": 0})
+    events.Reload()
+    return run_dir, events
+
+
+# --- distortion risk measures -------------------------------------------------------------------
+
+LEVELS = iqn.midpoints(100_000).double()
+EXP_QUANTILES = -torch.log1p(-LEVELS)  # Exp(1): skewed to the right, mean 1
+
+
+@pytest.mark.parametrize("measure, eta", ALL_MEASURES, ids=[f"{m}({e})" for m, e in ALL_MEASURES])
+def test_distortion_maps_the_unit_interval_monotonically_into_itself(measure, eta):
+    grid = torch.linspace(0, 1, 10_001, dtype=torch.float64)
+    distorted = iqn.distort(grid, measure, eta)
+    assert torch.isfinite(distorted).all()
+    assert distorted.min() >= 0 and distorted.max() <= 1
+    assert (distorted.diff() >= 0).all()
+    assert distorted[0] == 0
+    # onto [0, 1], except CVaR(η), which keeps to the worst η of the returns
+    assert distorted[-1].item() == pytest.approx(eta if measure == "cvar" else 1.0)
+
+
+def test_neutral_is_the_identity_and_cvar_scales():
+    taus = torch.rand(1000, dtype=torch.float64)
+    assert torch.equal(iqn.distort(taus, "neutral", None), taus)
+    torch.testing.assert_close(iqn.distort(taus, "cvar", 0.3), 0.3 * taus)
+
+
+@pytest.mark.parametrize("measure, eta", RISK_AVERSE, ids=[f"{m}({e})" for m, e in RISK_AVERSE])
+def test_risk_averse_measures_lower_the_mean_of_a_skewed_distribution(measure, eta):
+    """E[F⁻¹(β(τ))] for Exp(1): below the mean 1 (CVaR(0.25) is 1 + 0.75 ln 0.75 / 0.25 = 0.137)."""
+    distorted_mean = (-torch.log1p(-iqn.distort(LEVELS, measure, eta))).mean().item()
+    assert EXP_QUANTILES.mean().item() == pytest.approx(1.0, abs=1e-3)
+    assert distorted_mean < 0.9
+    if measure == "cvar":
+        assert distorted_mean == pytest.approx(1 + 0.75 * np.log(0.75) / 0.25, abs=1e-3)
+
+
+@pytest.mark.parametrize("measure, eta", [("wang", 0.75), ("pow", 2.0)])
+def test_risk_seeking_measures_raise_it(measure, eta):
+    assert (-torch.log1p(-iqn.distort(LEVELS, measure, eta))).mean().item() > 1.1
+
+
+def test_q_values_use_the_distorted_midpoints():
+    torch.manual_seed(0)
+    model = iqn.QuantileNetwork(3, 2, 8, 16, 10, "cvar", 0.5)
+    obs = torch.randn(4, 3)
+    with torch.no_grad():
+        expected = model(obs, 0.5 * iqn.midpoints(10).expand(4, -1)).mean(1)
+        torch.testing.assert_close(model.q_values(obs), expected)
+
+
+# --- the quantile Huber loss at sampled levels (thesis eq. 24) ------------------------------------
+
+
+def reference_loss(pred, taus, target, kappa):
+    """Eq. 24 element by element: sum over predictions i, mean over targets j, mean over the batch."""
+    batch, n = pred.shape
+    total = 0.0
+    for b in range(batch):
+        for i in range(n):
+            for j in range(target.shape[1]):
+                u = target[b, j] - pred[b, i]
+                huber = 0.5 * u**2 if abs(u) <= kappa else kappa * (abs(u) - 0.5 * kappa)
+                total += abs(taus[b, i] - float(u < 0)) * huber / kappa / target.shape[1]
+    return total / batch
+
+
+@pytest.mark.parametrize("kappa", [0.3, 1.0, 5.0])
+def test_quantile_huber_loss_matches_its_definition(kappa):
+    generator = torch.Generator().manual_seed(0)
+    pred = torch.randn(3, 4, generator=generator, dtype=torch.float64) * 2
+    taus = torch.rand(3, 4, generator=generator, dtype=torch.float64)
+    target = torch.randn(3, 7, generator=generator, dtype=torch.float64) * 2
+    loss = iqn.quantile_huber_loss(pred, taus, target, kappa).item()
+    assert loss == pytest.approx(reference_loss(pred, taus, target, kappa).item())
+
+
+SAMPLES = torch.tensor([4.0, -3.0, 10.0, 0.0, 1.0, 2.5, -1.0, 7.0])
+
+
+def empirical_quantiles(samples: torch.Tensor, taus: torch.Tensor) -> torch.Tensor:
+    """The τ-quantile of n equally likely samples: the ceil(τ n)-th smallest."""
+    ordered = samples.sort().values
+    return ordered[(taus * len(samples)).ceil().long() - 1]
+
+
+def test_minimising_the_loss_recovers_the_quantiles_at_the_sampled_levels():
+    """Free predictions at random levels (never a midpoint grid) against a fixed sample set."""
+    taus = torch.tensor([[0.07, 0.3, 0.55, 0.81, 0.95], [0.2, 0.45, 0.6, 0.7, 0.99]])
+    pred = torch.zeros(2, 5, requires_grad=True)
+    optimizer = torch.optim.Adam([pred], lr=0.1)
+    scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=0.997)
+    for _ in range(2000):
+        loss = iqn.quantile_huber_loss(pred, taus, SAMPLES.expand(2, -1), kappa=0.01)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        scheduler.step()
+    torch.testing.assert_close(pred.detach(), empirical_quantiles(SAMPLES, taus), atol=0.05, rtol=0)
+
+
+def test_the_network_trained_on_fresh_levels_learns_the_quantile_function():
+    """IQN's own update against a fixed sample set: new τ each step, then F⁻¹ at unseen levels."""
+    torch.manual_seed(0)
+    model = iqn.QuantileNetwork(2, 1, 16, 32, 32, "neutral", None)
+    optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
+    obs = torch.ones(64, 2)
+    for _ in range(1500):
+        taus = torch.rand(64, 32)
+        loss = iqn.quantile_huber_loss(model(obs, taus)[..., 0], taus, SAMPLES.expand(64, -1), kappa=0.1)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    levels = torch.tensor([0.1, 0.3, 0.45, 0.55, 0.7, 0.9])  # inside the flat parts of the staircase
+    with torch.no_grad():
+        learnt = model(obs[:1], levels[None])[0, :, 0]
+    torch.testing.assert_close(learnt, empirical_quantiles(SAMPLES, levels), atol=0.6, rtol=0)
+
+
+# --- which levels go where: the loss's τ are the embedded ones, β only chooses actions ---------------
+
+
+class CounterEnv(gym.Env):
+    """obs = [t, episode]; even episodes terminate at t = 4, odd ones are truncated by the time limit (6)."""
+
+    observation_space = gym.spaces.Box(-np.inf, np.inf, (2,), np.float32)
+    action_space = gym.spaces.Discrete(2)
+
+    def __init__(self):
+        self.episode = -1
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.episode += 1
+        self.t = 0
+        return np.array([self.t, self.episode], np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        terminated = self.episode % 2 == 0 and self.t == 4
+        info = {"reward_terms": {"alive": 1.0, "bonus": 0.5}}
+        return np.array([self.t, self.episode], np.float32), 1.0, terminated, False, info
+
+
+gym.register("CounterForIQN-v0", entry_point=CounterEnv, max_episode_steps=6)
+COUNTER_ARGS = dict(
+    env_id="CounterForIQN-v0", total_timesteps=60, num_envs=2, learning_starts=10, batch_size=8, buffer_size=64,
+    num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7, target_network_frequency=10,
+    distribution_log_interval=20, start_e=0.5, cuda=False,
+)  # fmt: skip
+
+
+def test_the_loss_weights_with_the_embedded_levels_and_only_actions_are_distorted(tmp_path, monkeypatch):
+    embedded, losses = [], []
+    forward, loss_fn = iqn.QuantileNetwork.forward, iqn.quantile_huber_loss
+
+    def recording_forward(self, obs, taus):
+        embedded.append(taus)
+        return forward(self, obs, taus)
+
+    def recording_loss(quantiles, taus, target_quantiles, kappa):
+        losses.append((taus, target_quantiles.shape[1]))
+        return loss_fn(quantiles, taus, target_quantiles, kappa)
+
+    monkeypatch.setattr(iqn.QuantileNetwork, "forward", recording_forward)
+    monkeypatch.setattr(iqn, "quantile_huber_loss", recording_loss)
+    monkeypatch.chdir(tmp_path)
+    iqn.main(iqn.Args(**COUNTER_ARGS, train_frequency=2, risk_measure="cvar", risk_eta=0.2))
+
+    assert len(losses) == 24  # an update every 2 of the steps 12..58 after learning starts
+    for taus, n_target in losses:
+        assert any(levels is taus for levels in embedded)  # the very tensor the network embedded
+        assert taus.shape == (8, 5) and n_target == 6  # N levels per transition, N' target levels
+        assert len(taus.unique()) == taus.numel()  # drawn for each transition, not a fixed grid
+    loss_levels = torch.cat([taus.flatten() for taus, _ in losses])
+    assert loss_levels.max() > 0.5  # undistorted: CVaR(0.2) would keep them below 0.2
+    # the K levels that choose actions, for acting (2 envs) and for a* (8 transitions), are distorted
+    acting = [levels for levels in embedded if levels.shape[1] == 7]
+    assert acting and all(levels.max() <= 0.2 for levels in acting)
+    assert {len(levels) for levels in acting} >= {2, 8}
+
+
+# --- the collection loop: Gymnasium 1.x vector envs -------------------------------------------
+
+
+def test_collection_stores_true_next_states_and_sums_reward_terms(tmp_path, monkeypatch):
+    stored = []
+
+    class RecordingBuffer(iqn.ReplayBuffer):
+        def add(self, obs, actions, next_obs, rewards, terminations):
+            stored.append((obs.copy(), next_obs.copy(), terminations.copy()))
+            super().add(obs, actions, next_obs, rewards, terminations)
+
+    monkeypatch.setattr(iqn, "ReplayBuffer", RecordingBuffer)
+    monkeypatch.chdir(tmp_path)
+    iqn.main(iqn.Args(**COUNTER_ARGS))
+
+    obs, next_obs, terminations = (np.concatenate(x) for x in zip(*stored))
+    assert len(obs) == 60  # every iteration stores one transition per env, none is skipped
+    np.testing.assert_array_equal(next_obs[:, 0], obs[:, 0] + 1)  # never a reset observation
+    np.testing.assert_array_equal(next_obs[:, 1], obs[:, 1])
+    ends_by_termination = (next_obs[:, 0] == 4) & (next_obs[:, 1] % 2 == 0)
+    np.testing.assert_array_equal(terminations, ends_by_termination)  # truncation at t = 6 bootstraps
+    assert (next_obs[:, 0] == 6).any()
+
+    _, events = read_events(tmp_path)
+    lengths = [e.value for e in events.Scalars("charts/episodic_length")]
+    assert set(lengths) == {4, 6}
+    assert [e.value for e in events.Scalars("reward_terms/alive")] == lengths
+    assert [e.value for e in events.Scalars("reward_terms/bonus")] == [0.5 * n for n in lengths]
+
+
+# --- flag checks -------------------------------------------------------------------------------
+
+BAD_FLAGS = [
+    (["--num-tau-samples", "0"], "--num-tau-samples, --num-tau-prime-samples"),
+    (["--num-cosines", "0"], "--num-quantile-samples and --num-cosines must be >= 1"),
+    (["--kappa", "0"], "--kappa (0.0) must be positive"),
+    (["--risk-measure", "cvar", "--risk-eta", "1.5"], "--risk-eta (1.5) of cvar"),
+    (["--risk-measure", "cpw", "--risk-eta", "0.1"], "--risk-eta (0.1) of cpw must be >= 0.28"),
+    (["--tau", "1.5"], "--tau (1.5) must lie in (0, 1]"),
+    (["--batch-size", "256", "--buffer-size", "128"], "lower the batch size or enlarge the buffer"),
+    (["--learning-starts", "1000", "--total-timesteps", "1000"], "must be below --total-timesteps"),
+    (["--env-id", "Pendulum-v1"], "needs a Discrete one"),
+    (["--env-id", "FrozenLake-v1"], "needs a 1-D Box"),
+]
+BAD_FLAG_IDS = ["taus", "cosines", "kappa", "cvar", "cpw", "tau", "batch", "learning_starts", "actions", "observations"]
+
+
+@pytest.mark.parametrize("flags, message", BAD_FLAGS, ids=BAD_FLAG_IDS)
+def test_bad_flags_stop_before_training(tmp_path, monkeypatch, flags, message):
+    monkeypatch.chdir(tmp_path)
+    env_flags = [] if "--env-id" in flags else ["--env-id", "CartPole-v1"]
+    with pytest.raises(SystemExit) as exit_info:
+        iqn.main(tyro.cli(iqn.Args, args=[*env_flags, *flags]))
+    assert message in str(exit_info.value.code)
+    assert not (tmp_path / "runs").exists()
+
+
+def test_bad_flag_exits_nonzero_from_the_command_line(tmp_path):
+    result = run_script(tmp_path, "--env-id", "CartPole-v1", "--risk-measure", "cvar", "--risk-eta", "0")
+    assert result.returncode != 0
+    assert "--risk-eta (0.0) of cvar is the fraction of worst returns" in result.stderr
+    assert not (tmp_path / "runs").exists()
+
+
+# --- end to end: TensorBoard tags, saved model, evaluation ------------------------------------
+
+SMOKE_FLAGS = [
+    "--total-timesteps", "3000", "--learning-starts", "500", "--batch-size", "64", "--buffer-size", "3000",
+    "--num-tau-samples", "16", "--num-tau-prime-samples", "16", "--num-quantile-samples", "16",
+    "--target-network-frequency", "500", "--distribution-log-interval", "1000", "--save-model", "--eval-episodes", "2",
+]  # fmt: skip
+E2E_CASES = [(env_id, 1, []) for env_id in ENV_IDS] + [("CartPole-v1", 3, ["--risk-measure", "wang"])]
+
+
+@pytest.mark.parametrize("env_id, num_envs, extra", E2E_CASES, ids=ENV_IDS + ["CartPole-v1-3envs-wang"])
+def test_end_to_end(tmp_path, env_id, num_envs, extra):
+    result = run_script(tmp_path, "--env-id", env_id, "--num-envs", str(num_envs), *SMOKE_FLAGS, *extra)
+    assert result.returncode == 0, result.stderr[-3000:]
+    run_dir, events = read_events(tmp_path)
+
+    scalars = set(events.Tags()["scalars"])
+    assert CLEANRL_TAGS <= scalars
+    assert len(events.Scalars("eval/episodic_return")) == 2
+    if env_id != "CartPole-v1":  # the project's environments report their reward terms in info
+        assert any(tag.startswith("reward_terms/") for tag in scalars)
+    histograms = events.Histograms(HISTOGRAM_TAG)
+    assert [h.step for h in histograms] == ([0, 999, 1998] if num_envs == 3 else [0, 1000, 2000])
+    assert histograms[-1].histogram_value.num == 1000  # the quantiles at 1000 midpoint levels
+
+    model, saved = iqn.load_model(str(run_dir / "iqn.pt"))
+    args = saved["args"]
+    assert args["env_id"] == env_id
+    assert args["risk_eta"] == (-0.75 if extra else None)  # the measure's default, as it was used
+    obs = torch.randn(5, saved["obs_dim"])
+    with torch.no_grad():
+        values, weights = model.return_distribution(obs)
+        q_values = model.q_values(obs)
+        levels = iqn.distort(iqn.midpoints(16), args["risk_measure"], args["risk_eta"])
+        distorted_mean = model(obs, levels.expand(5, -1)).mean(1)
+    assert values.shape == weights.shape == (5, saved["n_actions"], 16)  # N midpoint levels by default
+    torch.testing.assert_close(weights.sum(-1), torch.ones(5, saved["n_actions"]))
+    torch.testing.assert_close(q_values, distorted_mean)
+    if not extra:
+        torch.testing.assert_close(q_values, (values * weights).sum(-1))
+
+
+# --- learning ----------------------------------------------------------------------------------
+
+
+def test_learns_cartpole(tmp_path):
+    """Greedy returns of the saved model after 40k steps (about a minute on two idle cores). A random policy
+    lasts 22 steps on average; 150 means the pole is balanced for over seven times as long. This run
+    scores 341 (seed 2: 186); the replay schedule is SB3-zoo's for CartPole, 128 updates every 256 steps."""
+    result = run_script(
+        tmp_path, "--env-id", "CartPole-v1", "--seed", "1", "--total-timesteps", "40000", "--learning-starts", "1000",
+        "--batch-size", "64", "--buffer-size", "40000", "--train-frequency", "256", "--gradient-steps", "128",
+        "--target-network-frequency", "256", "--gamma", "0.99", "--learning-rate", "1e-3", "--start-e", "1",
+        "--end-e", "0.04", "--exploration-fraction", "0.16", "--num-tau-samples", "8", "--num-tau-prime-samples", "8",
+        "--num-quantile-samples", "8", "--save-model", "--eval-episodes", "10",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr[-3000:]
+    _, events = read_events(tmp_path)
+    eval_returns = [e.value for e in events.Scalars("eval/episodic_return")]
+    assert np.mean(eval_returns) >= 150, eval_returns

@@ -1,0 +1,188 @@
+"""The learnt return distribution beside the true one: the Monte-Carlo distribution of the
+discounted return of the same greedy policy from the same initial state.
+
+The thesis could not make this check (the support of its Fig. 7.5 did not match the true
+returns). Here:
+
+- the true distribution: ``--episodes`` greedy episodes (argmax of ``model.q_values``) on
+  the stochastic variant of the model's environment (``BlowOutStochastic-v0`` for a
+  ``BlowOut-v0`` model, or ``--env-id``), reset with the seeds seed, seed + 1, ..., each
+  return discounted with the run's gamma, ``sum_t gamma^t r_t``, all episodes weighted
+  equally (an episode that an FMU error cut short is left out, and counted)
+- the learnt distribution: the model's ``return_distribution`` at the initial observation
+  the episodes share, for the greedy action (C51/OS-C51: atoms with their probabilities;
+  QR-DQN/IQN: quantiles with equal weights; FQF: quantiles with their fraction widths)
+
+"The same initial state" on a stochastic plant: the initial observation is fixed, not the
+plant. ``BlowOutStochastic-v0`` draws the initial water level with the plant parameters
+(leakage, valve conductance, vessel pressure, submergence) at every reset; the script
+fixes the level (``--level``, a fraction of w_max; default the training start, the FMU's
+default ``w_start``: the full runner) for every episode, so every episode starts from the
+one observation (level, no air blown in, valve closed) the learnt distribution is read
+at, and the spread of the true returns comes from the plant parameters alone: the
+policy is deterministic. The script checks that the initial observations agree and says
+what was fixed and what was drawn.
+
+It prints the 1-Wasserstein distance between the two (``scipy.stats.wasserstein_distance``
+with the weights above) and that distance relative to the range (max - min) of the true
+returns, with the mean and standard deviation of each. Note that the agents bootstrap
+through the time limit (a truncation is not a terminal state), so their learnt return is
+not bound to the episode's 120 steps the Monte-Carlo returns cover.
+
+Writes ``learnt_vs_true.png``, ``learnt_vs_true.csv`` (``source`` true/learnt, ``index``
+episode or atom, ``seed``, ``value`` the discounted return, ``weight``,
+``undiscounted_return``) and ``learnt_vs_true_summary.csv`` (one row of the numbers
+printed) beside the model, or in ``--out-dir``.
+
+    python scripts/learnt_vs_true.py --model runs/BlowOut-v0__qrdqn__1__1700000000/qrdqn.pt --episodes 200
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+
+from analysis_common import (check_fits, discounted_return, fmu_env, fmu_parameter_default, greedy_actions, label,
+                             load_saved_model, make_env, mean_and_variance, out_dir, pyplot, return_distributions,
+                             run_cli, wasserstein_1, write_csv)
+
+SUMMARY_COLUMNS = ["env_id", "initial_observation", "fixed", "drawn", "action", "gamma", "episodes", "left_out",
+                   "w1", "return_range", "w1_relative", "mean_true", "std_true", "mean_learnt", "std_learnt"]
+
+
+@dataclass
+class Args:
+    model: str
+    """a model file written by --save-model of one of the algos/ scripts (runs/{run_name}/{exp_name}.pt)"""
+    algo_script: str | None = None
+    """the script that trained the model (default: algos/{exp_name}.py by the exp_name saved with it)"""
+    env_id: str | None = None
+    """the stochastic environment of the true returns (default: the model's environment's Stochastic variant)"""
+    level: float | None = None
+    """the initial water level, a fraction of w_max, fixed for every episode (default: the FMU's w_start, a full runner)"""
+    parameter: str = "w_start"
+    """the FMU parameter that sets the initial level (in metres)"""
+    episodes: int = 100
+    """the number of seeded greedy episodes of the Monte-Carlo distribution"""
+    seed: int = 0
+    """the seed of the first episode's reset"""
+    gamma: float | None = None
+    """the discount of the returns (default: the run's gamma, the one the distribution was learnt with)"""
+    out_dir: str | None = None
+    """where the figure and CSV files go (default: beside the model)"""
+
+
+def stochastic_variant(env_id: str) -> str:
+    name, _, version = env_id.rpartition("-v")
+    variant = f"{name}Stochastic-v{version}"
+    if not name or variant not in gym.registry:
+        raise SystemExit(f"error: {env_id} has no registered stochastic variant {variant}; "
+                         "name the environment of the true returns with --env-id")
+    return variant
+
+
+def main(args: Args) -> dict:
+    plt = pyplot()
+    if args.episodes < 2:
+        raise SystemExit("error: --episodes must be at least 2 for a distribution")
+    model, saved = load_saved_model(args.model, args.algo_script)
+    run_args = saved["args"]
+    env_id = args.env_id or stochastic_variant(run_args["env_id"])
+    gamma = run_args["gamma"] if args.gamma is None else args.gamma
+    env = make_env(env_id)
+    check_fits(env, saved, env_id)
+    inner = fmu_env(env, env_id)
+    if args.level is None:
+        level_si = fmu_parameter_default(inner, args.parameter)
+    elif hasattr(inner, "w_max"):
+        fmu_parameter_default(inner, args.parameter)  # says so if the FMU has no such parameter
+        level_si = args.level * inner.w_max
+    else:
+        raise SystemExit(f"error: {env_id} has no w_max to scale --level by; leave --level out")
+    fixed = {args.parameter: level_si}
+    drawn = sorted(name for name, value in inner.parameters.items() if callable(value) and name not in fixed)
+
+    returns, undiscounted, seeds, start_obs, left_out = [], [], [], None, 0
+    for i in range(args.episodes):
+        obs, _ = env.reset(seed=args.seed + i, options={"parameters": fixed})
+        if start_obs is None:
+            start_obs = np.asarray(obs, dtype=np.float32)
+        elif not np.allclose(obs, start_obs, atol=1e-6):
+            raise SystemExit(f"error: episode {i} starts from {obs}, not {start_obs}: the reset of {env_id} draws "
+                             "more of the initial observation than --parameter fixes")
+        rewards, done = [], False
+        while not done:
+            action = int(greedy_actions(model, np.asarray(obs, dtype=np.float32)[None])[0])
+            obs, reward, terminated, truncated, info = env.step(action)
+            rewards.append(float(reward))
+            done = terminated or truncated
+        if "fmu_error" in info:
+            left_out += 1
+            print(f"warning: episode {i} (seed {args.seed + i}) was cut short by an FMU error and is left out: "
+                  f"{info['fmu_error']}")
+            continue
+        returns.append(discounted_return(rewards, gamma))
+        undiscounted.append(sum(rewards))
+        seeds.append(args.seed + i)
+    env.close()
+    if len(returns) < 2:
+        raise SystemExit(f"error: only {len(returns)} of {args.episodes} episodes ended without an FMU error")
+    returns = np.array(returns)
+
+    values, weights = return_distributions(model, start_obs[None])
+    action = int(greedy_actions(model, start_obs[None])[0])
+    values, weights = values[0, action], weights[0, action]
+    mean_learnt, var_learnt = mean_and_variance(values, weights)
+    w1 = wasserstein_1(values, weights, returns, None)
+    spread = float(returns.max() - returns.min())
+    relative = w1 / spread if spread > 0 else float("nan")
+    summary = dict(zip(SUMMARY_COLUMNS, [
+        env_id, " ".join(f"{x:.6g}" for x in start_obs), " ".join(f"{k}={v:g}" for k, v in fixed.items()),
+        " ".join(drawn), action, gamma, len(returns), left_out, w1, spread, relative,
+        float(returns.mean()), float(returns.std()), float(mean_learnt), float(np.sqrt(var_learnt))]))
+
+    name = f"{label(run_args['exp_name'])} (seed {run_args['seed']}, trained on {run_args['env_id']})"
+    print(f"{name}, greedy action {action} at the initial observation {summary['initial_observation']}")
+    print(f"the same initial state: {summary['fixed']} fixed at every reset of {env_id}; drawn anew at every reset "
+          f"(seeds {args.seed}..{args.seed + args.episodes - 1}): {', '.join(drawn) or 'nothing'}")
+    print(f"true (Monte Carlo, {len(returns)} episodes, gamma {gamma:g}): mean {returns.mean():.4f}, "
+          f"std {returns.std():.4f}, range [{returns.min():.4f}, {returns.max():.4f}]")
+    print(f"learnt ({len(values)} atoms): mean {mean_learnt:.4f}, std {np.sqrt(var_learnt):.4f}")
+    print(f"W1(learnt, true) = {w1:.6g}; relative to the range of the true returns ({spread:.6g}): "
+          + (f"{relative:.4g}" if spread > 0 else "n/a (the true returns are all equal)"))
+
+    fig, (ax_hist, ax_cdf) = plt.subplots(1, 2, figsize=(12, 4.5))
+    edges = np.histogram_bin_edges(np.concatenate([returns, values]), bins=40)
+    ax_hist.hist(returns, bins=edges, weights=np.full(len(returns), 1 / len(returns)), alpha=0.6,
+                 label=f"true, {len(returns)} episodes")
+    ax_hist.hist(values, bins=edges, weights=weights / weights.sum(), alpha=0.6, label=f"learnt, {len(values)} atoms")
+    ax_hist.set_ylabel("probability")
+    for source, v, w in (("true", returns, np.full(len(returns), 1 / len(returns))), ("learnt", values, weights)):
+        order = np.argsort(v)
+        ax_cdf.step(v[order], np.cumsum(w[order]) / w.sum(), where="post", label=source)
+    ax_cdf.set_ylabel("cumulative probability")
+    for ax in (ax_hist, ax_cdf):
+        ax.set_xlabel(f"discounted return (gamma {gamma:g})")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="small")
+    relative_text = f"{relative:.3g} of the true range" if spread > 0 else "true returns all equal"
+    fig.suptitle(f"{name} on {env_id}, action {action}, {summary['fixed']}: "
+                 f"W1 = {w1:.4g} ({relative_text})", fontsize="medium")
+    fig.tight_layout()
+    folder = out_dir(args.out_dir, args.model)
+    png = folder / "learnt_vs_true.png"
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    rows = [("true", i, s, g, 1 / len(returns), u) for i, (s, g, u) in enumerate(zip(seeds, returns, undiscounted))]
+    rows += [("learnt", k, "", v, w, "") for k, (v, w) in enumerate(zip(values, weights))]
+    csv_path = write_csv(folder / "learnt_vs_true.csv",
+                         ["source", "index", "seed", "value", "weight", "undiscounted_return"], rows)
+    summary_path = write_csv(folder / "learnt_vs_true_summary.csv", SUMMARY_COLUMNS, [summary.values()])
+    print(f"wrote {png}, {csv_path} and {summary_path}")
+    return summary
+
+
+if __name__ == "__main__":
+    run_cli(main, Args, __doc__)

@@ -1,0 +1,253 @@
+"""Greedy episodes of a trained policy, its physical signals over time (thesis Figures 7.3
+and 7.8-7.12), and the terms of its return.
+
+Loads a model saved by ``--save-model`` of any of the five ``algos/`` scripts (the script
+is found by the ``exp_name`` saved with the model, or named with ``--algo-script``), runs
+``--episodes`` greedy episodes (argmax of the expected return) on the environment it was
+trained on (or ``--env-id``), prints each episode's return, discounted return and the
+sum of every reward term (``info["reward_terms"]``), and plots the FMU outputs
+(``info["outputs"]``, SI units) over simulated time:
+
+- ``BlowOut-v0`` and its variants: the water level as a fraction of w_max with the band
+  [level_min, level_max] (0.28 and 0.79) in which the runner counts as blown out, the
+  air valve command and position, and the air blown in
+- ``PumpStartUp-v0`` and its variants: speed (rpm) with the synchronous speed, torque, flow
+  rate with the target and the reward's band around it, air valve, ball valve, guide
+  vanes, and the switches of air valve and ball valve and the guide vane moves
+- any other environment: each observation component and the action
+
+Writes ``rollout.png`` and ``rollout.csv`` (one row per time point, t = 0 the reset:
+``episode``, ``seed``, ``step``, ``time``, ``action``, ``reward``, ``reward_<term>`` for
+every reward term, then every FMU output by name in SI units, for the pump start-up also
+the four commands and the speed in rpm) beside the model, or in ``--out-dir``.
+
+    python scripts/plot_rollout.py --model runs/BlowOut-v0__qrdqn__1__1700000000/qrdqn.pt
+    python scripts/plot_rollout.py --model runs/.../qrdqn.pt --parameters w_start 0.3
+    python scripts/plot_rollout.py --model runs/.../c51.pt --env-id BlowOutStochastic-v0 --episodes 5
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from analysis_common import (check_fits, discounted_return, greedy_actions, label, load_saved_model, make_env,
+                             out_dir, pyplot, run_cli, write_csv)
+from envs.blow_out import BlowOutEnv
+from envs.fmu_env import FMUEnv
+from envs.pump_start_up import ACTION_INPUTS, PumpStartUpEnv, decode_action
+
+RPM_PER_RAD_S = 60 / (2 * math.pi)
+BASE_COLUMNS = ("episode", "seed", "step", "time", "action", "reward")
+
+
+@dataclass
+class Args:
+    model: str
+    """a model file written by --save-model of one of the algos/ scripts (runs/{run_name}/{exp_name}.pt)"""
+    algo_script: str | None = None
+    """the script that trained the model (default: algos/{exp_name}.py by the exp_name saved with it)"""
+    env_id: str | None = None
+    """the environment to run the policy on (default: the one it was trained on)"""
+    episodes: int = 1
+    """the number of greedy episodes, reset with the seeds seed, seed + 1, ..."""
+    seed: int = 0
+    """the seed of the first episode's reset"""
+    parameters: dict[str, float] = field(default_factory=dict)
+    """FMU parameters set at every reset, e.g. --parameters w_start 0.3 (the blow-out's initial level, m)"""
+    out_dir: str | None = None
+    """where rollout.png and rollout.csv go (default: beside the model)"""
+
+
+@dataclass
+class Episode:
+    seed: int
+    rows: list[dict]
+
+    def series(self, name: str, scale: float = 1.0) -> np.ndarray:
+        return np.array([row.get(name, math.nan) for row in self.rows], dtype=float) * scale
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.series("time")
+
+
+def run_episode(env, model, index: int, seed: int, parameters: dict[str, float], gamma: float) -> tuple[Episode, dict]:
+    """One greedy episode, and a summary of its return."""
+    inner = env.unwrapped
+    fmu = isinstance(inner, FMUEnv)
+    dt = inner.step_size if fmu else 1.0
+    obs, info = env.reset(seed=seed, options={"parameters": parameters} if parameters else None)
+
+    def row(step: int, obs, info: dict, action=None, reward=None) -> dict:
+        values = dict(zip(BASE_COLUMNS, (index, seed, step, step * dt, action, reward)))
+        values.update({f"reward_{k}": v for k, v in info.get("reward_terms", {}).items()})
+        values.update(info.get("outputs", {}))
+        if isinstance(inner, PumpStartUpEnv):
+            signals = inner.task_outputs(info.get("outputs", {}))
+            if action is not None:
+                values.update(zip((f"command_{n}" for n in ACTION_INPUTS), decode_action(action)))
+            if "rotational_speed" in signals:
+                values["rotational_speed_rpm"] = signals["rotational_speed"] * RPM_PER_RAD_S
+            values.update(signals)  # by the task's names, should the FMU name them otherwise
+        if not fmu:
+            values.update({f"obs_{i}": float(x) for i, x in enumerate(np.ravel(obs))})
+        return values
+
+    rows, rewards, terms = [row(0, obs, info)], [], {}
+    done = False
+    while not done:
+        action = int(greedy_actions(model, np.asarray(obs, dtype=np.float32)[None])[0])
+        obs, reward, terminated, truncated, info = env.step(action)
+        rewards.append(float(reward))
+        for name, value in info.get("reward_terms", {}).items():
+            terms[name] = terms.get(name, 0.0) + value
+        rows.append(row(len(rows), obs, info, action, float(reward)))
+        done = terminated or truncated
+    end = (f"ended by an FMU error: {info['fmu_error']}" if "fmu_error" in info
+           else "terminated" if terminated else "truncated")
+    summary = {"return": sum(rewards), "discounted": discounted_return(rewards, gamma), "steps": len(rewards),
+               "end": end, "terms": terms}
+    return Episode(seed, rows), summary
+
+
+def print_summary(index: int, seed: int, summary: dict, gamma: float) -> None:
+    print(f"episode {index} (seed {seed}): return {summary['return']:.4f}, discounted (gamma {gamma:g}) "
+          f"{summary['discounted']:.4f}, {summary['steps']} steps, {summary['end']}")
+    width = max((len(n) for n in summary["terms"]), default=0)
+    for name, value in summary["terms"].items():
+        print(f"  {name:<{width}}  {value:+.4f}")
+
+
+def steps_of(ax, episode: Episode, name: str, **kwargs):
+    """A command or flag as a step line: row k's value holds over (t_{k-1}, t_k]."""
+    return ax.plot(episode.time, episode.series(name), drawstyle="steps-pre", **kwargs)
+
+
+def plot_blow_out(plt, env: BlowOutEnv, episodes: list[Episode], title: str):
+    fig, axes = plt.subplots(3, 1, figsize=(9, 9), sharex=True)
+    for i, ep in enumerate(episodes):
+        tag = f" (seed {ep.seed})" if len(episodes) > 1 else ""
+        axes[0].plot(ep.time, ep.series("water_level", 1 / env.w_max), label=f"water level{tag}")
+        steps_of(axes[1], ep, "action", label=f"command{tag}", color=f"C{i}")
+        axes[1].plot(ep.time, ep.series("air_valve_position"), linestyle=":", color=f"C{i}", label=f"position{tag}")
+        axes[2].plot(ep.time, ep.series("air_mass_total", 1000), label=f"air blown in{tag}")
+    for level, name in ((env.level_max, "blown out below"), (env.level_min, "critical, keep above")):
+        axes[0].axhline(level, color="black", linestyle="--", linewidth=1, label=f"{name} {level:g}")
+    axes[0].set_ylabel("water level / w_max")
+    axes[0].set_ylim(-0.02, 1.05)
+    axes[1].set_ylabel("air valve")
+    axes[2].set_ylabel("air blown in [g]")
+    axes[2].set_xlabel("time [s]")
+    axes[0].set_title(title)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="small", loc="best")
+    return fig
+
+
+def plot_pump_start_up(plt, env: PumpStartUpEnv, episodes: list[Episode], title: str):
+    fig, axes = plt.subplots(3, 3, figsize=(15, 10), sharex=True)
+    n_s = next((float(v.start) for v in env.model_description.modelVariables if v.name == "n_s"), None)
+    panels = [
+        ("rotational_speed", RPM_PER_RAD_S, "speed [rpm]"), ("torque", 1.0, "torque [N m]"),
+        ("flow_rate", 1.0, "flow rate [m³/s]"),
+        ("air_valve_position", 1.0, "air valve"), ("ball_valve_position", 1.0, "ball valve"),
+        ("guide_vane_opening", 1000.0, "guide vane opening [mm]"),
+        ("air_valve_switch", 1.0, "air valve switches"), ("ball_valve_switch", 1.0, "ball valve switches"),
+        ("guide_vane_action", 1.0, "guide vane moves"),
+    ]
+    commands = {"air_valve_position": "command_air_valve_cmd", "ball_valve_position": "command_ball_valve_cmd"}
+    for ax, (name, scale, ylabel) in zip(axes.flat, panels):
+        for i, ep in enumerate(episodes):
+            tag = f" (seed {ep.seed})" if len(episodes) > 1 else ""
+            if name.endswith(("switch", "action")):
+                flags = ep.series(name)
+                steps_of(ax, ep, name, color=f"C{i}", label=f"{int(np.nansum(flags))} times{tag}")
+            else:
+                ax.plot(ep.time, ep.series(name, scale), color=f"C{i}", label=f"position{tag}" if name in commands else None)
+            if name in commands:
+                steps_of(ax, ep, commands[name], color=f"C{i}", linestyle=":", label=f"command{tag}")
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+        if name.endswith(("position", "switch", "action")):
+            ax.set_ylim(-0.05, 1.05)
+    speed_ax, flow_ax = axes[0, 0], axes[0, 2]
+    if n_s is not None:
+        speed_ax.axhline(n_s, color="black", linestyle="--", linewidth=1, label=f"synchronous {n_s:g} rpm")
+    flow_ax.axhline(env.target_flow_rate, color="tab:orange", linewidth=1, label=f"target {env.target_flow_rate:g}")
+    flow_ax.axhspan(env.target_flow_rate - env.flow_band, env.target_flow_rate + env.flow_band,
+                    color="tab:orange", alpha=0.2, label=f"reward band ±{env.flow_band:g}")
+    for ax in axes.flat:
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize="small", loc="best")
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    fig.suptitle(title)
+    return fig
+
+
+def plot_generic(plt, episodes: list[Episode], title: str):
+    names = sorted({k for row in episodes[0].rows for k in row if k.startswith("obs_")}, key=lambda k: int(k[4:]))
+    fig, axes = plt.subplots(len(names) + 1, 1, figsize=(9, 2 + 1.6 * len(names)), sharex=True, squeeze=False)
+    for i, ep in enumerate(episodes):
+        for ax, name in zip(axes[:, 0], names):
+            ax.plot(ep.series("step"), ep.series(name), color=f"C{i}")
+            ax.set_ylabel(f"observation {name[4:]}")
+        axes[-1, 0].plot(ep.series("step"), ep.series("action"), drawstyle="steps-pre", color=f"C{i}")
+    axes[-1, 0].set_ylabel("action")
+    axes[-1, 0].set_xlabel("step")
+    axes[0, 0].set_title(title)
+    return fig
+
+
+def main(args: Args) -> tuple[Path, Path]:
+    plt = pyplot()
+    if args.episodes < 1:
+        raise SystemExit("error: --episodes must be at least 1")
+    model, saved = load_saved_model(args.model, args.algo_script)
+    run_args = saved["args"]
+    env_id = args.env_id or run_args["env_id"]
+    env = make_env(env_id)
+    check_fits(env, saved, env_id)
+    inner = env.unwrapped
+    if args.parameters and not isinstance(inner, FMUEnv):
+        raise SystemExit(f"error: {env_id} is not an FMU environment; --parameters sets FMU parameters")
+    gamma = run_args["gamma"]
+
+    episodes = []
+    for i in range(args.episodes):
+        episode, summary = run_episode(env, model, i, args.seed + i, args.parameters, gamma)
+        print_summary(i, args.seed + i, summary, gamma)
+        episodes.append(episode)
+    env.close()
+
+    title = f"{label(run_args['exp_name'])} (seed {run_args['seed']}) greedy on {env_id}"
+    if args.parameters:
+        title += ", " + ", ".join(f"{k} = {v:g}" for k, v in args.parameters.items())
+    if isinstance(inner, BlowOutEnv):
+        fig = plot_blow_out(plt, inner, episodes, title)
+    elif isinstance(inner, PumpStartUpEnv):
+        fig = plot_pump_start_up(plt, inner, episodes, title)
+    else:
+        fig = plot_generic(plt, episodes, title)
+    fig.tight_layout()
+    folder = out_dir(args.out_dir, args.model)
+    png = folder / "rollout.png"
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+
+    names = list(dict.fromkeys(k for ep in episodes for row in ep.rows for k in row))
+    first = [c for c in names if c in BASE_COLUMNS or c.startswith(("reward_", "command_"))]
+    columns = first + [c for c in names if c not in first]
+    csv_path = write_csv(folder / "rollout.csv", columns,
+                         ([("" if row.get(c) is None else row[c]) for c in columns] for ep in episodes for row in ep.rows))
+    print(f"wrote {png} and {csv_path}")
+    return png, csv_path
+
+
+if __name__ == "__main__":
+    run_cli(main, Args, __doc__)

@@ -1,0 +1,196 @@
+"""Reproduce the thesis's Figure 7.2: the five algorithms with the settings of its Table 7.1,
+305,000 steps on ``BlowOut-v0``, six seeds, then their learning curves.
+
+Runs ``python algos/<algo>.py --env-id BlowOut-v0 --seed S --total-timesteps 305000
+<Table 7.1 flags> --save-model`` for every algorithm and seed, ``--jobs`` at a time, in
+``--out-dir`` (runs in ``{out-dir}/runs/``, each run's output in
+``{out-dir}/logs/{algo}__seed{S}.log``). A failed run does not stop the others: the
+figure is drawn from the runs that finished, the failures are listed at the end, and the
+exit status is 1. The figure is ``scripts/plot_learning_curves.py``'s
+(``{out-dir}/learning_curves.png`` and ``.csv``): mean ± standard deviation over the
+seeds, every 20th episode as in the thesis, and a dashed line at the best schedule's
+return (``scripts/best_schedule.py`` with 2 switches, 97.38 on BlowOut-v0).
+
+The Table 7.1 flags are passed explicitly (``TABLE_7_1`` below; ``--dry-run`` prints the
+commands). They are the scripts' defaults, except three of FQF that ``algos/fqf.py``
+changed because they do not train (learning rate 0.02, fraction learning rate 1e-8, 128
+fractions; the thesis's FQF did not learn either): ``--no-fqf-table-settings`` runs FQF
+with the script's defaults for these three instead.
+
+``--total-timesteps`` below 305,000 makes a quick run: the settings counted in steps
+(learning starts, replay buffer size, target network interval) shrink in proportion, and
+the batch size to at most the buffer, so that the run has the shape of the full one.
+
+    python scripts/reproduce_thesis.py --jobs 6                      # the full 30 runs
+    python scripts/reproduce_thesis.py --dry-run                     # print the commands
+    python scripts/reproduce_thesis.py --seeds 1 2 --total-timesteps 20000 --jobs 2 --out-dir quick
+"""
+
+from __future__ import annotations
+
+import os
+import shlex
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+
+import plot_learning_curves
+from analysis_common import ALGOS_DIR, pyplot, run_cli
+
+THESIS_TIMESTEPS = 305_000
+ALGORITHMS = ("c51", "os_c51", "qrdqn", "iqn", "fqf")
+#: Table 7.1, by each script's flags: what all five share, then each one's own
+TABLE_7_1_COMMON: dict[str, float] = {
+    "train-frequency": 8, "batch-size": 1024, "target-network-frequency": 10_000, "gamma": 0.9995,
+    "buffer-size": 122_880, "end-e": 0.0,
+}
+TABLE_7_1: dict[str, dict[str, float]] = {
+    "c51": {"n-atoms": 500, "learning-rate": 4e-4, "exploration-fraction": 0.4, "start-e": 0.4, "learning-starts": 1},
+    "os_c51": {"n-atoms": 4, "learning-rate": 5e-4, "exploration-fraction": 0.4, "start-e": 0.4, "learning-starts": 1},
+    "qrdqn": {"n-quantiles": 100, "learning-rate": 5e-4, "exploration-fraction": 0.8, "start-e": 0.4,
+              "learning-starts": 122_880, "tau": 1.0, "gradient-steps": 1},
+    "iqn": {"num-quantile-samples": 100, "num-tau-samples": 64, "num-tau-prime-samples": 64, "num-cosines": 64,
+            "learning-rate": 4e-4, "exploration-fraction": 0.6, "start-e": 0.4, "learning-starts": 122_880,
+            "tau": 1.0, "gradient-steps": 1},
+    "fqf": {"num-fractions": 128, "learning-rate": 0.02, "fraction-lr": 1e-8, "num-cosines": 64,
+            "exploration-fraction": 0.5, "start-e": 0.6, "learning-starts": 30_700},
+}
+#: the Table 7.1 settings of FQF that algos/fqf.py's defaults replace
+FQF_SCRIPT_DEFAULTS = ("num-fractions", "learning-rate", "fraction-lr")
+#: settings counted in environment steps, scaled down with a shorter --total-timesteps
+STEP_COUNTS = ("learning-starts", "buffer-size", "target-network-frequency")
+
+
+@dataclass
+class Args:
+    seeds: tuple[int, ...] = (1, 2, 3, 4, 5, 6)
+    """the seeds each algorithm runs with"""
+    algos: tuple[Literal["c51", "os_c51", "qrdqn", "iqn", "fqf"], ...] = ALGORITHMS
+    """the algorithms to run"""
+    jobs: int = 1
+    """how many runs go at a time"""
+    total_timesteps: int = THESIS_TIMESTEPS
+    """the steps of each run (below 305000: a quick run, with the step counts of the settings scaled down)"""
+    env_id: str = "BlowOut-v0"
+    """the environment"""
+    fqf_table_settings: bool = True
+    """FQF with Table 7.1's learning rate, fraction learning rate and 128 fractions (as the thesis ran it);
+    --no-fqf-table-settings: with algos/fqf.py's defaults for these three"""
+    algos_dir: str = str(ALGOS_DIR)
+    """the folder of the training scripts {algo}.py"""
+    out_dir: str = "thesis_reproduction"
+    """where the runs, their logs and the figure go"""
+    reference: float | None = None
+    """the dashed reference return (default on BlowOut-v0: the best schedule's, searched by scripts/best_schedule.py)"""
+    every: int = 20
+    """draw every this-many-th episode (the thesis: 20)"""
+    moving_average: int = 1
+    """smooth each run by a moving average over this many episodes first (1: none, as the thesis)"""
+    dry_run: bool = False
+    """only print the commands"""
+
+
+@dataclass
+class Job:
+    algo: str
+    seed: int
+    command: list[str]
+    log: Path
+
+
+def settings(algo: str, total_timesteps: int, fqf_table_settings: bool) -> dict[str, float]:
+    flags = {**TABLE_7_1_COMMON, **TABLE_7_1[algo]}
+    if algo == "fqf" and not fqf_table_settings:
+        for name in FQF_SCRIPT_DEFAULTS:
+            del flags[name]
+    if total_timesteps < THESIS_TIMESTEPS:
+        for name in STEP_COUNTS:
+            flags[name] = max(1, round(flags[name] * total_timesteps / THESIS_TIMESTEPS))
+        flags["batch-size"] = min(flags["batch-size"], flags["buffer-size"])
+    return flags
+
+
+def commands(args: Args, out_dir: Path) -> list[Job]:
+    jobs = []
+    for algo in args.algos:
+        script = Path(args.algos_dir) / f"{algo}.py"
+        if not script.is_file():
+            raise SystemExit(f"error: no training script {script} (set --algos-dir)")
+        flags = [part for name, value in settings(algo, args.total_timesteps, args.fqf_table_settings).items()
+                 for part in (f"--{name}", str(value))]
+        for seed in args.seeds:
+            command = [sys.executable, str(script.resolve()), "--env-id", args.env_id, "--seed", str(seed),
+                       "--total-timesteps", str(args.total_timesteps), *flags, "--save-model"]
+            jobs.append(Job(algo, seed, command, out_dir / "logs" / f"{algo}__seed{seed}.log"))
+    return jobs
+
+
+def run(job: Job, env: dict[str, str], cwd: Path) -> tuple[int, float]:
+    start = time.time()
+    with open(job.log, "w") as log:
+        log.write("$ " + shlex.join(job.command) + "\n")
+        log.flush()
+        code = subprocess.run(job.command, cwd=cwd, stdout=log, stderr=subprocess.STDOUT, env=env).returncode
+    return code, time.time() - start
+
+
+def main(args: Args) -> Path:
+    if args.jobs < 1 or args.total_timesteps < 1 or not args.seeds or not args.algos:
+        raise SystemExit("error: --jobs and --total-timesteps must be positive, and --seeds and --algos not empty")
+    out_dir = Path(args.out_dir).resolve()
+    jobs = commands(args, out_dir)
+    if args.dry_run:
+        print(f"# in {out_dir}, {args.jobs} at a time:")
+        for job in jobs:
+            print(shlex.join(job.command) + f" > {job.log} 2>&1")
+        return out_dir
+    pyplot()  # before hours of training, not after: says what to install if matplotlib is missing
+
+    (out_dir / "logs").mkdir(parents=True, exist_ok=True)
+    runs_dir = out_dir / "runs"
+    before = set(runs_dir.glob("*")) if runs_dir.exists() else set()
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    # runs side by side share the cores: one torch thread pool each, of its share
+    env.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // args.jobs)))
+    print(f"{len(jobs)} runs of {args.total_timesteps} steps on {args.env_id}, {args.jobs} at a time, in {out_dir}")
+    finished, failed = [], []
+    with ThreadPoolExecutor(max_workers=args.jobs) as pool:
+        futures = {pool.submit(run, job, env, out_dir): job for job in jobs}
+        for n, future in enumerate(as_completed(futures), 1):
+            job = futures[future]
+            code, seconds = future.result()
+            if code == 0:
+                finished.append(job)
+                print(f"[{n}/{len(jobs)}] {job.algo} seed {job.seed}: done in {seconds:.0f} s")
+            else:
+                failed.append((job, code))
+                print(f"[{n}/{len(jobs)}] {job.algo} seed {job.seed}: FAILED (exit {code}) after {seconds:.0f} s, "
+                      f"see {job.log}")
+
+    new_runs = sorted(set(runs_dir.glob(f"{args.env_id}__*")) - before) if runs_dir.exists() else []
+    done = {(job.algo, str(job.seed)) for job in finished}
+    runs = [r for r in new_runs if tuple(r.name.split("__")[1:3]) in done]
+    if runs:
+        reference = args.reference
+        if reference is None and args.env_id == "BlowOut-v0":
+            import best_schedule
+
+            reference = best_schedule.main(best_schedule.Args(env_id=args.env_id, max_switches=2)).best_return
+        plot_learning_curves.main(plot_learning_curves.Args(
+            runs=tuple(str(r) for r in runs), every=args.every, moving_average=args.moving_average,
+            reference=reference, reference_label="best schedule", out=str(out_dir / "learning_curves"),
+            title=f"{args.env_id}, {args.total_timesteps} steps, Table 7.1 settings"))
+    if failed:
+        listing = "\n".join(f"  {job.algo} seed {job.seed}: exit {code}, log {job.log}" for job, code in failed)
+        raise SystemExit(f"error: {len(failed)} of {len(jobs)} runs failed"
+                         + (" (the figure shows the others)" if runs else "") + f":\n{listing}")
+    return out_dir
+
+
+if __name__ == "__main__":
+    run_cli(main, Args, __doc__)

@@ -10,8 +10,8 @@ import random
 import time
 import warnings
 from collections import defaultdict
-from dataclasses import dataclass
-from typing import NamedTuple, Optional
+from dataclasses import dataclass, field
+from typing import NamedTuple, Optional, Union
 
 import gymnasium as gym
 import numpy as np
@@ -40,10 +40,14 @@ class Args:
     """the number of greedy episodes the evaluation of the saved model runs"""
     distribution_log_interval: int = 10_000
     """every this many steps, log the predicted return distribution at the start state as a histogram"""
+    eval_interval: int = 10_000
+    """every this many steps, log the mean return of --eval-episodes greedy episodes as `eval/greedy_return` (0: never)"""
 
     # Algorithm specific arguments (defaults: the thesis's Table 7.1)
     env_id: str = "BlowOut-v0"
     """the id of the environment"""
+    env_kwargs: dict[str, Union[bool, int, float, str]] = field(default_factory=dict)
+    """keyword arguments of `gym.make`, e.g. `--env-kwargs w3 0.5` or, for `FMU-v0`, `--env-kwargs description my.toml`"""
     total_timesteps: int = 305_000
     """total timesteps of the experiments"""
     learning_rate: float = 4e-4
@@ -53,9 +57,9 @@ class Args:
     n_atoms: int = 500
     """the number of atoms"""
     v_min: Optional[float] = None
-    """the return lower bound (default: derived from the env's reward range, horizon and gamma)"""
+    """the return lower bound (default: the env's declared return_range, else its reward_range / (1 - gamma))"""
     v_max: Optional[float] = None
-    """the return upper bound (default: derived from the env's reward range, horizon and gamma)"""
+    """the return upper bound (default: the env's declared return_range, else its reward_range / (1 - gamma))"""
     buffer_size: int = 122_880
     """the replay memory buffer size"""
     gamma: float = 0.9995
@@ -97,6 +101,8 @@ def check_args(args: Args) -> None:
         errors.append(f"--gamma ({args.gamma}) must lie in (0, 1].")
     if min(args.num_envs, args.train_frequency, args.target_network_frequency, args.distribution_log_interval) < 1:
         errors.append("--num-envs, --train-frequency, --target-network-frequency and --distribution-log-interval must be >= 1.")
+    if args.eval_interval < 0:
+        errors.append(f"--eval-interval ({args.eval_interval}) must be >= 0 (0: no greedy evaluation during training).")
     if errors:
         raise SystemExit("error: " + "\n       ".join(errors))
 
@@ -114,31 +120,35 @@ def check_spaces(envs: gym.vector.VectorEnv, env_id: str) -> None:
 
 
 def default_support(env: gym.Env, gamma: float) -> tuple[float, float]:
-    """[v_min, v_max] holding every discounted return: the per-step reward bounds times sum_{t<H} gamma^t."""
-    horizon = env.spec.max_episode_steps
+    """[v_min, v_max] holding every discounted return: the environment's declared `return_range` if it has one
+    (the tightest bound), else the per-step `reward_range` times sum_{t<H} gamma^t over the horizon H."""
+    env_id = env.spec.id if env.spec else type(env.unwrapped).__name__
+    return_range = getattr(env.unwrapped, "return_range", None)
+    if return_range is not None and np.all(np.isfinite(return_range)):
+        return float(min(0.0, return_range[0])), float(max(0.0, return_range[1]))
+    horizon = (env.spec and env.spec.max_episode_steps) or getattr(env.unwrapped, "max_episode_steps", None)
     if horizon is None and gamma == 1:
-        raise SystemExit(f"error: {env.spec.id} has no time limit and gamma is 1, so returns are unbounded: set --v-min and --v-max.")
+        raise SystemExit(f"error: {env_id} has no time limit and gamma is 1, so returns are unbounded: set --v-min and --v-max.")
     if gamma == 1:
         discounted_horizon = horizon
-    elif horizon is None:
-        discounted_horizon = 1 / (1 - gamma)
     else:
-        discounted_horizon = (1 - gamma**horizon) / (1 - gamma)
+        # the agent bootstraps through time-limit truncations, so its returns run past the horizon
+        discounted_horizon = 1 / (1 - gamma)
     reward_range = getattr(env.unwrapped, "reward_range", None)
     declared = reward_range is not None and bool(np.all(np.isfinite(reward_range)))
     r_low, r_high = reward_range if declared else (-1.0, 1.0)
     v_min, v_max = min(0.0, r_low) * discounted_horizon, max(0.0, r_high) * discounted_horizon
     if not declared:
         warnings.warn(
-            f"{env.spec.id} declares no finite reward_range, so per-step rewards are assumed to lie in [-1, 1] and the "
+            f"{env_id} declares no finite reward_range, so per-step rewards are assumed to lie in [-1, 1] and the "
             f"support is [{v_min:.1f}, {v_max:.1f}]; set --v-min/--v-max if returns can leave it."
         )
     return v_min, v_max
 
 
-def make_env(env_id: str):
+def make_env(env_id: str, env_kwargs: dict):
     def thunk():
-        env = gym.make(env_id)
+        env = gym.make(env_id, **env_kwargs)
         return gym.wrappers.RecordEpisodeStatistics(env)
 
     return thunk
@@ -250,12 +260,10 @@ def load_model(path: str, device: str = "cpu") -> tuple[QNetwork, dict]:
     return model.eval(), saved
 
 
-def evaluate(model_path: str, env_id: str, eval_episodes: int, seed: int, device: str = "cpu") -> list[float]:
-    """Returns of `eval_episodes` greedy (ε = 0) episodes of the saved model."""
-    model, _ = load_model(model_path, device)
-    env = gym.make(env_id)
+def greedy_returns(model, env: gym.Env, episodes: int, seed: int, device: str = "cpu") -> list[float]:
+    """Returns of `episodes` greedy (ε = 0) episodes of `model` on `env`, reset with seeds seed, seed + 1, ..."""
     episodic_returns = []
-    for episode in range(eval_episodes):
+    for episode in range(episodes):
         obs, _ = env.reset(seed=seed + episode)
         done, episodic_return = False, 0.0
         while not done:
@@ -265,6 +273,14 @@ def evaluate(model_path: str, env_id: str, eval_episodes: int, seed: int, device
             episodic_return += float(reward)
             done = terminated or truncated
         episodic_returns.append(episodic_return)
+    return episodic_returns
+
+
+def evaluate(model_path: str, eval_episodes: int, seed: int, device: str = "cpu") -> list[float]:
+    """Returns of `eval_episodes` greedy episodes of the saved model, on the environment it was trained on."""
+    model, saved = load_model(model_path, device)
+    env = gym.make(saved["args"]["env_id"], **saved["args"]["env_kwargs"])
+    episodic_returns = greedy_returns(model, env, eval_episodes, seed, device)
     env.close()
     return episodic_returns
 
@@ -279,9 +295,13 @@ def main(args: Args) -> None:
 
     # Autoreset disabled: the observation a step returns is always the one that step produced (the
     # last one of an episode included), and finished environments are reset explicitly below.
-    envs = gym.vector.SyncVectorEnv(
-        [make_env(args.env_id) for _ in range(args.num_envs)], autoreset_mode=gym.vector.AutoresetMode.DISABLED
-    )
+    try:
+        envs = gym.vector.SyncVectorEnv(
+            [make_env(args.env_id, args.env_kwargs) for _ in range(args.num_envs)],
+            autoreset_mode=gym.vector.AutoresetMode.DISABLED,
+        )
+    except (gym.error.Error, TypeError) as error:  # unknown id, or a keyword the environment does not take
+        raise SystemExit(f"error: cannot make --env-id {args.env_id} with --env-kwargs {args.env_kwargs}: {error}")
     check_spaces(envs, args.env_id)
     if args.v_min is None or args.v_max is None:
         v_min, v_max = default_support(envs.envs[0], args.gamma)
@@ -302,6 +322,7 @@ def main(args: Args) -> None:
     target_network = QNetwork(obs_dim, n_actions, args.n_atoms, args.v_min, args.v_max).to(device)
     target_network.load_state_dict(q_network.state_dict())
     rb = ReplayBuffer(args.buffer_size, obs_dim, device)
+    eval_env = gym.make(args.env_id, **args.env_kwargs)
     batch_idx = torch.arange(args.batch_size, device=device)
 
     obs, _ = envs.reset(seed=args.seed)
@@ -377,6 +398,10 @@ def main(args: Args) -> None:
         if n_multiples(global_step, args.num_envs, 100):
             writer.add_scalar("charts/SPS", int((global_step + args.num_envs) / (time.time() - start_time)), global_step)
             writer.add_scalar("charts/epsilon", epsilon, global_step)
+        if args.eval_interval and n_multiples(global_step, args.num_envs, args.eval_interval):
+            # on an environment of its own, so that the training episodes run on undisturbed
+            returns = greedy_returns(q_network, eval_env, args.eval_episodes, args.seed, str(device))
+            writer.add_scalar("eval/greedy_return", np.mean(returns), global_step)
         if n_multiples(global_step, args.num_envs, args.distribution_log_interval):
             # one bucket per atom holding that atom's probability: the categorical distribution itself
             with torch.no_grad():
@@ -396,6 +421,7 @@ def main(args: Args) -> None:
             )
 
     envs.close()
+    eval_env.close()
     if args.save_model:
         model_path = f"runs/{run_name}/{args.exp_name}.pt"
         torch.save(
@@ -403,7 +429,7 @@ def main(args: Args) -> None:
             model_path,
         )
         print(f"model saved to {model_path}")
-        episodic_returns = evaluate(model_path, args.env_id, args.eval_episodes, args.seed, device=str(device))
+        episodic_returns = evaluate(model_path, args.eval_episodes, args.seed, device=str(device))
         for idx, episodic_return in enumerate(episodic_returns):
             writer.add_scalar("eval/episodic_return", episodic_return, idx)
 

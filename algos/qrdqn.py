@@ -1,16 +1,16 @@
 """QR-DQN: quantile regression DQN (Dabney et al., 2017), thesis Algorithm 3.
 
 The return distribution of each action is N equally weighted Diracs at learnt locations
-θ_1..θ_N, the quantiles at τ̂_i = (2i - 1) / 2N. The target samples are r + γ θ_j(s', a*)
-from the target network, and the loss is the quantile Huber loss (thesis eq. 22).
+θ_1..θ_N, the quantiles at τ̂_i = (2i - 1) / 2N. The target samples are r + γ θ_j(s', a*) from the
+target network, with a* greedy under the online one, and the loss is the quantile Huber loss (thesis eq. 22).
 """
 
 import os
 import random
 import time
 from collections import defaultdict
-from dataclasses import dataclass
-from typing import NamedTuple
+from dataclasses import dataclass, field
+from typing import NamedTuple, Union
 
 import gymnasium as gym
 import numpy as np
@@ -39,10 +39,14 @@ class Args:
     """the number of greedy episodes the evaluation of the saved model runs"""
     distribution_log_interval: int = 10_000
     """every this many steps, log the predicted return distribution at the start state as a histogram"""
+    eval_interval: int = 10_000
+    """every this many steps, log the mean return of --eval-episodes greedy episodes as `eval/greedy_return` (0: never)"""
 
     # Algorithm specific arguments (defaults: the thesis's Table 7.1)
     env_id: str = "BlowOut-v0"
     """the id of the environment"""
+    env_kwargs: dict[str, Union[bool, int, float, str]] = field(default_factory=dict)
+    """keyword arguments of `gym.make`, e.g. `--env-kwargs w3 0.5` or, for `FMU-v0`, `--env-kwargs description my.toml`"""
     total_timesteps: int = 305_000
     """total timesteps of the experiments"""
     learning_rate: float = 5e-4
@@ -103,6 +107,8 @@ def check_args(args: Args) -> None:
             "--num-envs, --train-frequency, --gradient-steps, --target-network-frequency "
             "and --distribution-log-interval must be >= 1."
         )
+    if args.eval_interval < 0:
+        errors.append(f"--eval-interval ({args.eval_interval}) must be >= 0 (0: no greedy evaluation during training).")
     if errors:
         raise SystemExit("error: " + "\n       ".join(errors))
 
@@ -119,9 +125,9 @@ def check_spaces(envs: gym.vector.VectorEnv, env_id: str) -> None:
         )
 
 
-def make_env(env_id: str):
+def make_env(env_id: str, env_kwargs: dict):
     def thunk():
-        env = gym.make(env_id)
+        env = gym.make(env_id, **env_kwargs)
         return gym.wrappers.RecordEpisodeStatistics(env)
 
     return thunk
@@ -227,12 +233,10 @@ def load_model(path: str, device: str = "cpu") -> tuple[QNetwork, dict]:
     return model.eval(), saved
 
 
-def evaluate(model_path: str, env_id: str, eval_episodes: int, seed: int, device: str = "cpu") -> list[float]:
-    """Returns of `eval_episodes` greedy (ε = 0) episodes of the saved model."""
-    model, _ = load_model(model_path, device)
-    env = gym.make(env_id)
+def greedy_returns(model, env: gym.Env, episodes: int, seed: int, device: str = "cpu") -> list[float]:
+    """Returns of `episodes` greedy (ε = 0) episodes of `model` on `env`, reset with seeds seed, seed + 1, ..."""
     episodic_returns = []
-    for episode in range(eval_episodes):
+    for episode in range(episodes):
         obs, _ = env.reset(seed=seed + episode)
         done, episodic_return = False, 0.0
         while not done:
@@ -242,6 +246,14 @@ def evaluate(model_path: str, env_id: str, eval_episodes: int, seed: int, device
             episodic_return += float(reward)
             done = terminated or truncated
         episodic_returns.append(episodic_return)
+    return episodic_returns
+
+
+def evaluate(model_path: str, eval_episodes: int, seed: int, device: str = "cpu") -> list[float]:
+    """Returns of `eval_episodes` greedy episodes of the saved model, on the environment it was trained on."""
+    model, saved = load_model(model_path, device)
+    env = gym.make(saved["args"]["env_id"], **saved["args"]["env_kwargs"])
+    episodic_returns = greedy_returns(model, env, eval_episodes, seed, device)
     env.close()
     return episodic_returns
 
@@ -256,9 +268,13 @@ def main(args: Args) -> None:
 
     # Autoreset disabled: the observation a step returns is always the one that step produced (the
     # last one of an episode included), and finished environments are reset explicitly below.
-    envs = gym.vector.SyncVectorEnv(
-        [make_env(args.env_id) for _ in range(args.num_envs)], autoreset_mode=gym.vector.AutoresetMode.DISABLED
-    )
+    try:
+        envs = gym.vector.SyncVectorEnv(
+            [make_env(args.env_id, args.env_kwargs) for _ in range(args.num_envs)],
+            autoreset_mode=gym.vector.AutoresetMode.DISABLED,
+        )
+    except (gym.error.Error, TypeError) as error:  # unknown id, or a keyword the environment does not take
+        raise SystemExit(f"error: cannot make --env-id {args.env_id} with --env-kwargs {args.env_kwargs}: {error}")
     check_spaces(envs, args.env_id)
     obs_dim, n_actions = envs.single_observation_space.shape[0], int(envs.single_action_space.n)
 
@@ -274,6 +290,7 @@ def main(args: Args) -> None:
     target_network = QNetwork(obs_dim, n_actions, args.n_quantiles).to(device)
     target_network.load_state_dict(q_network.state_dict())
     rb = ReplayBuffer(args.buffer_size, obs_dim, device)
+    eval_env = gym.make(args.env_id, **args.env_kwargs)
     batch_idx = torch.arange(args.batch_size, device=device)
 
     obs, _ = envs.reset(seed=args.seed)
@@ -326,9 +343,10 @@ def main(args: Args) -> None:
             for _ in range(n_updates * args.gradient_steps):
                 data = rb.sample(args.batch_size)
                 with torch.no_grad():
-                    # a* is greedy under the target network, as in SB3-contrib's QR-DQN that the thesis ran
+                    # a* is greedy under the online network ψ and evaluated by the target φ (Algorithm 3,
+                    # lines 16-18); SB3-contrib's QR-DQN, which the thesis ran, picks a* with φ instead
+                    next_actions = q_network.q_values(data.next_obs).argmax(1)
                     next_quantiles = target_network(data.next_obs)
-                    next_actions = next_quantiles.mean(-1).argmax(1)
                     target_quantiles = (
                         data.rewards[:, None]
                         + args.gamma * (1 - data.terminations[:, None]) * next_quantiles[batch_idx, next_actions]
@@ -352,6 +370,10 @@ def main(args: Args) -> None:
         if n_multiples(global_step, args.num_envs, 100):
             writer.add_scalar("charts/SPS", int((global_step + args.num_envs) / (time.time() - start_time)), global_step)
             writer.add_scalar("charts/epsilon", epsilon, global_step)
+        if args.eval_interval and n_multiples(global_step, args.num_envs, args.eval_interval):
+            # on an environment of its own, so that the training episodes run on undisturbed
+            returns = greedy_returns(q_network, eval_env, args.eval_episodes, args.seed, str(device))
+            writer.add_scalar("eval/greedy_return", np.mean(returns), global_step)
         if n_multiples(global_step, args.num_envs, args.distribution_log_interval):
             # the N quantiles as equally weighted samples: the quantile distribution itself
             with torch.no_grad():
@@ -360,6 +382,7 @@ def main(args: Args) -> None:
             writer.add_histogram("distributions/start_state_return", start_quantiles[greedy], global_step)
 
     envs.close()
+    eval_env.close()
     if args.save_model:
         model_path = f"runs/{run_name}/{args.exp_name}.pt"
         torch.save(
@@ -367,7 +390,7 @@ def main(args: Args) -> None:
             model_path,
         )
         print(f"model saved to {model_path}")
-        episodic_returns = evaluate(model_path, args.env_id, args.eval_episodes, args.seed, device=str(device))
+        episodic_returns = evaluate(model_path, args.eval_episodes, args.seed, device=str(device))
         for idx, episodic_return in enumerate(episodic_returns):
             writer.add_scalar("eval/episodic_return", episodic_return, idx)
 

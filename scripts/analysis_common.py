@@ -110,12 +110,17 @@ def load_saved_model(model_path: str | Path, algo_script: str | Path | None = No
     return model, saved
 
 
-def make_env(env_id: str) -> gym.Env:
-    """``gym.make(env_id)``, or a message naming the closest registered ids."""
+def make_env(env_id: str, saved: dict, **overrides) -> gym.Env:
+    """``gym.make(env_id)`` with the ``--env-kwargs`` the model was trained with (and ``overrides``
+    of them), or a message naming the closest registered ids."""
     if env_id not in gym.registry:
         raise SystemExit(f"error: unknown environment id {env_id!r}"
                          f"{closest_matches(env_id, list(gym.registry))}")
-    return gym.make(env_id)
+    env_kwargs = {**saved["args"].get("env_kwargs", {}), **overrides}
+    try:
+        return gym.make(env_id, **env_kwargs)
+    except TypeError as error:
+        raise SystemExit(f"error: cannot make {env_id} with the model's --env-kwargs {env_kwargs}: {error}") from None
 
 
 def check_fits(env: gym.Env, saved: dict, env_id: str) -> None:

@@ -23,11 +23,17 @@ at, and the spread of the true returns comes from the plant parameters alone: th
 policy is deterministic. The script checks that the initial observations agree and says
 what was fixed and what was drawn.
 
+How long an episode runs: the agents treat the time limit as a truncation, not an end, and
+bootstrap through it, so what they learn is the discounted return of running on. The
+Monte-Carlo episodes therefore run past the time limit by default, for ``--steps`` =
+the first N with gamma^N <= 1e-3 (13,813 steps at gamma 0.9995), so that the rest of the
+return is bounded by 1e-3 max|r| / (1 - gamma), which is printed; ``--steps 120`` gives
+the training episode's returns instead. The episodes run side by side, one batched
+forward pass per step for all of them.
+
 It prints the 1-Wasserstein distance between the two (``scipy.stats.wasserstein_distance``
 with the weights above) and that distance relative to the range (max - min) of the true
-returns, with the mean and standard deviation of each. Note that the agents bootstrap
-through the time limit (a truncation is not a terminal state), so their learnt return is
-not bound to the episode's 120 steps the Monte-Carlo returns cover.
+returns, with the mean and standard deviation of each.
 
 Writes ``learnt_vs_true.png``, ``learnt_vs_true.csv`` (``source`` true/learnt, ``index``
 episode or atom, ``seed``, ``value`` the discounted return, ``weight``,
@@ -66,6 +72,8 @@ class Args:
     """the FMU parameter that sets the initial level (in metres)"""
     episodes: int = 100
     """the number of seeded greedy episodes of the Monte-Carlo distribution"""
+    steps: int | None = None
+    """the steps of each episode (default: until gamma^t <= 1e-3, since the agents bootstrap through the time limit)"""
     seed: int = 0
     """the seed of the first episode's reset"""
     gamma: float | None = None
@@ -83,15 +91,26 @@ def stochastic_variant(env_id: str) -> str:
     return variant
 
 
+def monte_carlo_steps(gamma: float, env: gym.Env) -> int:
+    """The first N with gamma^N <= 1e-3, or the time limit for gamma 1."""
+    if gamma < 1:
+        return int(np.ceil(np.log(1e-3) / np.log(gamma)))
+    if env.spec is None or env.spec.max_episode_steps is None:
+        raise SystemExit("error: gamma is 1 and the environment has no time limit: set --steps")
+    return env.spec.max_episode_steps
+
+
 def main(args: Args) -> dict:
     plt = pyplot()
     if args.episodes < 2:
         raise SystemExit("error: --episodes must be at least 2 for a distribution")
+    if args.steps is not None and args.steps < 1:
+        raise SystemExit("error: --steps must be at least 1")
     model, saved = load_saved_model(args.model, args.algo_script)
     run_args = saved["args"]
     env_id = args.env_id or stochastic_variant(run_args["env_id"])
     gamma = run_args["gamma"] if args.gamma is None else args.gamma
-    env = make_env(env_id)
+    env = make_env(env_id, saved)
     check_fits(env, saved, env_id)
     inner = fmu_env(env, env_id)
     if args.level is None:
@@ -104,32 +123,47 @@ def main(args: Args) -> dict:
     fixed = {args.parameter: level_si}
     drawn = sorted(name for name, value in inner.parameters.items() if callable(value) and name not in fixed)
 
-    returns, undiscounted, seeds, start_obs, left_out = [], [], [], None, 0
-    for i in range(args.episodes):
-        obs, _ = env.reset(seed=args.seed + i, options={"parameters": fixed})
-        if start_obs is None:
-            start_obs = np.asarray(obs, dtype=np.float32)
-        elif not np.allclose(obs, start_obs, atol=1e-6):
-            raise SystemExit(f"error: episode {i} starts from {obs}, not {start_obs}: the reset of {env_id} draws "
-                             "more of the initial observation than --parameter fixes")
-        rewards, done = [], False
-        while not done:
-            action = int(greedy_actions(model, np.asarray(obs, dtype=np.float32)[None])[0])
-            obs, reward, terminated, truncated, info = env.step(action)
-            rewards.append(float(reward))
-            done = terminated or truncated
-        if "fmu_error" in info:
-            left_out += 1
-            print(f"warning: episode {i} (seed {args.seed + i}) was cut short by an FMU error and is left out: "
-                  f"{info['fmu_error']}")
-            continue
-        returns.append(discounted_return(rewards, gamma))
-        undiscounted.append(sum(rewards))
-        seeds.append(args.seed + i)
+    steps = args.steps or monte_carlo_steps(gamma, env)
     env.close()
-    if len(returns) < 2:
-        raise SystemExit(f"error: only {len(returns)} of {args.episodes} episodes ended without an FMU error")
-    returns = np.array(returns)
+    episode_envs = [make_env(env_id, saved, max_episode_steps=steps) for _ in range(args.episodes)]
+    observations = []
+    for i, episode_env in enumerate(episode_envs):
+        obs, _ = episode_env.reset(seed=args.seed + i, options={"parameters": fixed})
+        if observations and not np.allclose(obs, observations[0], atol=1e-6):
+            raise SystemExit(f"error: episode {i} starts from {obs}, not {observations[0]}: the reset of {env_id} "
+                             "draws more of the initial observation than --parameter fixes")
+        observations.append(np.asarray(obs, dtype=np.float32))
+    start_obs, observations = observations[0], np.stack(observations)
+    rewards = np.zeros((args.episodes, steps))
+    running, failed = np.ones(args.episodes, dtype=bool), np.zeros(args.episodes, dtype=bool)
+    for t in range(steps):
+        # all running episodes in one forward pass: the policy is deterministic, so batching changes nothing
+        actions = greedy_actions(model, observations[running])
+        for i, action in zip(np.flatnonzero(running), actions):
+            obs, rewards[i, t], terminated, truncated, info = episode_envs[i].step(int(action))
+            observations[i] = obs
+            if terminated or truncated:
+                running[i], failed[i] = False, "fmu_error" in info
+                if failed[i]:
+                    print(f"warning: episode {i} (seed {args.seed + i}) was cut short by an FMU error and is left "
+                          f"out: {info['fmu_error']}")
+        if not running.any():
+            break
+    for episode_env in episode_envs:
+        episode_env.close()
+    left_out = int(failed.sum())
+    if args.episodes - left_out < 2:
+        raise SystemExit(f"error: only {args.episodes - left_out} of {args.episodes} episodes ended without an FMU error")
+    kept = ~failed
+    returns = rewards[kept] @ gamma ** np.arange(steps)
+    undiscounted = rewards[kept].sum(1)
+    seeds = list(args.seed + np.flatnonzero(kept))
+    declared = getattr(inner, "reward_range", None)
+    if declared is not None and np.all(np.isfinite(declared)):
+        reward_bound, bound_source = float(np.abs(declared).max()), "declared"
+    else:
+        reward_bound, bound_source = float(np.abs(rewards[kept]).max()), "seen"
+    tail = gamma**steps * reward_bound / (1 - gamma) if gamma < 1 else float("inf")
 
     values, weights = return_distributions(model, start_obs[None])
     action = int(greedy_actions(model, start_obs[None])[0])
@@ -147,7 +181,8 @@ def main(args: Args) -> dict:
     print(f"{name}, greedy action {action} at the initial observation {summary['initial_observation']}")
     print(f"the same initial state: {summary['fixed']} fixed at every reset of {env_id}; drawn anew at every reset "
           f"(seeds {args.seed}..{args.seed + args.episodes - 1}): {', '.join(drawn) or 'nothing'}")
-    print(f"true (Monte Carlo, {len(returns)} episodes, gamma {gamma:g}): mean {returns.mean():.4f}, "
+    print(f"true (Monte Carlo, {len(returns)} episodes of {steps} steps, gamma {gamma:g}; the return after them is "
+          f"at most {tail:.3g} in size, with |r| <= {reward_bound:.3g} {bound_source}): mean {returns.mean():.4f}, "
           f"std {returns.std():.4f}, range [{returns.min():.4f}, {returns.max():.4f}]")
     print(f"learnt ({len(values)} atoms): mean {mean_learnt:.4f}, std {np.sqrt(var_learnt):.4f}")
     print(f"W1(learnt, true) = {w1:.6g}; relative to the range of the true returns ({spread:.6g}): "

@@ -219,7 +219,8 @@ def test_distribution_analysis(trained, tmp_path, key, capsys):
 
 
 def test_learnt_against_true(trained, tmp_path, capsys):
-    summary = learnt_vs_true.main(learnt_vs_true.Args(model=str(trained["qrdqn"]), episodes=4,
+    # from half a runner the plant's leakage and submergence move the level whatever the tiny model does
+    summary = learnt_vs_true.main(learnt_vs_true.Args(model=str(trained["qrdqn"]), episodes=4, level=0.5,
                                                       out_dir=str(tmp_path)))
     assert_png(tmp_path / "learnt_vs_true.png")
     columns, rows = read_csv(tmp_path / "learnt_vs_true.csv")
@@ -235,10 +236,10 @@ def test_learnt_against_true(trained, tmp_path, capsys):
     assert len(set(returns)) == 4  # the plant differs between the episodes
     columns, (row,) = read_csv(tmp_path / "learnt_vs_true_summary.csv")
     assert columns == learnt_vs_true.SUMMARY_COLUMNS
-    assert row["env_id"] == "BlowOutStochastic-v0" and row["initial_observation"] == "1 0 0"
-    assert row["fixed"] == "w_start=0.5" and "k_leak" in row["drawn"] and "w_start" not in row["drawn"]
+    assert row["env_id"] == "BlowOutStochastic-v0" and row["initial_observation"] == "0.5 0 0"
+    assert row["fixed"] == "w_start=0.25" and "k_leak" in row["drawn"] and "w_start" not in row["drawn"]
     out = capsys.readouterr().out
-    assert "the same initial state: w_start=0.5 fixed" in out and "relative to the range" in out
+    assert "the same initial state: w_start=0.25 fixed" in out and "relative to the range" in out
 
 
 # --- thesis reproduction -------------------------------------------------------------------------

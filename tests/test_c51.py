@@ -101,14 +101,15 @@ def test_target_is_the_projected_shifted_next_distribution():
 
 
 def test_default_support_covers_the_discounted_returns():
+    """The agent bootstraps through time limits, so its returns sum rewards over 1 / (1 - gamma) steps."""
     env = gym.make("CartPole-v1")  # no reward_range: assumes rewards in [-1, 1] and warns
     with pytest.warns(UserWarning, match="--v-min/--v-max"):
         v_min, v_max = c51.default_support(env, gamma=0.99)
-    assert v_max == pytest.approx((1 - 0.99**500) / (1 - 0.99)) and v_min == pytest.approx(-v_max)
+    assert (v_min, v_max) == pytest.approx((-100.0, 100.0))
     env.unwrapped.reward_range = (-2.0, 0.5)  # what the project's environments declare
-    v_min, v_max = c51.default_support(env, gamma=0.9995)
-    horizon_sum = (1 - 0.9995**500) / (1 - 0.9995)
-    assert (v_min, v_max) == pytest.approx((-2.0 * horizon_sum, 0.5 * horizon_sum))
+    assert c51.default_support(env, gamma=0.9995) == pytest.approx((-4000.0, 1000.0))
+    env.unwrapped.return_range = (-30.0, -1.0)  # a declared bound on the returns is tighter, and wins
+    assert c51.default_support(env, gamma=0.9995) == pytest.approx((-30.0, 0.0))
 
 
 # --- the collection loop: Gymnasium 1.x vector envs -------------------------------------------
@@ -178,10 +179,12 @@ BAD_FLAGS = [
     (["--batch-size", "256", "--buffer-size", "128"], "lower the batch size or enlarge the buffer"),
     (["--learning-starts", "1000", "--total-timesteps", "1000"], "must be below --total-timesteps"),
     (["--env-id", "Pendulum-v1"], "needs a Discrete one"),
+    (["--env-id", "CartPol-v1"], "cannot make --env-id CartPol-v1"),
+    (["--env-kwargs", "no_such_argument", "1"], "cannot make --env-id CartPole-v1 with --env-kwargs"),
 ]
 
 
-@pytest.mark.parametrize("flags, message", BAD_FLAGS, ids=["v_range", "atoms", "batch", "learning_starts", "actions"])
+@pytest.mark.parametrize("flags, message", BAD_FLAGS, ids=["v_range", "atoms", "batch", "learning_starts", "actions", "env_id", "env_kwargs"])
 def test_bad_flags_stop_before_training(tmp_path, monkeypatch, flags, message):
     monkeypatch.chdir(tmp_path)
     env_flags = [] if "--env-id" in flags else ["--env-id", "CartPole-v1"]
@@ -233,6 +236,21 @@ def test_end_to_end(tmp_path, env_id, num_envs):
     assert (weights >= 0).all()
     torch.testing.assert_close(weights.sum(-1), torch.ones(5, saved["n_actions"]))
     torch.testing.assert_close(q_values, (values * weights).sum(-1))
+
+
+def test_env_kwargs_reach_training_and_evaluation(tmp_path):
+    """--env-kwargs go to gym.make, are saved with the model, and shape the evaluation episodes too."""
+    result = run_script(
+        tmp_path, "--env-id", "BlowOut-v0", "--env-kwargs", "max_episode_steps", "7", "--total-timesteps", "100",
+        "--learning-starts", "50", "--batch-size", "16", "--buffer-size", "100", "--save-model", "--eval-episodes", "1",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr[-3000:]
+    run_dir, events = read_events(tmp_path)
+    assert {e.value for e in events.Scalars("charts/episodic_length")} == {7}
+    _, saved = c51.load_model(str(run_dir / "c51.pt"))
+    assert saved["args"]["env_kwargs"] == {"max_episode_steps": 7}
+    eval_returns = [e.value for e in events.Scalars("eval/episodic_return")]
+    assert c51.evaluate(str(run_dir / "c51.pt"), 1, seed=1) == pytest.approx(eval_returns)
 
 
 # --- learning ----------------------------------------------------------------------------------

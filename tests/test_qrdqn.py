@@ -179,10 +179,12 @@ BAD_FLAGS = [
     (["--batch-size", "256", "--buffer-size", "128"], "lower the batch size or enlarge the buffer"),
     (["--learning-starts", "1000", "--total-timesteps", "1000"], "must be below --total-timesteps"),
     (["--env-id", "Pendulum-v1"], "needs a Discrete one"),
+    (["--env-id", "CartPol-v1"], "cannot make --env-id CartPol-v1"),
+    (["--env-kwargs", "no_such_argument", "1"], "cannot make --env-id CartPole-v1 with --env-kwargs"),
 ]
 
 
-@pytest.mark.parametrize("flags, message", BAD_FLAGS, ids=["quantiles", "kappa", "tau", "batch", "learning_starts", "actions"])
+@pytest.mark.parametrize("flags, message", BAD_FLAGS, ids=["quantiles", "kappa", "tau", "batch", "learning_starts", "actions", "env_id", "env_kwargs"])
 def test_bad_flags_stop_before_training(tmp_path, monkeypatch, flags, message):
     monkeypatch.chdir(tmp_path)
     env_flags = [] if "--env-id" in flags else ["--env-id", "CartPole-v1"]
@@ -234,6 +236,21 @@ def test_end_to_end(tmp_path, env_id, num_envs):
     torch.testing.assert_close(weights, torch.full_like(weights, 1 / saved["args"]["n_quantiles"]))
     torch.testing.assert_close(weights.sum(-1), torch.ones(5, saved["n_actions"]))
     torch.testing.assert_close(q_values, (values * weights).sum(-1))
+
+
+def test_env_kwargs_reach_training_and_evaluation(tmp_path):
+    """--env-kwargs go to gym.make, are saved with the model, and shape the evaluation episodes too."""
+    result = run_script(
+        tmp_path, "--env-id", "BlowOut-v0", "--env-kwargs", "max_episode_steps", "7", "--total-timesteps", "100",
+        "--learning-starts", "50", "--batch-size", "16", "--buffer-size", "100", "--save-model", "--eval-episodes", "1",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr[-3000:]
+    run_dir, events = read_events(tmp_path)
+    assert {e.value for e in events.Scalars("charts/episodic_length")} == {7}
+    _, saved = qrdqn.load_model(str(run_dir / "qrdqn.pt"))
+    assert saved["args"]["env_kwargs"] == {"max_episode_steps": 7}
+    eval_returns = [e.value for e in events.Scalars("eval/episodic_return")]
+    assert qrdqn.evaluate(str(run_dir / "qrdqn.pt"), 1, seed=1) == pytest.approx(eval_returns)
 
 
 # --- learning ----------------------------------------------------------------------------------

@@ -84,7 +84,7 @@ def main(args: Args) -> dict[str, Path]:
     model, saved = load_saved_model(args.model, args.algo_script)
     run_args = saved["args"]
     env_id = args.env_id or run_args["env_id"]
-    env = make_env(env_id)
+    env = make_env(env_id, saved)
     check_fits(env, saved, env_id)
     inner = fmu_env(env, env_id)
     fmu_parameter_default(inner, args.parameter)  # says so if the FMU has no such parameter

@@ -211,7 +211,7 @@ def main(args: Args) -> tuple[Path, Path]:
     model, saved = load_saved_model(args.model, args.algo_script)
     run_args = saved["args"]
     env_id = args.env_id or run_args["env_id"]
-    env = make_env(env_id)
+    env = make_env(env_id, saved)
     check_fits(env, saved, env_id)
     inner = env.unwrapped
     if args.parameters and not isinstance(inner, FMUEnv):

@@ -144,15 +144,21 @@ class BareFMU:
         return statistics.median(step_us), float("nan")
 
 
-def fmugym_python() -> Path:
-    """The Python of a virtual environment with fmugym, built on first use."""
-    venv = ROOT / ".bench" / "fmugym"
+def bench_python(name: str, installs: list[list[str]], why: str) -> Path:
+    """The Python of the virtual environment .bench/{name}, built on first use by one
+    ``pip install`` per entry of ``installs``."""
+    venv = ROOT / ".bench" / name
     python = venv / "bin" / "python"
     if not python.exists():
-        print(f"building {venv} with fmugym 0.2.0 (it pins Gymnasium 0.29) ...", flush=True)
+        print(f"building {venv} ({why}) ...", flush=True)
         subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
-        subprocess.run([str(python), "-m", "pip", "install", "-q", "fmugym==0.2.0"], check=True)
+        for packages in installs:
+            subprocess.run([str(python), "-m", "pip", "install", "-q", *packages], check=True)
     return python
+
+
+def fmugym_python() -> Path:
+    return bench_python("fmugym", [["fmugym==0.2.0"]], "fmugym 0.2.0; it pins Gymnasium 0.29")
 
 
 def time_fmugym(fmu_path: str, episodes: int, seed: int) -> tuple[float, float]:

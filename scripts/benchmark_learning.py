@@ -1,0 +1,154 @@
+"""Learning quality: how many environment steps each algorithm needs on ``BlowOut-v0``.
+
+Trains the five scripts for several seeds, each run logging the return of a greedy episode
+every ``--eval-interval`` steps (``eval/greedy_return``; the deterministic blow-out model
+needs one episode), and reports per run the first step at which that greedy return reaches
+``--fraction`` of ``--reference``, the best return known for the model, and the final
+greedy return (the mean of the saved model's evaluation episodes). The default reference,
+97.3848, is the best schedule found by ``scripts/best_schedule.py`` (every schedule with up
+to 4 valve switches: open the valve for the first 40 s).
+
+Settings: ``--settings table`` runs each script with the thesis's Table 7.1 for 305,000
+steps (``scripts/reproduce_thesis.py``'s flags), ``--settings fast`` with ours (`FAST_FLAGS`), and ``--extra-flags``
+go to every run after them. Runs go ``--jobs`` at a time, one torch thread each; the runs'
+TensorBoard files stay in ``--out-dir``.
+
+    python scripts/benchmark_learning.py --settings fast --seeds 1 2 3 --jobs 2
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import tyro
+from reproduce_thesis import THESIS_TIMESTEPS, settings
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+ROOT = Path(__file__).resolve().parents[1]
+ALGOS = ["c51", "os_c51", "qrdqn", "iqn", "fqf"]
+TABLE_FLAGS = {
+    algo: [part for name, value in settings(algo, THESIS_TIMESTEPS, fqf_table_settings=True).items()
+           for part in (f"--{name}", str(value))]
+    for algo in ALGOS
+}
+#: shared by all five: a smaller batch trained every 4 steps from step 1000, a shorter horizon
+#: (gamma 0.99: about 100 steps, the scale of the task's 40 s blow), a faster target
+FAST_COMMON = [
+    "--total-timesteps", "60000", "--learning-starts", "1000", "--batch-size", "128", "--train-frequency", "4",
+    "--target-network-frequency", "1000", "--gamma", "0.99", "--start-e", "1", "--end-e", "0.0",
+    "--exploration-fraction", "0.3", "--learning-rate", "1e-3",
+]  # fmt: skip
+FAST_FLAGS = {
+    "c51": FAST_COMMON + ["--n-atoms", "101"],
+    "os_c51": FAST_COMMON + ["--n-atoms", "101"],
+    "qrdqn": FAST_COMMON + ["--n-quantiles", "50"],
+    "iqn": FAST_COMMON + ["--num-tau-samples", "32", "--num-tau-prime-samples", "32", "--num-quantile-samples", "32"],
+    "fqf": FAST_COMMON + ["--num-fractions", "32"],
+}
+SETTINGS = {"table": TABLE_FLAGS, "fast": FAST_FLAGS}
+
+
+@dataclass
+class Args:
+    settings: Literal["table", "fast"] = "fast"
+    """the hyperparameters: the thesis's Table 7.1, or ours (FAST_FLAGS)"""
+    algos: list[str] = field(default_factory=lambda: list(ALGOS))
+    """the scripts to train"""
+    seeds: list[int] = field(default_factory=lambda: [1, 2, 3])
+    """one run per seed and script"""
+    extra_flags: list[str] = field(default_factory=list)
+    """more flags for every run, after the settings' (e.g. --extra-flags --total-timesteps 30000)"""
+    eval_interval: int = 2_000
+    """steps between the greedy evaluations"""
+    reference: float = 97.3848
+    """the best known return of BlowOut-v0 (scripts/best_schedule.py)"""
+    fraction: float = 0.95
+    """a run has learnt when its greedy return reaches this fraction of the reference"""
+    jobs: int = 2
+    """runs at a time"""
+    out_dir: str = "runs/benchmark_learning"
+    """where the runs' TensorBoard files and results.csv go"""
+
+
+def train(algo: str, seed: int, args: Args, out: Path) -> Path | None:
+    """One run of algos/{algo}.py; returns its run folder, or None when it failed (the others go on)."""
+    folder = out / args.settings / f"{algo}__{seed}"
+    folder.mkdir(parents=True, exist_ok=True)
+    command = [
+        sys.executable, str(ROOT / "algos" / f"{algo}.py"), "--env-id", "BlowOut-v0", "--seed", str(seed),
+        *SETTINGS[args.settings].get(algo, []), *args.extra_flags,
+        "--eval-interval", str(args.eval_interval), "--eval-episodes", "1", "--save-model",
+    ]  # fmt: skip
+    with open(folder / "stdout.txt", "w") as log:
+        result = subprocess.run(command, cwd=folder, env={**os.environ, "OMP_NUM_THREADS": "1"},
+                                stdout=log, stderr=subprocess.STDOUT)
+    if result.returncode != 0:
+        print(f"run failed (exit status {result.returncode}): {' '.join(command)}; see {folder / 'stdout.txt'}", flush=True)
+        return None
+    return max((folder / "runs").iterdir())  # the latest run, should the folder hold older ones
+
+
+def summarize(run: Path, args: Args) -> dict:
+    events = EventAccumulator(str(run))
+    events.Reload()
+    greedy = events.Scalars("eval/greedy_return")
+    target = args.fraction * args.reference
+    reached = next((e.step for e in greedy if e.value >= target), None)
+    final = float(np.mean([e.value for e in events.Scalars("eval/episodic_return")]))
+    sps = events.Scalars("charts/SPS")[-1].value
+    return {"steps_to_target": reached, "final_greedy_return": final, "best_greedy_return": max(e.value for e in greedy),
+            "sps": sps}
+
+
+def main(args: Args) -> None:
+    unknown = sorted(set(args.algos) - set(ALGOS))
+    if unknown:
+        raise SystemExit(f"error: unknown --algos {unknown}; the scripts are {ALGOS}")
+    if args.jobs < 1 or args.eval_interval < 1:
+        raise SystemExit("error: --jobs and --eval-interval must be >= 1")
+    out = Path(args.out_dir)
+    runs = [(algo, seed) for algo in args.algos for seed in args.seeds]
+    print(f"{len(runs)} runs of BlowOut-v0 with the {args.settings} settings, {args.jobs} at a time; "
+          f"target {args.fraction:g} x {args.reference:g} = {args.fraction * args.reference:.2f}", flush=True)
+    start = time.time()
+    with ThreadPoolExecutor(args.jobs) as pool:
+        folders = dict(zip(runs, pool.map(lambda run: train(*run, args, out), runs)))
+    failed = [run for run, folder in folders.items() if folder is None]
+    rows = [{"algo": algo, "seed": seed, **summarize(folder, args)} for (algo, seed), folder in folders.items() if folder]
+    if not rows:
+        raise SystemExit("error: every run failed")
+    with open(out / f"results_{args.settings}.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+    print(f"\n{'script':<10}{'seed':>6}{'steps to target':>17}{'final greedy':>14}{'best greedy':>13}{'SPS':>7}")
+    for row in rows:
+        reached = "not reached" if row["steps_to_target"] is None else f"{row['steps_to_target']:d}"
+        print(f"{row['algo']:<10}{row['seed']:>6}{reached:>17}{row['final_greedy_return']:14.2f}"
+              f"{row['best_greedy_return']:13.2f}{row['sps']:7.0f}")
+    print(f"\n{'script':<10}{'reached':>9}{'median steps':>14}{'final mean ± std':>20}")
+    for algo in args.algos:
+        mine = [row for row in rows if row["algo"] == algo]
+        if not mine:
+            continue
+        steps = [row["steps_to_target"] for row in mine if row["steps_to_target"] is not None]
+        finals = [row["final_greedy_return"] for row in mine]
+        median = f"{np.median(steps):.0f}" if steps else "-"
+        print(f"{algo:<10}{len(steps):>4}/{len(mine):<4}{median:>14}{np.mean(finals):12.2f} ± {np.std(finals):.2f}")
+    print(f"\n{time.time() - start:.0f} s; results in {out / f'results_{args.settings}.csv'}")
+    if failed:
+        raise SystemExit(f"error: {len(failed)} runs failed: {failed}")
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args, description=__doc__))

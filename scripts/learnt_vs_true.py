@@ -83,7 +83,10 @@ class Args:
 
 
 def stochastic_variant(env_id: str) -> str:
+    """The registered ``{name}Stochastic-v{version}`` of an environment id; a stochastic id is its own."""
     name, _, version = env_id.rpartition("-v")
+    if name.endswith("Stochastic"):
+        return env_id
     variant = f"{name}Stochastic-v{version}"
     if not name or variant not in gym.registry:
         raise SystemExit(f"error: {env_id} has no registered stochastic variant {variant}; "

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
@@ -240,6 +241,20 @@ def test_learnt_against_true(trained, tmp_path, capsys):
     assert row["fixed"] == "w_start=0.25" and "k_leak" in row["drawn"] and "w_start" not in row["drawn"]
     out = capsys.readouterr().out
     assert "the same initial state: w_start=0.25 fixed" in out and "relative to the range" in out
+
+
+def test_true_returns_come_from_the_stochastic_variant():
+    assert learnt_vs_true.stochastic_variant("BlowOut-v0") == "BlowOutStochastic-v0"
+    assert learnt_vs_true.stochastic_variant("BlowOutStochastic-v0") == "BlowOutStochastic-v0"
+    with pytest.raises(SystemExit, match="--env-id"):
+        learnt_vs_true.stochastic_variant("CartPole-v1")
+
+
+def test_monte_carlo_episodes_run_until_the_discount_is_spent():
+    env = gym.make("BlowOut-v0")
+    assert learnt_vs_true.monte_carlo_steps(0.9995, env) == 13_813  # 0.9995^13813 <= 1e-3 < 0.9995^13812
+    assert learnt_vs_true.monte_carlo_steps(1.0, env) == 120  # undiscounted: the time limit
+    env.close()
 
 
 # --- thesis reproduction -------------------------------------------------------------------------

@@ -1,19 +1,23 @@
-"""Learning quality: how many environment steps each algorithm needs on ``BlowOut-v0``.
+"""Learning quality: how many environment steps each algorithm needs, on ``BlowOut-v0`` or CartPole-v1.
 
-Trains the five scripts for several seeds, each run logging the return of a greedy episode
-every ``--eval-interval`` steps (``eval/greedy_return``; the deterministic blow-out model
-needs one episode), and reports per run the first step at which that greedy return reaches
-``--fraction`` of ``--reference``, the best return known for the model, and the final
-greedy return (the mean of the saved model's evaluation episodes). The default reference,
-97.3848, is the best schedule found by ``scripts/best_schedule.py`` (every schedule with up
-to 4 valve switches: open the valve for the first 40 s).
+Trains the five scripts for several seeds, each run logging the mean return of greedy
+episodes every ``--eval-interval`` steps (``eval/greedy_return``; the deterministic
+blow-out model needs one episode, CartPole-v1 gets 10), and reports per run the first
+step at which that greedy return reaches ``--fraction`` of ``--reference``, the best
+return known, and the final greedy return (the mean of the saved model's evaluation
+episodes). The blow-out's reference, 97.3848, is the best schedule found by
+``scripts/best_schedule.py`` (every schedule with up to 4 valve switches: open the valve
+for the first 40 s); CartPole-v1's is its maximum, 500.
 
 Settings: ``--settings table`` runs each script with the thesis's Table 7.1 for 305,000
-steps (``scripts/reproduce_thesis.py``'s flags), ``--settings fast`` with ours (`FAST_FLAGS`), and ``--extra-flags``
-go to every run after them. Runs go ``--jobs`` at a time, one torch thread each; the runs'
-TensorBoard files stay in ``--out-dir``.
+steps (``scripts/reproduce_thesis.py``'s flags), ``--settings fast`` with ours for the
+blow-out (`FAST_FLAGS`), ``--settings cartpole`` with ours for a fixed CartPole-v1 budget
+of 50,000 steps (`CARTPOLE_FLAGS`); ``--extra-flags`` go to every run after them. Runs go
+``--jobs`` at a time, one torch thread each; the runs' TensorBoard files stay in
+``--out-dir``.
 
     python scripts/benchmark_learning.py --settings fast --seeds 1 2 3 --jobs 2
+    python scripts/benchmark_learning.py --settings cartpole --env-id CartPole-v1 --eval-interval 5000
 """
 
 from __future__ import annotations
@@ -54,13 +58,34 @@ FAST_FLAGS = {
     "iqn": FAST_COMMON + ["--num-tau-samples", "32", "--num-tau-prime-samples", "32", "--num-quantile-samples", "32"],
     "fqf": FAST_COMMON + ["--num-fractions", "32"],
 }
-SETTINGS = {"table": TABLE_FLAGS, "fast": FAST_FLAGS}
+#: CartPole-v1 for a fixed budget of 50,000 steps, after RL Zoo's CartPole settings (the learning tests' flags)
+CARTPOLE_COMMON = [
+    "--total-timesteps", "50000", "--learning-starts", "1000", "--buffer-size", "50000", "--gamma", "0.99",
+    "--start-e", "1", "--end-e", "0.04", "--exploration-fraction", "0.16",
+]  # fmt: skip
+CARTPOLE_DQN = ["--batch-size", "64", "--train-frequency", "2", "--target-network-frequency", "250", "--learning-rate", "2.3e-3"]
+CARTPOLE_IMPLICIT = ["--train-frequency", "256", "--target-network-frequency", "256", "--learning-rate", "1e-3"]
+CARTPOLE_FLAGS = {
+    "c51": CARTPOLE_COMMON + CARTPOLE_DQN + ["--n-atoms", "51"],
+    "os_c51": CARTPOLE_COMMON + CARTPOLE_DQN + ["--n-atoms", "51"],
+    "qrdqn": CARTPOLE_COMMON + CARTPOLE_DQN + ["--n-quantiles", "10"],
+    "iqn": CARTPOLE_COMMON + CARTPOLE_IMPLICIT + [
+        "--batch-size", "64", "--gradient-steps", "128",
+        "--num-tau-samples", "8", "--num-tau-prime-samples", "8", "--num-quantile-samples", "8",
+    ],
+    "fqf": CARTPOLE_COMMON + CARTPOLE_IMPLICIT + ["--batch-size", "128", "--gradient-steps", "64", "--num-fractions", "8"],
+}  # fmt: skip
+SETTINGS = {"table": TABLE_FLAGS, "fast": FAST_FLAGS, "cartpole": CARTPOLE_FLAGS}
+#: the best return known for each environment: BlowOut-v0's best schedule, CartPole-v1's maximum
+REFERENCES = {"BlowOut-v0": 97.3848, "CartPole-v1": 500.0}
 
 
 @dataclass
 class Args:
-    settings: Literal["table", "fast"] = "fast"
-    """the hyperparameters: the thesis's Table 7.1, or ours (FAST_FLAGS)"""
+    settings: Literal["table", "fast", "cartpole"] = "fast"
+    """the hyperparameters: the thesis's Table 7.1, ours for the blow-out (FAST_FLAGS), or ours for CartPole-v1"""
+    env_id: str = "BlowOut-v0"
+    """the environment (the cartpole settings are for CartPole-v1)"""
     algos: list[str] = field(default_factory=lambda: list(ALGOS))
     """the scripts to train"""
     seeds: list[int] = field(default_factory=lambda: [1, 2, 3])
@@ -69,8 +94,10 @@ class Args:
     """more flags for every run, after the settings' (e.g. --extra-flags --total-timesteps 30000)"""
     eval_interval: int = 2_000
     """steps between the greedy evaluations"""
-    reference: float = 97.3848
-    """the best known return of BlowOut-v0 (scripts/best_schedule.py)"""
+    reference: float | None = None
+    """the best known return (default: BlowOut-v0's best schedule 97.3848 from scripts/best_schedule.py, CartPole-v1's 500)"""
+    eval_episodes: int | None = None
+    """greedy episodes per evaluation (default: 1 on the deterministic BlowOut-v0, else 10)"""
     fraction: float = 0.95
     """a run has learnt when its greedy return reaches this fraction of the reference"""
     jobs: int = 2
@@ -81,12 +108,12 @@ class Args:
 
 def train(algo: str, seed: int, args: Args, out: Path) -> Path | None:
     """One run of algos/{algo}.py; returns its run folder, or None when it failed (the others go on)."""
-    folder = out / args.settings / f"{algo}__{seed}"
+    folder = out / f"{args.env_id}__{args.settings}" / f"{algo}__{seed}"
     folder.mkdir(parents=True, exist_ok=True)
     command = [
-        sys.executable, str(ROOT / "algos" / f"{algo}.py"), "--env-id", "BlowOut-v0", "--seed", str(seed),
+        sys.executable, str(ROOT / "algos" / f"{algo}.py"), "--env-id", args.env_id, "--seed", str(seed),
         *SETTINGS[args.settings].get(algo, []), *args.extra_flags,
-        "--eval-interval", str(args.eval_interval), "--eval-episodes", "1", "--save-model",
+        "--eval-interval", str(args.eval_interval), "--eval-episodes", str(args.eval_episodes), "--save-model",
     ]  # fmt: skip
     with open(folder / "stdout.txt", "w") as log:
         result = subprocess.run(command, cwd=folder, env={**os.environ, "OMP_NUM_THREADS": "1"},
@@ -115,9 +142,15 @@ def main(args: Args) -> None:
         raise SystemExit(f"error: unknown --algos {unknown}; the scripts are {ALGOS}")
     if args.jobs < 1 or args.eval_interval < 1:
         raise SystemExit("error: --jobs and --eval-interval must be >= 1")
+    if args.reference is None:
+        if args.env_id not in REFERENCES:
+            raise SystemExit(f"error: no best return known for {args.env_id}: give --reference")
+        args.reference = REFERENCES[args.env_id]
+    if args.eval_episodes is None:
+        args.eval_episodes = 1 if args.env_id == "BlowOut-v0" else 10
     out = Path(args.out_dir)
     runs = [(algo, seed) for algo in args.algos for seed in args.seeds]
-    print(f"{len(runs)} runs of BlowOut-v0 with the {args.settings} settings, {args.jobs} at a time; "
+    print(f"{len(runs)} runs of {args.env_id} with the {args.settings} settings, {args.jobs} at a time; "
           f"target {args.fraction:g} x {args.reference:g} = {args.fraction * args.reference:.2f}", flush=True)
     start = time.time()
     with ThreadPoolExecutor(args.jobs) as pool:
@@ -126,7 +159,8 @@ def main(args: Args) -> None:
     rows = [{"algo": algo, "seed": seed, **summarize(folder, args)} for (algo, seed), folder in folders.items() if folder]
     if not rows:
         raise SystemExit("error: every run failed")
-    with open(out / f"results_{args.settings}.csv", "w", newline="") as f:
+    results = out / f"results_{args.env_id}__{args.settings}.csv"
+    with open(results, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
@@ -145,7 +179,7 @@ def main(args: Args) -> None:
         finals = [row["final_greedy_return"] for row in mine]
         median = f"{np.median(steps):.0f}" if steps else "-"
         print(f"{algo:<10}{len(steps):>4}/{len(mine):<4}{median:>14}{np.mean(finals):12.2f} ± {np.std(finals):.2f}")
-    print(f"\n{time.time() - start:.0f} s; results in {out / f'results_{args.settings}.csv'}")
+    print(f"\n{time.time() - start:.0f} s; results in {results}")
     if failed:
         raise SystemExit(f"error: {len(failed)} runs failed: {failed}")
 

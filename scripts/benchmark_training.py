@@ -95,13 +95,13 @@ def main(args: Args) -> None:
         raise SystemExit("error: --learning-starts must lie between 0 and --total-timesteps")
     print(f"{args.total_timesteps} steps per run, training from step {args.learning_starts}, CPU, one thread")
     if args.sb3_env_ids:
-        print(f"\nqrdqn.py against SB3-contrib QRDQN (Table 7.1 settings, 64 x 64 network)")
+        print("\nqrdqn.py against SB3-contrib QRDQN (Table 7.1 settings, 64 x 64 network)")
         print(f"{'environment':<16}{'qrdqn.py SPS':>14}{'SB3 SPS':>10}{'ratio':>8}")
         for env_id in args.sb3_env_ids:
             ours, theirs = script_sps("qrdqn", env_id, args), sb3_sps(env_id, args)
             print(f"{env_id:<16}{ours:14.0f}{theirs:10.0f}{ours / theirs:8.2f}", flush=True)
     if args.algos:
-        print(f"\nthe scripts with Table 7.1 settings on BlowOut-v0")
+        print("\nthe scripts with Table 7.1 settings on BlowOut-v0")
         print(f"{'script':<12}{'SPS':>8}")
         for algo in args.algos:
             print(f"{algo + '.py':<12}{script_sps(algo, 'BlowOut-v0', args):8.0f}", flush=True)

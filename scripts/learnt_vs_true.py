@@ -50,7 +50,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
-from analysis_common import (check_fits, discounted_return, fmu_env, fmu_parameter_default, greedy_actions, label,
+from analysis_common import (check_fits, fmu_env, fmu_parameter_default, greedy_actions, label,
                              load_saved_model, make_env, mean_and_variance, out_dir, pyplot, return_distributions,
                              run_cli, wasserstein_1, write_csv)
 

@@ -1,53 +1,27 @@
 """Tests of algos/iqn.py: the risk distortions, the loss at sampled levels, which levels go where,
 the collection loop, flag checks, end-to-end runs, learning."""
 
-import importlib.util
-import os
-import subprocess
-import sys
-from pathlib import Path
-
-import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-import tyro
-from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+from algo_contract import (
+    COMMON_BAD_FLAG_IDS,
+    COMMON_BAD_FLAGS,
+    ENV_IDS,
+    HISTOGRAM_TAG,
+    check_bad_flags,
+    check_collection,
+    check_end_to_end,
+    check_env_kwargs,
+    check_learns,
+    check_return_distribution,
+    run_script,
+)
+from conftest import load_script
 
-SCRIPT = Path(__file__).resolve().parents[1] / "algos" / "iqn.py"
-spec = importlib.util.spec_from_file_location("algos_iqn", SCRIPT)
-iqn = importlib.util.module_from_spec(spec)
-sys.modules[spec.name] = iqn
-spec.loader.exec_module(iqn)
-
-CLEANRL_TAGS = {
-    "charts/episodic_return",
-    "charts/episodic_length",
-    "charts/SPS",
-    "charts/epsilon",
-    "losses/loss",
-    "losses/q_values",
-    "eval/episodic_return",
-}
-HISTOGRAM_TAG = "distributions/start_state_return"
-ENV_IDS = ["CartPole-v1", "BlowOut-v0", "PumpStartUp-v0"]
+iqn = load_script("algos/iqn.py")
 RISK_AVERSE = [("cvar", 0.25), ("wang", -0.75), ("cpw", 0.71), ("pow", -2.0)]
 ALL_MEASURES = [("neutral", None), *RISK_AVERSE, ("wang", 0.75), ("pow", 2.0)]
-
-
-def run_script(cwd: Path, *flags: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    # one thread: these networks are too small to gain from two, and a busy machine makes OpenMP spin
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    return subprocess.run(
-        [sys.executable, str(SCRIPT), *flags], cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env
-    )
-
-
-def read_events(tmp_path: Path) -> tuple[Path, EventAccumulator]:
-    (run_dir,) = (tmp_path / "runs").iterdir()
-    events = EventAccumulator(str(run_dir), size_guidance={"scalars": 0, "histograms": 0})
-    events.Reload()
-    return run_dir, events
 
 
 # --- distortion risk measures -------------------------------------------------------------------
@@ -169,31 +143,8 @@ def test_the_network_trained_on_fresh_levels_learns_the_quantile_function():
 # --- which levels go where: the loss's τ are the embedded ones, β only chooses actions ---------------
 
 
-class CounterEnv(gym.Env):
-    """obs = [t, episode]; even episodes terminate at t = 4, odd ones are truncated by the time limit (6)."""
-
-    observation_space = gym.spaces.Box(-np.inf, np.inf, (2,), np.float32)
-    action_space = gym.spaces.Discrete(2)
-
-    def __init__(self):
-        self.episode = -1
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self.episode += 1
-        self.t = 0
-        return np.array([self.t, self.episode], np.float32), {}
-
-    def step(self, action):
-        self.t += 1
-        terminated = self.episode % 2 == 0 and self.t == 4
-        info = {"reward_terms": {"alive": 1.0, "bonus": 0.5}}
-        return np.array([self.t, self.episode], np.float32), 1.0, terminated, False, info
-
-
-gym.register("CounterForIQN-v0", entry_point=CounterEnv, max_episode_steps=6)
 COUNTER_ARGS = dict(
-    env_id="CounterForIQN-v0", total_timesteps=60, num_envs=2, learning_starts=10, batch_size=8, buffer_size=64,
+    env_id="CounterEnv-v0", total_timesteps=60, num_envs=2, learning_starts=10, batch_size=8, buffer_size=64,
     num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7, target_network_frequency=10,
     distribution_log_interval=20, start_e=0.5, cuda=False,
 )  # fmt: skip
@@ -233,30 +184,7 @@ def test_the_loss_weights_with_the_embedded_levels_and_only_actions_are_distorte
 
 
 def test_collection_stores_true_next_states_and_sums_reward_terms(tmp_path, monkeypatch):
-    stored = []
-
-    class RecordingBuffer(iqn.ReplayBuffer):
-        def add(self, obs, actions, next_obs, rewards, terminations):
-            stored.append((obs.copy(), next_obs.copy(), terminations.copy()))
-            super().add(obs, actions, next_obs, rewards, terminations)
-
-    monkeypatch.setattr(iqn, "ReplayBuffer", RecordingBuffer)
-    monkeypatch.chdir(tmp_path)
-    iqn.main(iqn.Args(**COUNTER_ARGS))
-
-    obs, next_obs, terminations = (np.concatenate(x) for x in zip(*stored))
-    assert len(obs) == 60  # every iteration stores one transition per env, none is skipped
-    np.testing.assert_array_equal(next_obs[:, 0], obs[:, 0] + 1)  # never a reset observation
-    np.testing.assert_array_equal(next_obs[:, 1], obs[:, 1])
-    ends_by_termination = (next_obs[:, 0] == 4) & (next_obs[:, 1] % 2 == 0)
-    np.testing.assert_array_equal(terminations, ends_by_termination)  # truncation at t = 6 bootstraps
-    assert (next_obs[:, 0] == 6).any()
-
-    _, events = read_events(tmp_path)
-    lengths = [e.value for e in events.Scalars("charts/episodic_length")]
-    assert set(lengths) == {4, 6}
-    assert [e.value for e in events.Scalars("reward_terms/alive")] == lengths
-    assert [e.value for e in events.Scalars("reward_terms/bonus")] == [0.5 * n for n in lengths]
+    check_collection(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7)
 
 
 # --- flag checks -------------------------------------------------------------------------------
@@ -268,28 +196,18 @@ BAD_FLAGS = [
     (["--risk-measure", "cvar", "--risk-eta", "1.5"], "--risk-eta (1.5) of cvar"),
     (["--risk-measure", "cpw", "--risk-eta", "0.1"], "--risk-eta (0.1) of cpw must be >= 0.28"),
     (["--tau", "1.5"], "--tau (1.5) must lie in (0, 1]"),
-    (["--batch-size", "256", "--buffer-size", "128"], "lower the batch size or enlarge the buffer"),
-    (["--learning-starts", "1000", "--total-timesteps", "1000"], "must be below --total-timesteps"),
-    (["--env-id", "Pendulum-v1"], "needs a Discrete one"),
     (["--env-id", "FrozenLake-v1"], "needs a 1-D Box"),
-    (["--env-id", "CartPol-v1"], "cannot make --env-id CartPol-v1"),
-    (["--env-kwargs", "no_such_argument", "1"], "cannot make --env-id CartPole-v1 with --env-kwargs"),
-]
-BAD_FLAG_IDS = ["taus", "cosines", "kappa", "cvar", "cpw", "tau", "batch", "learning_starts", "actions", "observations", "env_id", "env_kwargs"]
+] + COMMON_BAD_FLAGS
+BAD_FLAG_IDS = ["taus", "cosines", "kappa", "cvar", "cpw", "tau", "observations"] + COMMON_BAD_FLAG_IDS
 
 
 @pytest.mark.parametrize("flags, message", BAD_FLAGS, ids=BAD_FLAG_IDS)
 def test_bad_flags_stop_before_training(tmp_path, monkeypatch, flags, message):
-    monkeypatch.chdir(tmp_path)
-    env_flags = [] if "--env-id" in flags else ["--env-id", "CartPole-v1"]
-    with pytest.raises(SystemExit) as exit_info:
-        iqn.main(tyro.cli(iqn.Args, args=[*env_flags, *flags]))
-    assert message in str(exit_info.value.code)
-    assert not (tmp_path / "runs").exists()
+    check_bad_flags(iqn, tmp_path, monkeypatch, flags, message)
 
 
 def test_bad_flag_exits_nonzero_from_the_command_line(tmp_path):
-    result = run_script(tmp_path, "--env-id", "CartPole-v1", "--risk-measure", "cvar", "--risk-eta", "0")
+    result = run_script("iqn", tmp_path, "--env-id", "CartPole-v1", "--risk-measure", "cvar", "--risk-eta", "0")
     assert result.returncode != 0
     assert "--risk-eta (0.0) of cvar is the fraction of worst returns" in result.stderr
     assert not (tmp_path / "runs").exists()
@@ -297,59 +215,29 @@ def test_bad_flag_exits_nonzero_from_the_command_line(tmp_path):
 
 # --- end to end: TensorBoard tags, saved model, evaluation ------------------------------------
 
-SMOKE_FLAGS = [
-    "--total-timesteps", "3000", "--learning-starts", "500", "--batch-size", "64", "--buffer-size", "3000",
-    "--num-tau-samples", "16", "--num-tau-prime-samples", "16", "--num-quantile-samples", "16",
-    "--target-network-frequency", "500", "--distribution-log-interval", "1000", "--save-model", "--eval-episodes", "2",
-]  # fmt: skip
+SMOKE_EXTRA = ["--num-tau-samples", "16", "--num-tau-prime-samples", "16", "--num-quantile-samples", "16"]
 E2E_CASES = [(env_id, 1, []) for env_id in ENV_IDS] + [("CartPole-v1", 3, ["--risk-measure", "wang"])]
 
 
 @pytest.mark.parametrize("env_id, num_envs, extra", E2E_CASES, ids=ENV_IDS + ["CartPole-v1-3envs-wang"])
 def test_end_to_end(tmp_path, env_id, num_envs, extra):
-    result = run_script(tmp_path, "--env-id", env_id, "--num-envs", str(num_envs), *SMOKE_FLAGS, *extra)
-    assert result.returncode == 0, result.stderr[-3000:]
-    run_dir, events = read_events(tmp_path)
-
-    scalars = set(events.Tags()["scalars"])
-    assert CLEANRL_TAGS <= scalars
-    assert len(events.Scalars("eval/episodic_return")) == 2
-    if env_id != "CartPole-v1":  # the project's environments report their reward terms in info
-        assert any(tag.startswith("reward_terms/") for tag in scalars)
-    histograms = events.Histograms(HISTOGRAM_TAG)
-    assert [h.step for h in histograms] == ([0, 999, 1998] if num_envs == 3 else [0, 1000, 2000])
-    assert histograms[-1].histogram_value.num == 1000  # the quantiles at 1000 midpoint levels
-
+    run_dir, events = check_end_to_end("iqn", tmp_path, env_id, num_envs, *SMOKE_EXTRA, *extra)
+    assert events.Histograms(HISTOGRAM_TAG)[-1].histogram_value.num == 1000  # the quantiles at 1000 midpoint levels
     model, saved = iqn.load_model(str(run_dir / "iqn.pt"))
     args = saved["args"]
     assert args["env_id"] == env_id
     assert args["risk_eta"] == (-0.75 if extra else None)  # the measure's default, as it was used
+    values, weights, q_values = check_return_distribution(model, saved, 16)  # N midpoint levels by default
     obs = torch.randn(5, saved["obs_dim"])
     with torch.no_grad():
-        values, weights = model.return_distribution(obs)
-        q_values = model.q_values(obs)
         levels = iqn.distort(iqn.midpoints(16), args["risk_measure"], args["risk_eta"])
-        distorted_mean = model(obs, levels.expand(5, -1)).mean(1)
-    assert values.shape == weights.shape == (5, saved["n_actions"], 16)  # N midpoint levels by default
-    torch.testing.assert_close(weights.sum(-1), torch.ones(5, saved["n_actions"]))
-    torch.testing.assert_close(q_values, distorted_mean)
+        torch.testing.assert_close(model.q_values(obs), model(obs, levels.expand(5, -1)).mean(1))
     if not extra:
         torch.testing.assert_close(q_values, (values * weights).sum(-1))
 
 
 def test_env_kwargs_reach_training_and_evaluation(tmp_path):
-    """--env-kwargs go to gym.make, are saved with the model, and shape the evaluation episodes too."""
-    result = run_script(
-        tmp_path, "--env-id", "BlowOut-v0", "--env-kwargs", "max_episode_steps", "7", "--total-timesteps", "100",
-        "--learning-starts", "50", "--batch-size", "16", "--buffer-size", "100", "--save-model", "--eval-episodes", "1",
-    )  # fmt: skip
-    assert result.returncode == 0, result.stderr[-3000:]
-    run_dir, events = read_events(tmp_path)
-    assert {e.value for e in events.Scalars("charts/episodic_length")} == {7}
-    _, saved = iqn.load_model(str(run_dir / "iqn.pt"))
-    assert saved["args"]["env_kwargs"] == {"max_episode_steps": 7}
-    eval_returns = [e.value for e in events.Scalars("eval/episodic_return")]
-    assert iqn.evaluate(str(run_dir / "iqn.pt"), 1, seed=1) == pytest.approx(eval_returns)
+    check_env_kwargs("iqn", iqn, tmp_path)
 
 
 # --- learning ----------------------------------------------------------------------------------
@@ -362,14 +250,11 @@ def test_learns_cartpole(tmp_path):
     agents on CartPole swing from one checkpoint to the next (this run's dip: 122), so a single
     final snapshot is too noisy to assert on.
     """
-    result = run_script(
-        tmp_path, "--env-id", "CartPole-v1", "--seed", "1", "--total-timesteps", "40000", "--learning-starts", "1000",
+    check_learns(
+        "iqn", tmp_path, "--seed", "1", "--total-timesteps", "40000", "--learning-starts", "1000",
         "--batch-size", "64", "--buffer-size", "40000", "--train-frequency", "256", "--gradient-steps", "128",
         "--target-network-frequency", "256", "--gamma", "0.99", "--learning-rate", "1e-3", "--start-e", "1",
         "--end-e", "0.04", "--exploration-fraction", "0.16", "--num-tau-samples", "8", "--num-tau-prime-samples", "8",
         "--num-quantile-samples", "8", "--eval-interval", "4000", "--eval-episodes", "10",
+        measure="greedy", threshold=200,
     )  # fmt: skip
-    assert result.returncode == 0, result.stderr[-3000:]
-    _, events = read_events(tmp_path)
-    greedy_returns = [e.value for e in events.Scalars("eval/greedy_return")]
-    assert max(greedy_returns) >= 200, greedy_returns

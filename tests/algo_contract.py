@@ -1,0 +1,205 @@
+"""What every algos/ script promises, as checks that each script's test file runs on it.
+
+The scripts repeat each other on purpose (one self-contained file per algorithm); their
+tests need not: running a script, reading its TensorBoard events, the counting environment
+of the collection loop, and the checks every script must pass live here once.
+"""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+import tyro
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+ALGOS_DIR = Path(__file__).resolve().parents[1] / "algos"
+CLEANRL_TAGS = {
+    "charts/episodic_return",
+    "charts/episodic_length",
+    "charts/SPS",
+    "charts/epsilon",
+    "losses/loss",
+    "losses/q_values",
+    "eval/episodic_return",
+    "eval/greedy_return",
+}
+HISTOGRAM_TAG = "distributions/start_state_return"
+ENV_IDS = ["CartPole-v1", "BlowOut-v0", "PumpStartUp-v0"]
+#: flags no script accepts, with what its message must say (the scripts' own ones are in their test files)
+COMMON_BAD_FLAGS = [
+    (["--batch-size", "256", "--buffer-size", "128"], "lower the batch size or enlarge the buffer"),
+    (["--learning-starts", "1000", "--total-timesteps", "1000"], "must be below --total-timesteps"),
+    (["--eval-interval", "-1"], "--eval-interval (-1) must be >= 0"),
+    (["--env-id", "Pendulum-v1"], "needs a Discrete one"),
+    (["--env-id", "CartPol-v1"], "cannot make --env-id CartPol-v1"),
+    (["--env-kwargs", "no_such_argument", "1"], "cannot make --env-id CartPole-v1 with --env-kwargs"),
+]
+COMMON_BAD_FLAG_IDS = ["batch", "learning_starts", "eval_interval", "actions", "env_id", "env_kwargs"]
+#: a run of a few thousand steps that passes every logging interval at least twice
+SMOKE_FLAGS = [
+    "--total-timesteps", "3000", "--learning-starts", "500", "--batch-size", "64", "--buffer-size", "3000",
+    "--target-network-frequency", "500", "--distribution-log-interval", "1000", "--eval-interval", "1000",
+    "--save-model", "--eval-episodes", "2",
+]  # fmt: skip
+
+
+def run_script(script: str, cwd: Path, *flags: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    """``python algos/{script}.py *flags`` in ``cwd``."""
+    # one intra-op thread: with small tensors on a shared 2-core CI machine more threads only wait on each other
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    return subprocess.run(
+        [sys.executable, str(ALGOS_DIR / f"{script}.py"), *flags],
+        cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout,
+    )  # fmt: skip
+
+
+def read_events(tmp_path: Path) -> tuple[Path, EventAccumulator]:
+    """The one run folder under ``tmp_path/runs`` and its TensorBoard events, all of them."""
+    (run_dir,) = (tmp_path / "runs").iterdir()
+    events = EventAccumulator(str(run_dir), size_guidance={"scalars": 0, "histograms": 0})
+    events.Reload()
+    return run_dir, events
+
+
+class CounterEnv(gym.Env):
+    """obs = [t, episode]; even episodes terminate at t = 4, odd ones are truncated by the time limit (6)."""
+
+    observation_space = gym.spaces.Box(-np.inf, np.inf, (2,), np.float32)
+    action_space = gym.spaces.Discrete(2)
+
+    def __init__(self):
+        self.episode = -1
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.episode += 1
+        self.t = 0
+        return np.array([self.t, self.episode], np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        terminated = self.episode % 2 == 0 and self.t == 4
+        info = {"reward_terms": {"alive": 1.0, "bonus": 0.5}}
+        return np.array([self.t, self.episode], np.float32), 1.0, terminated, False, info
+
+
+gym.register("CounterEnv-v0", entry_point=CounterEnv, max_episode_steps=6)
+
+
+def check_collection(module, tmp_path: Path, monkeypatch, **size_args) -> None:
+    """Two CounterEnvs for 60 steps: every transition stored, the next state never a reset
+    observation, truncations bootstrapped, reward terms summed per episode."""
+    stored = []
+
+    class RecordingBuffer(module.ReplayBuffer):
+        def add(self, obs, actions, next_obs, rewards, terminations):
+            stored.append((obs.copy(), next_obs.copy(), terminations.copy()))
+            super().add(obs, actions, next_obs, rewards, terminations)
+
+    monkeypatch.setattr(module, "ReplayBuffer", RecordingBuffer)
+    monkeypatch.chdir(tmp_path)
+    module.main(module.Args(
+        env_id="CounterEnv-v0", total_timesteps=60, num_envs=2, learning_starts=10, batch_size=8, buffer_size=64,
+        target_network_frequency=10, distribution_log_interval=20, eval_interval=0, cuda=False, **size_args,
+    ))  # fmt: skip
+
+    obs, next_obs, terminations = (np.concatenate(x) for x in zip(*stored))
+    assert len(obs) == 60  # every iteration stores one transition per env, none is skipped
+    np.testing.assert_array_equal(next_obs[:, 0], obs[:, 0] + 1)  # never a reset observation
+    np.testing.assert_array_equal(next_obs[:, 1], obs[:, 1])
+    ends_by_termination = (next_obs[:, 0] == 4) & (next_obs[:, 1] % 2 == 0)
+    np.testing.assert_array_equal(terminations, ends_by_termination)  # truncation at t = 6 bootstraps
+    assert (next_obs[:, 0] == 6).any()
+
+    _, events = read_events(tmp_path)
+    lengths = [e.value for e in events.Scalars("charts/episodic_length")]
+    assert set(lengths) == {4, 6}
+    assert [e.value for e in events.Scalars("reward_terms/alive")] == lengths
+    assert [e.value for e in events.Scalars("reward_terms/bonus")] == [0.5 * n for n in lengths]
+
+
+def check_bad_flags(module, tmp_path: Path, monkeypatch, flags: list[str], message: str) -> None:
+    """The flags stop the script before anything is written, with the message."""
+    monkeypatch.chdir(tmp_path)
+    env_flags = [] if "--env-id" in flags else ["--env-id", "CartPole-v1"]
+    with pytest.raises(SystemExit) as exit_info:
+        module.main(tyro.cli(module.Args, args=[*env_flags, *flags]))
+    assert message in str(exit_info.value.code)
+    assert not (tmp_path / "runs").exists()
+
+
+def check_bad_flag_from_the_command_line(script: str, tmp_path: Path) -> None:
+    result = run_script(script, tmp_path, "--env-id", "CartPole-v1", "--batch-size", "256", "--buffer-size", "128")
+    assert result.returncode != 0
+    assert "--batch-size (256) is larger than --buffer-size (128)" in result.stderr
+    assert not (tmp_path / "runs").exists()
+
+
+def check_end_to_end(script: str, tmp_path: Path, env_id: str, num_envs: int, *flags: str):
+    """A smoke run: the CleanRL tags, the evaluations, the reward terms of the project's
+    environments and the distribution histograms are there; returns the run folder and events."""
+    result = run_script(script, tmp_path, "--env-id", env_id, "--num-envs", str(num_envs), *SMOKE_FLAGS, *flags)
+    assert result.returncode == 0, result.stderr[-3000:]
+    run_dir, events = read_events(tmp_path)
+
+    scalars = set(events.Tags()["scalars"])
+    assert CLEANRL_TAGS <= scalars
+    assert len(events.Scalars("eval/episodic_return")) == 2
+    every_1000 = [0, 999, 1998] if num_envs == 3 else [0, 1000, 2000]
+    assert [e.step for e in events.Scalars("eval/greedy_return")] == every_1000
+    if env_id != "CartPole-v1":  # the project's environments report their reward terms in info
+        assert any(tag.startswith("reward_terms/") for tag in scalars)
+    assert [h.step for h in events.Histograms(HISTOGRAM_TAG)] == every_1000
+    return run_dir, events
+
+
+def check_return_distribution(model, saved: dict, n_atoms: int):
+    """The saved model's distributions are [batch, actions, atoms] with weights summing to 1;
+    returns (values, weights, q_values) of 5 random observations for the script's own checks."""
+    assert saved["args"]["env_kwargs"] == {}
+    obs = torch.randn(5, saved["obs_dim"])
+    with torch.no_grad():
+        values, weights = model.return_distribution(obs)
+        q_values = model.q_values(obs)
+    assert values.shape == weights.shape == (5, saved["n_actions"], n_atoms)
+    assert (weights >= 0).all()
+    torch.testing.assert_close(weights.sum(-1), torch.ones(5, saved["n_actions"]))
+    return values, weights, q_values
+
+
+def check_env_kwargs(script: str, module, tmp_path: Path) -> None:
+    """--env-kwargs go to gym.make, are saved with the model, and shape the evaluation episodes too."""
+    result = run_script(
+        script, tmp_path, "--env-id", "BlowOut-v0", "--env-kwargs", "max_episode_steps", "7", "--total-timesteps",
+        "100", "--learning-starts", "50", "--batch-size", "16", "--buffer-size", "100", "--save-model",
+        "--eval-episodes", "1",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr[-3000:]
+    run_dir, events = read_events(tmp_path)
+    assert {e.value for e in events.Scalars("charts/episodic_length")} == {7}
+    _, saved = module.load_model(str(run_dir / f"{script}.pt"))
+    assert saved["args"]["env_kwargs"] == {"max_episode_steps": 7}
+    eval_returns = [e.value for e in events.Scalars("eval/episodic_return")]
+    assert module.evaluate(str(run_dir / f"{script}.pt"), 1, seed=1) == pytest.approx(eval_returns)
+
+
+def check_learns(script: str, tmp_path: Path, *flags: str, measure: str, threshold: float):
+    """A CartPole-v1 run learns: the best mean of 10 consecutive training episodes
+    (``measure="training"``) or the best greedy evaluation (``"greedy"``) reaches the threshold.
+    A random policy lasts 22 steps on average, the maximum is 500. Returns the events."""
+    result = run_script(script, tmp_path, "--env-id", "CartPole-v1", *flags)
+    assert result.returncode == 0, result.stderr[-3000:]
+    _, events = read_events(tmp_path)
+    if measure == "training":
+        returns = np.array([e.value for e in events.Scalars("charts/episodic_return")])
+        best = np.convolve(returns, np.ones(10) / 10, mode="valid").max()
+        assert best >= threshold, f"best 10-episode mean {best:.0f}, last returns {returns[-10:]}"
+    else:
+        greedy_returns = [e.value for e in events.Scalars("eval/greedy_return")]
+        assert max(greedy_returns) >= threshold, greedy_returns
+    return events

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import csv
 import os
-import subprocess
+import shlex
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -34,16 +34,13 @@ from typing import Literal
 
 import numpy as np
 import tyro
-from reproduce_thesis import THESIS_TIMESTEPS, settings
+from reproduce_thesis import THESIS_TIMESTEPS, Job, as_flags, settings
+from reproduce_thesis import run as run_logged
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 ROOT = Path(__file__).resolve().parents[1]
 ALGOS = ["c51", "os_c51", "qrdqn", "iqn", "fqf"]
-TABLE_FLAGS = {
-    algo: [part for name, value in settings(algo, THESIS_TIMESTEPS, fqf_table_settings=True).items()
-           for part in (f"--{name}", str(value))]
-    for algo in ALGOS
-}
+TABLE_FLAGS = {algo: as_flags(settings(algo, THESIS_TIMESTEPS, fqf_table_settings=True)) for algo in ALGOS}
 #: shared by all five: a smaller batch trained every 4 steps from step 1000, a shorter horizon
 #: (gamma 0.99: about 100 steps, the scale of the task's 40 s blow), a faster target
 FAST_COMMON = [
@@ -90,8 +87,8 @@ class Args:
     """the scripts to train"""
     seeds: list[int] = field(default_factory=lambda: [1, 2, 3])
     """one run per seed and script"""
-    extra_flags: list[str] = field(default_factory=list)
-    """more flags for every run, after the settings' (e.g. --extra-flags --total-timesteps 30000)"""
+    extra_flags: str = ""
+    """more flags for every run, after the settings' (e.g. --extra-flags="--total-timesteps 30000 --gamma 0.99")"""
     eval_interval: int = 2_000
     """steps between the greedy evaluations"""
     reference: float | None = None
@@ -112,14 +109,12 @@ def train(algo: str, seed: int, args: Args, out: Path) -> Path | None:
     folder.mkdir(parents=True, exist_ok=True)
     command = [
         sys.executable, str(ROOT / "algos" / f"{algo}.py"), "--env-id", args.env_id, "--seed", str(seed),
-        *SETTINGS[args.settings].get(algo, []), *args.extra_flags,
+        *SETTINGS[args.settings].get(algo, []), *shlex.split(args.extra_flags),
         "--eval-interval", str(args.eval_interval), "--eval-episodes", str(args.eval_episodes), "--save-model",
     ]  # fmt: skip
-    with open(folder / "stdout.txt", "w") as log:
-        result = subprocess.run(command, cwd=folder, env={**os.environ, "OMP_NUM_THREADS": "1"},
-                                stdout=log, stderr=subprocess.STDOUT)
-    if result.returncode != 0:
-        print(f"run failed (exit status {result.returncode}): {' '.join(command)}; see {folder / 'stdout.txt'}", flush=True)
+    code, _ = run_logged(Job(algo, seed, command, folder / "stdout.txt"), {**os.environ, "OMP_NUM_THREADS": "1"}, folder)
+    if code != 0:
+        print(f"run failed (exit status {code}): {' '.join(command)}; see {folder / 'stdout.txt'}", flush=True)
         return None
     return max((folder / "runs").iterdir())  # the latest run, should the folder hold older ones
 

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import tyro
 from benchmark_env import bench_python
-from reproduce_thesis import THESIS_TIMESTEPS, settings
+from reproduce_thesis import THESIS_TIMESTEPS, as_flags, settings
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -60,7 +60,7 @@ def script_sps(algo: str, env_id: str, args: Args) -> float:
             sys.executable, str(ROOT / "algos" / f"{algo}.py"), "--env-id", env_id, "--seed", str(args.seed),
             "--total-timesteps", str(args.total_timesteps), "--eval-interval", "0",
             "--distribution-log-interval", str(args.total_timesteps),
-            *(part for name, value in flags.items() for part in (f"--{name}", str(value))),
+            *as_flags(flags),
         ]  # fmt: skip
         result = subprocess.run(command, cwd=directory, env=one_thread(), capture_output=True, text=True)
         if result.returncode != 0:

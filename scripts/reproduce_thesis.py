@@ -115,14 +115,18 @@ def settings(algo: str, total_timesteps: int, fqf_table_settings: bool) -> dict[
     return flags
 
 
+def as_flags(flags: dict[str, float]) -> list[str]:
+    """``{"batch-size": 1024}`` as command-line flags: ``["--batch-size", "1024"]``."""
+    return [part for name, value in flags.items() for part in (f"--{name}", str(value))]
+
+
 def commands(args: Args, out_dir: Path) -> list[Job]:
     jobs = []
     for algo in args.algos:
         script = Path(args.algos_dir) / f"{algo}.py"
         if not script.is_file():
             raise SystemExit(f"error: no training script {script} (set --algos-dir)")
-        flags = [part for name, value in settings(algo, args.total_timesteps, args.fqf_table_settings).items()
-                 for part in (f"--{name}", str(value))]
+        flags = as_flags(settings(algo, args.total_timesteps, args.fqf_table_settings))
         for seed in args.seeds:
             command = [sys.executable, str(script.resolve()), "--env-id", args.env_id, "--seed", str(seed),
                        "--total-timesteps", str(args.total_timesteps), *flags, "--save-model"]

@@ -12,7 +12,7 @@ import copy
 import os
 import random
 import time
-from collections import defaultdict
+from collections import defaultdict, deque
 from dataclasses import dataclass, field
 from typing import Literal, NamedTuple, Optional, Union
 
@@ -24,7 +24,7 @@ import torch.nn.functional as F
 import tyro
 from torch.utils.tensorboard import SummaryWriter
 
-import envs  # noqa: F401  (registers the project's environments)
+from envs import ActionRepeat  # importing envs registers the project's environments
 
 
 @dataclass
@@ -94,6 +94,14 @@ class Args:
     """the frequency of training"""
     gradient_steps: int = 1
     """the number of gradient steps each training round"""
+    action_repeat: int = 1
+    """hold each action for this many environment steps (a decision interval that many times the env's step); the step counts of the other flags count decisions"""
+    n_step: int = 1
+    """the number of rewards in each target (n-step returns): r_t + γ r_t+1 + ... + γ^(n-1) r_t+n-1 + γ^n Z(s_t+n)"""
+    demo_episodes: int = 0
+    """pre-fill the replay buffer with this many episodes of the environment's expert (its `expert_policy()`), as in DQfD; they stay while the buffer holds them"""
+    demo_margin: float = 0.0
+    """DQfD's large-margin loss on the expert's transitions: each other action's expected return is pushed this far (in reward units) below the expert's (0: off)"""
 
 
 DEFAULT_RISK_ETA = {"neutral": None, "cvar": 0.25, "wang": -0.75, "cpw": 0.71, "pow": -2.0}
@@ -150,6 +158,11 @@ def check_args(args: Args) -> None:
         )
     if args.eval_interval < 0:
         errors.append(f"--eval-interval ({args.eval_interval}) must be >= 0 (0: no greedy evaluation during training).")
+    if min(args.action_repeat, args.n_step) < 1 or args.demo_episodes < 0:
+        errors.append(
+            f"--action-repeat ({args.action_repeat}) and --n-step ({args.n_step}) must be >= 1, "
+            f"--demo-episodes ({args.demo_episodes}) >= 0."
+        )
     if errors:
         raise SystemExit("error: " + "\n       ".join(errors))
 
@@ -166,9 +179,11 @@ def check_spaces(envs: gym.vector.VectorEnv, env_id: str) -> None:
         )
 
 
-def make_env(env_id: str, env_kwargs: dict):
+def make_env(env_id: str, env_kwargs: dict, action_repeat: int = 1):
     def thunk():
         env = gym.make(env_id, **env_kwargs)
+        if action_repeat > 1:
+            env = ActionRepeat(env, action_repeat)
         return gym.wrappers.RecordEpisodeStatistics(env)
 
     return thunk
@@ -223,32 +238,84 @@ class Batch(NamedTuple):
     actions: torch.Tensor
     next_obs: torch.Tensor
     rewards: torch.Tensor
-    terminations: torch.Tensor
+    discounts: torch.Tensor
+    demos: torch.Tensor  # 1 for the expert's transitions (--demo-episodes), else 0
 
 
 class ReplayBuffer:
-    """Transitions in preallocated numpy arrays, overwriting the oldest; uniform sampling with replacement."""
+    """n-step transitions in preallocated numpy arrays, overwriting the oldest; uniform sampling with replacement.
 
-    def __init__(self, capacity: int, obs_dim: int, device: torch.device):
+    Each stored transition is (s_t, a_t, s_t+k, sum_{i<k} γ^i r_t+i, γ^k), with k = n_step, or fewer where the episode
+    ends first; the discount is 0 where it ended in a terminal state, so that the target is r + discount Z(s').
+    A step that ended with an FMU error is no transition: it is dropped, and the steps before it bootstrap from the
+    last state the FMU computed.
+    """
+
+    def __init__(self, capacity: int, obs_dim: int, device: torch.device, num_envs: int, n_step: int, gamma: float):
         self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
         self.actions = np.zeros(capacity, dtype=np.int64)
         self.next_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
         self.rewards = np.zeros(capacity, dtype=np.float32)
-        self.terminations = np.zeros(capacity, dtype=np.float32)
+        self.discounts = np.zeros(capacity, dtype=np.float32)
+        self.demos = np.zeros(capacity, dtype=np.float32)
         self.capacity, self.device, self.pos, self.size = capacity, device, 0, 0
+        self.n_step, self.gamma = n_step, gamma
+        self.pending = [deque() for _ in range(num_envs)]  # per env: the last < n_step (obs, action, reward)
 
-    def add(self, obs, actions, next_obs, rewards, terminations) -> None:
-        """Store one transition per environment (arrays with a leading env axis)."""
-        idx = np.arange(self.pos, self.pos + len(obs)) % self.capacity
-        self.obs[idx], self.actions[idx], self.next_obs[idx] = obs, actions, next_obs
-        self.rewards[idx], self.terminations[idx] = rewards, terminations
-        self.pos = (self.pos + len(obs)) % self.capacity
-        self.size = min(self.size + len(obs), self.capacity)
+    def add(self, obs, actions, next_obs, rewards, terminations, truncations, fmu_errors, demo: bool = False) -> None:
+        """Record one step of every environment (arrays with a leading env axis); `demo`: the expert's steps."""
+        for i, pending in enumerate(self.pending):
+            if fmu_errors[i]:
+                self._flush(pending, obs[i], False, demo)
+                continue
+            pending.append((obs[i], actions[i], rewards[i]))
+            if terminations[i] or truncations[i]:
+                self._flush(pending, next_obs[i], bool(terminations[i]), demo)
+            elif len(pending) == self.n_step:
+                self._store(pending, next_obs[i], False, demo)
+                pending.popleft()
+
+    def _flush(self, pending: deque, last_obs, terminated: bool, demo: bool) -> None:
+        while pending:
+            self._store(pending, last_obs, terminated, demo)
+            pending.popleft()
+
+    def _store(self, pending: deque, last_obs, terminated: bool, demo: bool) -> None:
+        """The transition from the oldest pending step to `last_obs`."""
+        rewards = np.array([reward for _, _, reward in pending], dtype=np.float64)
+        self.obs[self.pos], self.actions[self.pos] = pending[0][0], pending[0][1]
+        self.next_obs[self.pos] = last_obs
+        self.rewards[self.pos] = rewards @ self.gamma ** np.arange(len(rewards))
+        self.discounts[self.pos] = 0.0 if terminated else self.gamma ** len(rewards)
+        self.demos[self.pos] = demo
+        self.pos = (self.pos + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
 
     def sample(self, batch_size: int) -> Batch:
         idx = np.random.randint(0, self.size, size=batch_size)
-        arrays = (self.obs, self.actions, self.next_obs, self.rewards, self.terminations)
+        arrays = (self.obs, self.actions, self.next_obs, self.rewards, self.discounts, self.demos)
         return Batch(*(torch.from_numpy(array[idx]).to(self.device) for array in arrays))
+
+def add_demonstrations(rb: ReplayBuffer, env: gym.Env, policy, episodes: int, seed: int) -> list[float]:
+    """Run the expert `policy` for `episodes` episodes (seeds seed, seed + 1, ...), every step into the buffer; their returns."""
+    episodic_returns = []
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        policy.reset()
+        done, episodic_return = False, 0.0
+        while not done:
+            action = policy(obs)
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            rb.add(obs[None], np.array([action]), next_obs[None], np.array([reward]), [terminated], [truncated], ["fmu_error" in info], demo=True)
+            obs, episodic_return, done = next_obs, episodic_return + float(reward), terminated or truncated
+        episodic_returns.append(episodic_return)
+    return episodic_returns
+
+def margin_loss(q_values: torch.Tensor, actions: torch.Tensor, demos: torch.Tensor, margin: float) -> torch.Tensor:
+    """DQfD's large-margin loss (Hester et al., 2018), max_a [Q(s, a) + margin 1{a != a_E}] - Q(s, a_E), averaged over
+    the batch with the agent's own transitions (demos 0) counting zero."""
+    margins = torch.full_like(q_values, margin).scatter_(1, actions[:, None], 0.0)
+    return (((q_values + margins).max(1).values - q_values.gather(1, actions[:, None])[:, 0]) * demos).mean()
 
 
 def linear_schedule(start_e: float, end_e: float, duration: float, t: int) -> float:
@@ -292,7 +359,7 @@ def greedy_returns(model, env: gym.Env, episodes: int, seed: int, device: str = 
 def evaluate(model_path: str, eval_episodes: int, seed: int, device: str = "cpu") -> list[float]:
     """Returns of `eval_episodes` greedy episodes of the saved model, on the environment it was trained on."""
     model, saved = load_model(model_path, device)
-    env = gym.make(saved["args"]["env_id"], **saved["args"]["env_kwargs"])
+    env = make_env(saved["args"]["env_id"], saved["args"]["env_kwargs"], saved["args"].get("action_repeat", 1))()
     episodic_returns = greedy_returns(model, env, eval_episodes, seed, device)
     env.close()
     return episodic_returns
@@ -312,13 +379,17 @@ def main(args: Args) -> None:
     # last one of an episode included), and finished environments are reset explicitly below.
     try:
         envs = gym.vector.SyncVectorEnv(
-            [make_env(args.env_id, args.env_kwargs) for _ in range(args.num_envs)],
+            [make_env(args.env_id, args.env_kwargs, args.action_repeat) for _ in range(args.num_envs)],
             autoreset_mode=gym.vector.AutoresetMode.DISABLED,
         )
     except (gym.error.Error, TypeError) as error:  # unknown id, or a keyword the environment does not take
         raise SystemExit(f"error: cannot make --env-id {args.env_id} with --env-kwargs {args.env_kwargs}: {error}")
     check_spaces(envs, args.env_id)
     obs_dim, n_actions = envs.single_observation_space.shape[0], int(envs.single_action_space.n)
+
+    expert_policy = getattr(envs.envs[0].unwrapped, "expert_policy", None)
+    if args.demo_episodes and expert_policy is None:
+        raise SystemExit(f"error: --demo-episodes needs an environment with an expert policy; {args.env_id} has none.")
 
     run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
     writer = SummaryWriter(f"runs/{run_name}")
@@ -334,8 +405,11 @@ def main(args: Args) -> None:
     # fused: one kernel for all parameters, a third of an update's time on small networks
     optimizer = torch.optim.Adam(q_network.parameters(), lr=args.learning_rate, eps=0.01 / args.batch_size, fused=True)
     target_network = copy.deepcopy(q_network)
-    rb = ReplayBuffer(args.buffer_size, obs_dim, device)
-    eval_env = gym.make(args.env_id, **args.env_kwargs)
+    rb = ReplayBuffer(args.buffer_size, obs_dim, device, args.num_envs, args.n_step, args.gamma)
+    eval_env = make_env(args.env_id, args.env_kwargs, args.action_repeat)()
+    if args.demo_episodes:
+        demo_returns = add_demonstrations(rb, eval_env, expert_policy(), args.demo_episodes, seed=args.seed + 1_000_000)
+        print(f"{args.demo_episodes} expert episodes in the replay buffer ({rb.size} transitions), mean return {np.mean(demo_returns):.2f}")
     batch_idx = torch.arange(args.batch_size, device=device)
     N, N_prime, K = args.num_tau_samples, args.num_tau_prime_samples, args.num_quantile_samples
 
@@ -361,7 +435,7 @@ def main(args: Args) -> None:
 
         next_obs, rewards, terminations, truncations, infos = envs.step(actions)
         # Bootstrapping stops only at a true terminal state, not at a time-limit truncation.
-        rb.add(obs, actions, next_obs, rewards, terminations)
+        rb.add(obs, actions, next_obs, rewards, terminations, truncations, infos.get("_fmu_error", np.zeros(args.num_envs, bool)))
 
         if "reward_terms" in infos:
             terms = infos["reward_terms"]
@@ -396,12 +470,15 @@ def main(args: Args) -> None:
                     next_quantiles = target_network(data.next_obs, torch.rand(args.batch_size, N_prime, device=device))
                     target_quantiles = (
                         data.rewards[:, None]
-                        + args.gamma * (1 - data.terminations[:, None]) * next_quantiles[batch_idx, :, next_q.argmax(1)]
+                        + data.discounts[:, None] * next_quantiles[batch_idx, :, next_q.argmax(1)]
                     )
                 # the loss weights each prediction with the very level it was embedded at
                 taus = torch.rand(args.batch_size, N, device=device)
-                quantiles = q_network(data.obs, taus)[batch_idx, :, data.actions]
+                all_quantiles = q_network(data.obs, taus)
+                quantiles = all_quantiles[batch_idx, :, data.actions]
                 loss = quantile_huber_loss(quantiles, taus, target_quantiles, args.kappa)
+                if args.demo_margin > 0:  # on the expected return, the mean over the sampled levels
+                    loss = loss + margin_loss(all_quantiles.mean(1), data.actions, data.demos, args.demo_margin)
 
                 optimizer.zero_grad()
                 loss.backward()

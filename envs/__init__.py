@@ -16,8 +16,9 @@ from envs.blow_out import STOCHASTIC_PARAMETERS as _BLOW_OUT_STOCHASTIC
 from envs.pump_start_up import STOCHASTIC_PARAMETERS as _PUMP_START_UP_STOCHASTIC
 from envs.fmu_env import (BoxActions, DiscreteActions, FMUEnv, FMUEnvError,
                           MultiDiscreteActions, Observation, Uniform)
+from envs.wrappers import ActionRepeat
 
-__all__ = ["FMUEnv", "FMUEnvError", "Observation", "DiscreteActions", "MultiDiscreteActions",
+__all__ = ["ActionRepeat", "FMUEnv", "FMUEnvError", "Observation", "DiscreteActions", "MultiDiscreteActions",
            "BoxActions", "Uniform"]
 
 gym.register("BlowOut-v0", entry_point="envs.blow_out:BlowOutEnv", max_episode_steps=120)
@@ -26,8 +27,7 @@ gym.register("BlowOutStochastic-v0", entry_point="envs.blow_out:BlowOutEnv",
              kwargs={"parameters": _BLOW_OUT_STOCHASTIC})
 gym.register("FMU-v0", entry_point="envs.description:DescribedFMUEnv")
 
-gym.register("PumpStartUp-v0", entry_point="envs.pump_start_up:PumpStartUpEnv",
-             max_episode_steps=750)
+# no TimeLimit: the pump start-up ends at its max_time by itself, as a terminal state
+gym.register("PumpStartUp-v0", entry_point="envs.pump_start_up:PumpStartUpEnv")
 gym.register("PumpStartUpStochastic-v0", entry_point="envs.pump_start_up:PumpStartUpEnv",
-             max_episode_steps=750,
              kwargs={"parameters": _PUMP_START_UP_STOCHASTIC})

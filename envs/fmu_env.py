@@ -621,6 +621,11 @@ class FMUEnv(gym.Env):
         except FMICallException as error:
             raise FMUEnvError(f"setting {names} failed: {self._last_message or error}") from error
 
+    @property
+    def time(self) -> float:
+        """The simulation time the FMU has reached, s."""
+        return self._time
+
     # ------------------------------------------------------------------ Gymnasium API
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import operator
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -200,10 +201,13 @@ class PumpStartUpEnv(FMUEnv):
     the vent at every reset (`STOCHASTIC_PARAMETERS`).
 
     End: ``terminated`` when the start-up is done (synchronized, ball valve open and the
-    flow at the target for 15 s in a row: ``episode_done``), or on a trip (level switch
-    min or max pressure, with the shutdown penalty); ``truncated`` at ``max_time``
-    (150 s, 750 steps) with the timeout penalty. An FMU failure ends the episode early
-    (see `FMUEnv`).
+    flow at the target for 15 s in a row: ``episode_done``), on a trip (level switch
+    min or max pressure, with the shutdown penalty), or at ``max_time`` (150 s, 750
+    steps of 0.2 s) with the timeout penalty and ``info["timeout"] = True``. The end at
+    ``max_time`` is a terminal state, not a truncation: the time is observed, so an
+    agent must not bootstrap past it (the environment keeps its own limit; the ids
+    register no ``TimeLimit``). The observed time is scaled by ``[0, max_time]``. An
+    FMU failure ends the episode early as ``truncated`` (see `FMUEnv`).
 
     Args:
         fmu: an FMU to drive instead of the project's own (e.g. a Simulink export of the
@@ -261,6 +265,8 @@ class PumpStartUpEnv(FMUEnv):
             return names.get(ours, ours)
 
         bounds = dict(observation_bounds or {})
+        # the observed time spans the whole episode, whatever max_time is
+        bounds.setdefault("simulation_time", (0.0, max_time))
         observations = [Observation(fmu_name(n), *bounds.get(n, (None, None)))
                         for n in OBSERVATIONS]
         inputs = [fmu_name(n) for n in ACTION_INPUTS]
@@ -286,8 +292,8 @@ class PumpStartUpEnv(FMUEnv):
             step_size=step_size,
             parameters={fmu_name(k): v for k, v in (parameters or {}).items()},
             normalize_obs=normalize_obs,
-            max_episode_steps=n_steps,
         )
+        self.episode_steps = n_steps
         self.joint_actions = action_space == "discrete"
         self.w1, self.w2, self.w3, self.w4, self.w5 = w1, w2, w3, w4, w5
         self.w6, self.w7, self.w8, self.w9 = w6, w7, w8, w9
@@ -361,7 +367,7 @@ class PumpStartUpEnv(FMUEnv):
             return None
         one_time = self.air_volume_penalty + self.shutdown_penalty + self.max_time * self.w9
         recurring_low = self.reward_range[0] + one_time
-        return recurring_low * self.max_episode_steps - one_time, 0.0
+        return recurring_low * self.episode_steps - one_time, 0.0
 
     def _range(self, ours: str) -> tuple[float, float]:
         """The declared range of an output the reward reads, in SI units."""
@@ -424,8 +430,66 @@ class PumpStartUpEnv(FMUEnv):
 
     def step(self, action):
         obs, reward, terminated, truncated, info = super().step(action)
-        if truncated and not terminated and "reward_terms" in info:  # not after an FMU error
+        if (not terminated and self._elapsed_steps >= self.episode_steps
+                and "reward_terms" in info):  # not after an FMU error
             timeout = -self.max_time * self.w9
             info["reward_terms"]["timeout"] = timeout
+            info["timeout"] = True
             reward += timeout
+            terminated = True
         return obs, reward, terminated, truncated, info
+
+    def expert_policy(self, **settings) -> "ExpertPolicy":
+        """The manual expert sequence as a policy over this environment's observations
+        (`ExpertPolicy`; ``settings`` are its fields)."""
+        return ExpertPolicy(self, **settings)
+
+
+@dataclass
+class ExpertPolicy:
+    """The manual expert start-up sequence over the observation (the baseline every learnt
+    policy is compared with; ``scripts/expert_baseline.py`` plays it). Call `reset` at the
+    start of an episode, then ``policy(obs)`` gives the action of each step:
+
+    1. open the air valve at the start; close it for good once ``air_budget`` kg of air
+       are blown in
+    2. turn the speed switch on once the level switch max closes (runner blown out)
+    3. once synchronized and re-watered (level switch max open again for
+       ``rewater_wait`` s), open the ball valve
+    4. once the ball valve is fully open, open the guide vanes a step while the flow is
+       more than ``flow_margin`` below the target (close them while it is that much above)
+    """
+
+    env: PumpStartUpEnv
+    air_budget: float = 0.036
+    rewater_wait: float = 2.5
+    flow_margin: float = 0.0015
+    air_open: bool = field(default=True, init=False)
+    speed_on: bool = field(default=False, init=False)
+    rewatered_since: float | None = field(default=None, init=False)
+    ball_open: bool = field(default=False, init=False)
+
+    def reset(self) -> None:
+        self.air_open, self.speed_on, self.rewatered_since, self.ball_open = True, False, None, False
+
+    def __call__(self, obs):
+        o = self.env.decode_observation(obs)
+        t = o["simulation_time"]
+        if o["air_mass_total"] >= self.air_budget:
+            self.air_open = False
+        if o["level_switch_max"] >= 0.5:
+            self.speed_on = True
+        if o["synced"] >= 0.5 and o["level_switch_max"] < 0.5:
+            if self.rewatered_since is None:
+                self.rewatered_since = t
+            if t - self.rewatered_since >= self.rewater_wait - 1e-9:
+                self.ball_open = True
+        guide_vanes = 0
+        if o["ball_valve_position"] >= 1.0 - 1e-6:
+            target = self.env.target_flow_rate
+            if o["flow_rate"] < target - self.flow_margin:
+                guide_vanes = 1
+            elif o["flow_rate"] > target + self.flow_margin:
+                guide_vanes = -1
+        return self.env.command(int(self.air_open), guide_vanes, int(self.speed_on),
+                                int(self.ball_open))

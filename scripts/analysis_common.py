@@ -22,7 +22,7 @@ import scipy.stats
 import torch
 import tyro
 
-import envs  # noqa: F401  (registers the project's environments)
+from envs import ActionRepeat  # importing envs registers the project's environments
 from envs.fmu_env import FMUEnv, closest_matches
 
 REPO = Path(__file__).resolve().parents[1]
@@ -112,15 +112,18 @@ def load_saved_model(model_path: str | Path, algo_script: str | Path | None = No
 
 def make_env(env_id: str, saved: dict, **overrides) -> gym.Env:
     """``gym.make(env_id)`` with the ``--env-kwargs`` the model was trained with (and ``overrides``
-    of them), or a message naming the closest registered ids."""
+    of them), holding each action for the model's ``--action-repeat`` steps, or a message
+    naming the closest registered ids."""
     if env_id not in gym.registry:
         raise SystemExit(f"error: unknown environment id {env_id!r}"
                          f"{closest_matches(env_id, list(gym.registry))}")
     env_kwargs = {**saved["args"].get("env_kwargs", {}), **overrides}
     try:
-        return gym.make(env_id, **env_kwargs)
+        env = gym.make(env_id, **env_kwargs)
     except TypeError as error:
         raise SystemExit(f"error: cannot make {env_id} with the model's --env-kwargs {env_kwargs}: {error}") from None
+    action_repeat = saved["args"].get("action_repeat", 1)
+    return ActionRepeat(env, action_repeat) if action_repeat > 1 else env
 
 
 def check_fits(env: gym.Env, saved: dict, env_id: str) -> None:

@@ -1,8 +1,9 @@
 """The manual expert start-up sequence as a policy on ``PumpStartUp-v0``: the baseline
 every learnt policy is compared with (the thesis's manual control took about 83 s).
 
-The expert acts through the environment's own action space and sees only its
-observation (the 19 states of Table 6.1), like an agent. Its rules, after physics.md:
+The expert (``envs.pump_start_up.ExpertPolicy``) acts through the environment's own
+action space and sees only its observation (the 19 states of Table 6.1), like an agent.
+Its rules:
 
 1. open the air valve at the start; close it for good once ``--air-budget`` of air is
    blown in (36 g: about 30 s), enough to keep the runner blown out until synchronization
@@ -29,7 +30,7 @@ import csv
 import math
 import statistics
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import gymnasium as gym
@@ -37,7 +38,7 @@ import numpy as np
 import tyro
 
 import envs  # noqa: F401
-from envs.pump_start_up import ACTION_INPUTS, OBSERVATIONS, PumpStartUpEnv
+from envs.pump_start_up import ACTION_INPUTS, OBSERVATIONS, ExpertPolicy
 
 RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
 
@@ -62,45 +63,6 @@ class Args:
     """instead of reporting, time env.step over --benchmark-episodes expert episodes"""
     benchmark_episodes: int = 50
     """episodes timed by --benchmark (the median over all steps is reported)"""
-
-
-@dataclass
-class ExpertPolicy:
-    """The expert's rules over the observation; call `reset` at the start of an episode."""
-
-    env: PumpStartUpEnv
-    air_budget: float = 0.036
-    rewater_wait: float = 2.5
-    flow_margin: float = 0.0015
-    air_open: bool = field(default=True, init=False)
-    speed_on: bool = field(default=False, init=False)
-    rewatered_since: float | None = field(default=None, init=False)
-    ball_open: bool = field(default=False, init=False)
-
-    def reset(self) -> None:
-        self.air_open, self.speed_on, self.rewatered_since, self.ball_open = True, False, None, False
-
-    def __call__(self, obs):
-        o = self.env.decode_observation(obs)
-        t = o["simulation_time"]
-        if o["air_mass_total"] >= self.air_budget:
-            self.air_open = False
-        if o["level_switch_max"] >= 0.5:
-            self.speed_on = True
-        if o["synced"] >= 0.5 and o["level_switch_max"] < 0.5:
-            if self.rewatered_since is None:
-                self.rewatered_since = t
-            if t - self.rewatered_since >= self.rewater_wait - 1e-9:
-                self.ball_open = True
-        guide_vanes = 0
-        if o["ball_valve_position"] >= 1.0 - 1e-6:
-            target = self.env.target_flow_rate
-            if o["flow_rate"] < target - self.flow_margin:
-                guide_vanes = 1
-            elif o["flow_rate"] > target + self.flow_margin:
-                guide_vanes = -1
-        return self.env.command(int(self.air_open), guide_vanes, int(self.speed_on),
-                                int(self.ball_open))
 
 
 @dataclass

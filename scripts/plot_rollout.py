@@ -79,11 +79,12 @@ def run_episode(env, model, index: int, seed: int, parameters: dict[str, float],
     """One greedy episode, and a summary of its return."""
     inner = env.unwrapped
     fmu = isinstance(inner, FMUEnv)
-    dt = inner.step_size if fmu else 1.0
     obs, info = env.reset(seed=seed, options={"parameters": parameters} if parameters else None)
 
     def row(step: int, obs, info: dict, action=None, reward=None) -> dict:
-        values = dict(zip(BASE_COLUMNS, (index, seed, step, step * dt, action, reward)))
+        # a step of the model is --action-repeat steps of the FMU: the time is the FMU's own
+        time = inner.time - inner.start_time if fmu else float(step)
+        values = dict(zip(BASE_COLUMNS, (index, seed, step, time, action, reward)))
         values.update({f"reward_{k}": v for k, v in info.get("reward_terms", {}).items()})
         values.update(info.get("outputs", {}))
         if isinstance(inner, PumpStartUpEnv):

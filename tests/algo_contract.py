@@ -5,6 +5,7 @@ tests need not: running a script, reading its TensorBoard events, the counting e
 of the collection loop, and the checks every script must pass live here once.
 """
 
+import math
 import os
 import subprocess
 import sys
@@ -16,6 +17,8 @@ import pytest
 import torch
 import tyro
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+from envs.blow_out import BlowOutEnv
 
 ALGOS_DIR = Path(__file__).resolve().parents[1] / "algos"
 CLEANRL_TAGS = {
@@ -38,8 +41,12 @@ COMMON_BAD_FLAGS = [
     (["--env-id", "Pendulum-v1"], "needs a Discrete one"),
     (["--env-id", "CartPol-v1"], "cannot make --env-id CartPol-v1"),
     (["--env-kwargs", "no_such_argument", "1"], "cannot make --env-id CartPole-v1 with --env-kwargs"),
+    (["--n-step", "0"], "--n-step (0) must be >= 1"),
+    (["--action-repeat", "0"], "--action-repeat (0)"),
+    (["--demo-episodes", "2"], "--demo-episodes needs an environment with an expert policy; CartPole-v1 has none"),
 ]
-COMMON_BAD_FLAG_IDS = ["batch", "learning_starts", "eval_interval", "actions", "env_id", "env_kwargs"]
+COMMON_BAD_FLAG_IDS = ["batch", "learning_starts", "eval_interval", "actions", "env_id", "env_kwargs", "n_step",
+                       "action_repeat", "demo_episodes"]
 #: a run of a few thousand steps that passes every logging interval at least twice
 SMOKE_FLAGS = [
     "--total-timesteps", "3000", "--learning-starts", "500", "--batch-size", "64", "--buffer-size", "3000",
@@ -94,26 +101,19 @@ gym.register("CounterEnv-v0", entry_point=CounterEnv, max_episode_steps=6)
 def check_collection(module, tmp_path: Path, monkeypatch, **size_args) -> None:
     """Two CounterEnvs for 60 steps: every transition stored, the next state never a reset
     observation, truncations bootstrapped, reward terms summed per episode."""
-    stored = []
-
-    class RecordingBuffer(module.ReplayBuffer):
-        def add(self, obs, actions, next_obs, rewards, terminations):
-            stored.append((obs.copy(), next_obs.copy(), terminations.copy()))
-            super().add(obs, actions, next_obs, rewards, terminations)
-
-    monkeypatch.setattr(module, "ReplayBuffer", RecordingBuffer)
+    stored = record_transitions(module, monkeypatch)
     monkeypatch.chdir(tmp_path)
     module.main(module.Args(
         env_id="CounterEnv-v0", total_timesteps=60, num_envs=2, learning_starts=10, batch_size=8, buffer_size=64,
-        target_network_frequency=10, distribution_log_interval=20, eval_interval=0, cuda=False, **size_args,
+        target_network_frequency=10, distribution_log_interval=20, eval_interval=0, cuda=False, gamma=0.9, **size_args,
     ))  # fmt: skip
 
-    obs, next_obs, terminations = (np.concatenate(x) for x in zip(*stored))
+    obs, next_obs, rewards, discounts = (np.array(x) for x in zip(*stored))
     assert len(obs) == 60  # every iteration stores one transition per env, none is skipped
     np.testing.assert_array_equal(next_obs[:, 0], obs[:, 0] + 1)  # never a reset observation
     np.testing.assert_array_equal(next_obs[:, 1], obs[:, 1])
     ends_by_termination = (next_obs[:, 0] == 4) & (next_obs[:, 1] % 2 == 0)
-    np.testing.assert_array_equal(terminations, ends_by_termination)  # truncation at t = 6 bootstraps
+    np.testing.assert_allclose(discounts, np.where(ends_by_termination, 0.0, 0.9), rtol=1e-6)  # truncation at t = 6 bootstraps
     assert (next_obs[:, 0] == 6).any()
 
     _, events = read_events(tmp_path)
@@ -121,6 +121,78 @@ def check_collection(module, tmp_path: Path, monkeypatch, **size_args) -> None:
     assert set(lengths) == {4, 6}
     assert [e.value for e in events.Scalars("reward_terms/alive")] == lengths
     assert [e.value for e in events.Scalars("reward_terms/bonus")] == [0.5 * n for n in lengths]
+
+
+def record_transitions(module, monkeypatch) -> list[tuple]:
+    """Every transition the script's replay buffer stores from now on: (obs, next_obs, reward, discount)."""
+    stored = []
+    store = module.ReplayBuffer._store
+
+    def recording_store(self, pending, last_obs, terminated, demo):
+        store(self, pending, last_obs, terminated, demo)
+        i = (self.pos - 1) % self.capacity
+        stored.append((self.obs[i].copy(), self.next_obs[i].copy(), float(self.rewards[i]), float(self.discounts[i])))
+
+    monkeypatch.setattr(module.ReplayBuffer, "_store", recording_store)
+    return stored
+
+
+def check_n_step_transitions(module, tmp_path: Path, monkeypatch, **size_args) -> None:
+    """--n-step 3 on CounterEnvs (reward 1 a step): s_t -> s_t+3 with 1 + γ + γ², γ³; fewer steps, and
+    discount 0 after a termination, at the end of an episode; none past it."""
+    stored = record_transitions(module, monkeypatch)
+    monkeypatch.chdir(tmp_path)
+    module.main(module.Args(
+        env_id="CounterEnv-v0", total_timesteps=60, num_envs=2, learning_starts=10, batch_size=8, buffer_size=64,
+        target_network_frequency=10, distribution_log_interval=20, eval_interval=0, cuda=False, gamma=0.9, n_step=3,
+        **size_args,
+    ))  # fmt: skip
+    assert len(stored) > 40
+    for obs, next_obs, reward, discount in stored:
+        assert next_obs[1] == obs[1]  # within one episode
+        k = next_obs[0] - obs[0]
+        episode_end = 4 if obs[1] % 2 == 0 else 6
+        assert k == min(3, episode_end - obs[0])
+        assert reward == pytest.approx(sum(0.9**i for i in range(int(k))))
+        terminal = next_obs[0] == 4 and obs[1] % 2 == 0
+        assert discount == pytest.approx(0.0 if terminal else 0.9**k)
+
+
+class FailingBlowOutEnv(BlowOutEnv):
+    """The real blow-out FMU, made to fail (a NaN leakage coefficient) at the 5th step of every second episode."""
+
+    def __init__(self):
+        super().__init__()
+        self.episode, self.steps = -1, 0
+
+    def reset(self, *, seed=None, options=None):
+        self.episode, self.steps = self.episode + 1, 0
+        return super().reset(seed=seed, options=options)
+
+    def step(self, action):
+        self.steps += 1
+        if self.episode % 2 == 1 and self.steps == 5:
+            self.set_values({"k_leak": math.nan})
+        return super().step(action)
+
+
+gym.register("FailingBlowOut-v0", entry_point=FailingBlowOutEnv, max_episode_steps=10)
+
+
+def check_fmu_errors_stay_out_of_the_buffer(module, tmp_path: Path, monkeypatch, **size_args) -> None:
+    """Episodes of 10 steps, every second one cut by an FMU error at its 5th step: the failed steps
+    are counted and reported, and none of them is stored (there is no next state to learn from)."""
+    stored = record_transitions(module, monkeypatch)
+    monkeypatch.chdir(tmp_path)
+    module.main(module.Args(
+        env_id="FailingBlowOut-v0", total_timesteps=59, learning_starts=10, batch_size=8, buffer_size=64,
+        target_network_frequency=10, distribution_log_interval=20, eval_interval=0, cuda=False, **size_args,
+    ))  # fmt: skip
+    # 59 steps: episodes of 10, 5 (failed), 10, 5 (failed), 10, 5 (failed), 10, 4 (running)
+    assert len(stored) == 59 - 3
+    assert not any(np.array_equal(obs, next_obs) and reward == 0.0 for obs, next_obs, reward, _ in stored)
+    _, events = read_events(tmp_path)
+    assert [e.value for e in events.Scalars("charts/fmu_failures")] == [1, 2, 3]
 
 
 def check_bad_flags(module, tmp_path: Path, monkeypatch, flags: list[str], message: str) -> None:

@@ -11,6 +11,8 @@ from algo_contract import (
     HISTOGRAM_TAG,
     check_bad_flags,
     check_collection,
+    check_fmu_errors_stay_out_of_the_buffer,
+    check_n_step_transitions,
     check_end_to_end,
     check_env_kwargs,
     check_learns,
@@ -74,7 +76,7 @@ def test_target_is_the_projected_shifted_next_distribution():
     next_probs = torch.softmax(torch.randn(8, len(ATOMS), generator=generator, dtype=torch.float64), dim=1)
     rewards = torch.rand(8, generator=generator, dtype=torch.float64) - 0.5
     terminations = torch.tensor([0, 0, 0, 0, 1, 1, 0, 1], dtype=torch.float64)
-    target = c51.target_distribution(rewards, terminations, next_probs, ATOMS, gamma=0.9)
+    target = c51.target_distribution(rewards, 0.9 * (1 - terminations), next_probs, ATOMS)
     torch.testing.assert_close(target.sum(1), torch.ones(8, dtype=torch.float64))
     expected_mean = rewards + 0.9 * (1 - terminations) * (next_probs * ATOMS).sum(1)  # r + γ z stays inside [-10, 10]
     torch.testing.assert_close((target * ATOMS).sum(1), expected_mean)
@@ -99,6 +101,14 @@ def test_default_support_covers_the_discounted_returns(categorical):
 
 def test_collection_stores_true_next_states_and_sums_reward_terms(categorical, tmp_path, monkeypatch):
     check_collection(categorical, tmp_path, monkeypatch, n_atoms=11, v_min=-10.0, v_max=10.0)
+
+
+def test_n_step_transitions_sum_the_discounted_rewards_and_stop_at_the_episode_end(categorical, tmp_path, monkeypatch):
+    check_n_step_transitions(categorical, tmp_path, monkeypatch, n_atoms=11, v_min=-10.0, v_max=10.0)
+
+
+def test_steps_that_ended_with_an_fmu_error_stay_out_of_the_buffer(categorical, tmp_path, monkeypatch):
+    check_fmu_errors_stay_out_of_the_buffer(categorical, tmp_path, monkeypatch, n_atoms=11, v_min=-10.0, v_max=10.0)
 
 
 # --- flag checks -------------------------------------------------------------------------------

@@ -11,6 +11,8 @@ from algo_contract import (
     HISTOGRAM_TAG,
     check_bad_flags,
     check_collection,
+    check_fmu_errors_stay_out_of_the_buffer,
+    check_n_step_transitions,
     check_end_to_end,
     check_env_kwargs,
     check_learns,
@@ -260,6 +262,14 @@ def test_prediction_and_target_share_the_detached_tau_hats(tmp_path, monkeypatch
 
 def test_collection_stores_true_next_states_and_sums_reward_terms(tmp_path, monkeypatch):
     check_collection(fqf, tmp_path, monkeypatch, num_fractions=5)
+
+
+def test_n_step_transitions_sum_the_discounted_rewards_and_stop_at_the_episode_end(tmp_path, monkeypatch):
+    check_n_step_transitions(fqf, tmp_path, monkeypatch, num_fractions=5)
+
+
+def test_steps_that_ended_with_an_fmu_error_stay_out_of_the_buffer(tmp_path, monkeypatch):
+    check_fmu_errors_stay_out_of_the_buffer(fqf, tmp_path, monkeypatch, num_fractions=5)
 
 
 # --- flag checks -------------------------------------------------------------------------------

@@ -11,6 +11,8 @@ from algo_contract import (
     HISTOGRAM_TAG,
     check_bad_flags,
     check_collection,
+    check_fmu_errors_stay_out_of_the_buffer,
+    check_n_step_transitions,
     check_end_to_end,
     check_env_kwargs,
     check_learns,
@@ -185,6 +187,14 @@ def test_the_loss_weights_with_the_embedded_levels_and_only_actions_are_distorte
 
 def test_collection_stores_true_next_states_and_sums_reward_terms(tmp_path, monkeypatch):
     check_collection(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7)
+
+
+def test_n_step_transitions_sum_the_discounted_rewards_and_stop_at_the_episode_end(tmp_path, monkeypatch):
+    check_n_step_transitions(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7)
+
+
+def test_steps_that_ended_with_an_fmu_error_stay_out_of_the_buffer(tmp_path, monkeypatch):
+    check_fmu_errors_stay_out_of_the_buffer(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7)
 
 
 # --- flag checks -------------------------------------------------------------------------------

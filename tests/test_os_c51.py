@@ -18,7 +18,7 @@ def test_one_step_target_is_on_at_most_two_adjacent_atoms():
     next_probs = torch.softmax(torch.randn(256, len(ATOMS), generator=generator, dtype=torch.float64), dim=1)
     rewards = torch.rand(256, generator=generator, dtype=torch.float64) * 4 - 2
     terminations = (torch.rand(256, generator=generator) < 0.3).double()
-    target = os_c51.target_distribution(rewards, terminations, next_probs, ATOMS, gamma=0.9)
+    target = os_c51.target_distribution(rewards, 0.9 * (1 - terminations), next_probs, ATOMS)
     torch.testing.assert_close(target.sum(1), torch.ones(256, dtype=torch.float64))
     for row in target:
         support = torch.nonzero(row).flatten()
@@ -31,7 +31,7 @@ def test_one_step_target_is_on_at_most_two_adjacent_atoms():
 def test_one_step_target_on_an_atom_is_that_atom():
     next_probs = torch.zeros(1, len(ATOMS), dtype=torch.float64)
     next_probs[0, 14] = 1.0  # Q̄(s', a*) = 4
-    target = os_c51.target_distribution(torch.tensor([1.0], dtype=torch.float64), torch.zeros(1, dtype=torch.float64), next_probs, ATOMS, gamma=0.5)
+    target = os_c51.target_distribution(torch.tensor([1.0], dtype=torch.float64), torch.full((1,), 0.5, dtype=torch.float64), next_probs, ATOMS)
     torch.testing.assert_close(target[0], torch.nn.functional.one_hot(torch.tensor(13), len(ATOMS)).double())  # r + γ·4 = 3
 
 

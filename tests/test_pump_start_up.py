@@ -268,7 +268,7 @@ def test_expert_sequence_starts_the_unit_in_about_82_seconds():
 def test_without_blow_out_the_converter_stalls_near_1310_rpm_and_never_syncs():
     trace = rollout(ExpertCommands(blow=False))
     speeds = np.array([o["rotational_speed"] for o in trace["outputs"]]) / RPM
-    assert trace["truncated"] and not trace["terminated"]
+    assert trace["terminated"] and trace["outputs"][-1]["simulation_time"] == pytest.approx(150.0)  # the timeout
     assert speeds.max() == pytest.approx(1310, rel=0.02)
     assert speeds[-50:].std() < 1.0  # it stays there
     assert not any(o["synced"] for o in trace["outputs"])
@@ -341,10 +341,49 @@ def test_reward_terms_sum_to_the_reward_and_stay_in_the_reward_range():
 
 def test_doing_nothing_times_out_with_the_timeout_penalty_on_the_last_step():
     trace = rollout(lambda out, t: (0, 0, 0, 0))
-    assert trace["truncated"] and not trace["terminated"] and len(trace["reward"]) == 750
+    # the end at max_time is a state of the MDP (the time is observed): terminated, not truncated
+    assert trace["terminated"] and not trace["truncated"] and len(trace["reward"]) == 750
     assert [t["timeout"] for t in trace["terms"]].count(0.0) == 749
     assert trace["terms"][-1]["timeout"] == pytest.approx(-150.0)
     assert trace["ret"] == pytest.approx(-300.0)
+
+
+@pytest.mark.parametrize("step_size, max_time", [(0.1, 150.0), (0.2, 200.0), (0.5, 60.0), (1.0, 150.0)])
+def test_any_step_size_and_max_time_end_where_they_say(step_size, max_time):
+    env = gym.make("PumpStartUp-v0", step_size=step_size, max_time=max_time)
+    assert env.spec.max_episode_steps is None  # one time limit, the environment's own
+    obs, _ = env.reset(seed=0)
+    time_index = OBSERVATIONS.index("simulation_time")
+    nothing = env.unwrapped.command(0, 0, 0, 0)
+    steps, terminated, truncated = 0, False, False
+    while not (terminated or truncated):
+        obs, reward, terminated, truncated, info = env.step(nothing)
+        steps += 1
+    assert terminated and not truncated and info["timeout"]
+    assert steps == round(max_time / step_size)
+    assert info["outputs"]["simulation_time"] == pytest.approx(max_time)
+    assert info["reward_terms"]["timeout"] == pytest.approx(-max_time)
+    assert obs[time_index] == pytest.approx(1.0)  # the observed time spans [0, max_time]
+    low, high = env.unwrapped.return_range
+    assert low <= -2 * max_time <= high  # doing nothing: -1 a second and the timeout
+    env.close()
+
+
+def test_the_return_range_bounds_the_returns_of_random_and_expert_policies():
+    env = gym.make("PumpStartUpStochastic-v0")
+    low, high = env.unwrapped.return_range
+    expert = env.unwrapped.expert_policy()
+    rng = np.random.default_rng(0)
+    for episode in range(4):
+        obs, _ = env.reset(seed=episode)
+        expert.reset()
+        total, done = 0.0, False
+        while not done:
+            action = expert(obs) if episode % 2 else int(rng.integers(24))
+            obs, reward, terminated, truncated, _ = env.step(action)
+            total, done = total + reward, terminated or truncated
+        assert low <= total <= high
+    env.close()
 
 
 def test_the_returns_are_ordered_as_the_task_demands():
@@ -450,7 +489,7 @@ def test_passes_gymnasiums_env_checker(action_space):
 def test_registered_ids_and_time_limit():
     for env_id in ("PumpStartUp-v0", "PumpStartUpStochastic-v0"):
         env = gym.make(env_id)
-        assert env.spec.max_episode_steps == 750
+        assert env.spec.max_episode_steps is None and env.unwrapped.episode_steps == 750
         assert env.unwrapped.step_size == 0.2 and env.unwrapped.max_time == 150.0
         assert all(np.isfinite(env.unwrapped.reward_range))
         env.close()

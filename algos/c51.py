@@ -35,7 +35,7 @@ class Args:
     cuda: bool = True
     """if toggled, cuda will be used when available"""
     save_model: bool = False
-    """whether to save the model (weights and args) to `runs/{run_name}` and evaluate it"""
+    """whether to save the model (weights and args) to `runs/{run_name}` and evaluate it; with --eval-interval, the snapshot with the best greedy evaluation goes to `runs/{run_name}/best.pt`"""
     eval_episodes: int = 10
     """the number of greedy episodes the evaluation of the saved model runs"""
     distribution_log_interval: int = 10_000
@@ -406,6 +406,14 @@ def main(args: Args) -> None:
     start_obs = torch.tensor(obs[:1], dtype=torch.float32, device=device)  # for the distribution histogram
     reward_term_sums = defaultdict(lambda: np.zeros(args.num_envs))
     fmu_failures = 0
+    def save_model(path: str) -> None:
+        """Weights and flags, all that `load_model` needs."""
+        torch.save(
+            {"args": dict(vars(args)), "obs_dim": obs_dim, "n_actions": n_actions, "model_state_dict": q_network.state_dict()},
+            path,
+        )
+
+    best_greedy_return = -np.inf
     start_time = time.time()
     # global_step counts transitions; each iteration adds one per environment
     for global_step in range(0, args.total_timesteps, args.num_envs):
@@ -482,6 +490,9 @@ def main(args: Args) -> None:
             # on an environment of its own, so that the training episodes run on undisturbed
             returns = greedy_returns(q_network, eval_env, args.eval_episodes, args.seed, str(device))
             writer.add_scalar("eval/greedy_return", np.mean(returns), global_step)
+            if args.save_model and np.mean(returns) > best_greedy_return:  # greedy returns dip mid-run: keep the best
+                best_greedy_return = float(np.mean(returns))
+                save_model(f"runs/{run_name}/best.pt")
         if n_multiples(global_step, args.num_envs, args.distribution_log_interval):
             # one bucket per atom holding that atom's probability: the categorical distribution itself
             with torch.no_grad():
@@ -504,11 +515,10 @@ def main(args: Args) -> None:
     eval_env.close()
     if args.save_model:
         model_path = f"runs/{run_name}/{args.exp_name}.pt"
-        torch.save(
-            {"args": dict(vars(args)), "obs_dim": obs_dim, "n_actions": n_actions, "model_state_dict": q_network.state_dict()},
-            model_path,
-        )
+        save_model(model_path)
         print(f"model saved to {model_path}")
+        if best_greedy_return > -np.inf:
+            print(f"the best greedy evaluation ({best_greedy_return:.2f}) saved to runs/{run_name}/best.pt")
         episodic_returns = evaluate(model_path, args.eval_episodes, args.seed, device=str(device))
         for idx, episodic_return in enumerate(episodic_returns):
             writer.add_scalar("eval/episodic_return", episodic_return, idx)

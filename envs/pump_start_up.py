@@ -7,6 +7,7 @@ import operator
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
+import gymnasium as gym
 import numpy as np
 
 from envs.fmu_env import (DiscreteActions, FMUEnv, MultiDiscreteActions, Observation,
@@ -92,6 +93,9 @@ W9_TIMEOUT = 1.0                             # u/s of the episode, lost again by
 SHUTDOWN_PENALTY = 300.0                     # u: a trip
 AIR_VOLUME_MAX = 0.040                       # kg: the air one start may draw from the vessel
 AIR_VOLUME_PENALTY = 60.0                    # u: recharging the vessel before the next start
+#: half the span of the flow error observation (``observe_flow_error``), as a fraction of
+#: the target flow: +-10 % maps onto [0, 1], the done band of +-2 % onto a fifth of it
+FLOW_ERROR_SPAN = 0.10
 
 #: Plant parameters drawn at every reset by ``PumpStartUpStochastic-v0``: the blow-out
 #: model's leakage +-30 %, valve conductance +-20 %, vessel charge 5-7 bar and
@@ -152,6 +156,14 @@ class PumpStartUpEnv(FMUEnv):
     | 16 | ``episode_done`` | start-up complete | {0, 1} |
     | 17 | ``ball_valve_switch`` | ball valve command changed this step | {0, 1} |
     | 18 | ``guide_vane_action`` | guide vanes moved this step | {0, 1} |
+
+    ``observe_flow_error=True`` appends a 20th observation, the flow's deviation from its
+    target, ``(Q - Q_target) / (0.1 Q_target)`` clipped to [-1, 1] and scaled to [0, 1]
+    (in SI units: ``Q - Q_target``, m³/s, within +-10 % of the target). Why: the flow
+    controller of a plant acts on the deviation from its set point, and in the thesis's 19
+    states the done band of +-2 % (+-1.8 l/s) is 0.9 % of the flow's observed range
+    (+-0.2 m³/s), a difference a small network hardly resolves, so an agent that holds the
+    flow just outside the band never finishes.
 
     Action, one command every 0.2 s for the four actuators: air valve 0 closed / 1 open;
     guide vanes -1 close / 0 hold / +1 open (1 % of the full opening per step); speed
@@ -229,6 +241,7 @@ class PumpStartUpEnv(FMUEnv):
             no unit (e.g. ``{"rotational_speed": 2 * math.pi / 60}`` for rpm); applied in
             the reward and by `decode_observation` (observations and ``info["outputs"]``
             stay as the FMU gives them).
+        observe_flow_error: append the flow's deviation from its target to the observation.
         normalize_obs, step_size: see `FMUEnv`.
     """
 
@@ -258,6 +271,7 @@ class PumpStartUpEnv(FMUEnv):
         output_factors: Mapping[str, float] | None = None,
         normalize_obs: bool = True,
         step_size: float = 0.2,
+        observe_flow_error: bool = False,
     ):
         names = dict(variable_names or {})
 
@@ -314,6 +328,17 @@ class PumpStartUpEnv(FMUEnv):
         for name in self._name.values():
             self._variable(name, "output")
         self._air_volume_exceeded = False
+        self.observe_flow_error = observe_flow_error
+        if observe_flow_error:
+            self._flow_value = int(self._obs_index[OBSERVATIONS.index("flow_rate")])
+            self._flow_error_span = FLOW_ERROR_SPAN * target_flow_rate
+            space = self.observation_space
+            if normalize_obs:
+                self.observation_space = gym.spaces.Box(0.0, 1.0, (len(OBSERVATIONS) + 1,), np.float32)
+            else:
+                self.observation_space = gym.spaces.Box(
+                    np.append(space.low, -self._flow_error_span).astype(np.float32),
+                    np.append(space.high, self._flow_error_span).astype(np.float32))
         self.reward_range = self._per_step_reward_bounds()
         self.return_range = self._episode_return_bounds()
 
@@ -329,7 +354,7 @@ class PumpStartUpEnv(FMUEnv):
     def decode_observation(self, obs: Sequence[float]) -> dict[str, float]:
         """An observation in SI units (the speed in rad/s) by the names of `OBSERVATIONS`,
         whatever the FMU calls them (``variable_names``, ``output_factors`` applied)."""
-        x = np.asarray(obs, dtype=float)
+        x = np.asarray(obs, dtype=float)[: len(OBSERVATIONS)]  # the flow error, if observed, is not a state
         if self.normalize_obs:
             x = self._obs_low + x * (self._obs_high - self._obs_low)
         return {ours: value * self._obs_factor[ours] for ours, value in zip(OBSERVATIONS, x.tolist())}
@@ -385,6 +410,16 @@ class PumpStartUpEnv(FMUEnv):
     def reset(self, *, seed=None, options=None):
         self._air_volume_exceeded = False
         return super().reset(seed=seed, options=options)
+
+    def _observe(self, values):
+        obs = super()._observe(values)
+        if not self.observe_flow_error:
+            return obs
+        error = values[self._flow_value] * self._obs_factor["flow_rate"] - self.target_flow_rate
+        error = min(max(error, -self._flow_error_span), self._flow_error_span)
+        if self.normalize_obs:
+            error = 0.5 + 0.5 * error / self._flow_error_span
+        return np.append(obs, np.float32(error))
 
     def task_state(self):
         return self._air_volume_exceeded

@@ -60,12 +60,21 @@ class Args:
     """FMU parameters set at every reset, e.g. --parameters w_start 0.3 (the blow-out's initial level, m)"""
     out_dir: str | None = None
     """where rollout.png and rollout.csv go (default: beside the model)"""
+    with_expert: bool = False
+    """pump start-up ids: also run the manual expert on the same seeds, drawn beside the learnt policy"""
 
 
 @dataclass
 class Episode:
     seed: int
     rows: list[dict]
+    label: str = ""  # who acted, where the figure compares the learnt policy with the expert
+
+    def tag(self, n_episodes: int) -> str:
+        """How the legends name this episode."""
+        if self.label:
+            return f" ({self.label}, seed {self.seed})" if n_episodes > 2 else f" ({self.label})"
+        return f" (seed {self.seed})" if n_episodes > 1 else ""
 
     def series(self, name: str, scale: float = 1.0) -> np.ndarray:
         return np.array([row.get(name, math.nan) for row in self.rows], dtype=float) * scale
@@ -75,8 +84,8 @@ class Episode:
         return self.series("time")
 
 
-def run_episode(env, model, index: int, seed: int, parameters: dict[str, float], gamma: float) -> tuple[Episode, dict]:
-    """One greedy episode, and a summary of its return."""
+def run_episode(env, act, index: int, seed: int, parameters: dict[str, float], gamma: float) -> tuple[Episode, dict]:
+    """One episode of `act` (observation -> action), and a summary of its return."""
     inner = env.unwrapped
     fmu = isinstance(inner, FMUEnv)
     obs, info = env.reset(seed=seed, options={"parameters": parameters} if parameters else None)
@@ -101,7 +110,7 @@ def run_episode(env, model, index: int, seed: int, parameters: dict[str, float],
     rows, rewards, terms = [row(0, obs, info)], [], {}
     done = False
     while not done:
-        action = int(greedy_actions(model, np.asarray(obs, dtype=np.float32)[None])[0])
+        action = int(act(obs))
         obs, reward, terminated, truncated, info = env.step(action)
         rewards.append(float(reward))
         for name, value in info.get("reward_terms", {}).items():
@@ -131,7 +140,7 @@ def steps_of(ax, episode: Episode, name: str, **kwargs):
 def plot_blow_out(plt, env: BlowOutEnv, episodes: list[Episode], title: str):
     fig, axes = plt.subplots(3, 1, figsize=(9, 9), sharex=True)
     for i, ep in enumerate(episodes):
-        tag = f" (seed {ep.seed})" if len(episodes) > 1 else ""
+        tag = ep.tag(len(episodes))
         axes[0].plot(ep.time, ep.series("water_level", 1 / env.w_max), label=f"water level{tag}")
         steps_of(axes[1], ep, "action", label=f"command{tag}", color=f"C{i}")
         axes[1].plot(ep.time, ep.series("air_valve_position"), linestyle=":", color=f"C{i}", label=f"position{tag}")
@@ -158,16 +167,18 @@ def plot_pump_start_up(plt, env: PumpStartUpEnv, episodes: list[Episode], title:
         ("flow_rate", 1.0, "flow rate [m³/s]"),
         ("air_valve_position", 1.0, "air valve"), ("ball_valve_position", 1.0, "ball valve"),
         ("guide_vane_opening", 1000.0, "guide vane opening [mm]"),
-        ("air_valve_switch", 1.0, "air valve switches"), ("ball_valve_switch", 1.0, "ball valve switches"),
+        ("air_mass_total", 1000.0, "air blown in [g]"), ("ball_valve_switch", 1.0, "ball valve switches"),
         ("guide_vane_action", 1.0, "guide vane moves"),
     ]
     commands = {"air_valve_position": "command_air_valve_cmd", "ball_valve_position": "command_ball_valve_cmd"}
+    weights = {"ball_valve_switch": env.w4, "guide_vane_action": env.w6}
     for ax, (name, scale, ylabel) in zip(axes.flat, panels):
         for i, ep in enumerate(episodes):
-            tag = f" (seed {ep.seed})" if len(episodes) > 1 else ""
+            tag = ep.tag(len(episodes))
             if name.endswith(("switch", "action")):
-                flags = ep.series(name)
-                steps_of(ax, ep, name, color=f"C{i}", label=f"{int(np.nansum(flags))} times{tag}")
+                # counted from the reward's term: with --action-repeat a row's flag is its last FMU step's only
+                times = round(-np.nansum(ep.series(f"reward_{name}")) / weights[name])
+                steps_of(ax, ep, name, color=f"C{i}", label=f"{times} times{tag}")
             else:
                 ax.plot(ep.time, ep.series(name, scale), color=f"C{i}", label=f"position{tag}" if name in commands else None)
             if name in commands:
@@ -219,14 +230,33 @@ def main(args: Args) -> tuple[Path, Path]:
         raise SystemExit(f"error: {env_id} is not an FMU environment; --parameters sets FMU parameters")
     gamma = run_args["gamma"]
 
+    if args.with_expert and not isinstance(inner, PumpStartUpEnv):
+        raise SystemExit(f"error: --with-expert needs a pump start-up environment; {env_id} is not one")
+
+    def greedy(obs):
+        return greedy_actions(model, np.asarray(obs, dtype=np.float32)[None])[0]
+
     episodes = []
     for i in range(args.episodes):
-        episode, summary = run_episode(env, model, i, args.seed + i, args.parameters, gamma)
+        episode, summary = run_episode(env, greedy, i, args.seed + i, args.parameters, gamma)
         print_summary(i, args.seed + i, summary, gamma)
+        episode.label = "learnt" if args.with_expert else ""
         episodes.append(episode)
     env.close()
+    if args.with_expert:  # on the plain environment: the expert decides every FMU step
+        expert_env = make_env(env_id, {"args": {**run_args, "action_repeat": 1}})
+        expert = expert_env.unwrapped.expert_policy()
+        for i in range(args.episodes):
+            expert.reset()
+            episode, summary = run_episode(expert_env, expert, args.episodes + i, args.seed + i, args.parameters, gamma)
+            print(f"expert, seed {args.seed + i}: return {summary['return']:.4f}, {summary['steps']} steps, {summary['end']}")
+            episode.label = "expert"
+            episodes.append(episode)
+        expert_env.close()
 
     title = f"{label(run_args['exp_name'])} (seed {run_args['seed']}) greedy on {env_id}"
+    if args.with_expert:
+        title += ", beside the manual expert"
     if args.parameters:
         title += ", " + ", ".join(f"{k} = {v:g}" for k, v in args.parameters.items())
     if isinstance(inner, BlowOutEnv):

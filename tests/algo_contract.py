@@ -227,6 +227,10 @@ def check_end_to_end(script: str, tmp_path: Path, env_id: str, num_envs: int, *f
     if env_id != "CartPole-v1":  # the project's environments report their reward terms in info
         assert any(tag.startswith("reward_terms/") for tag in scalars)
     assert [h.step for h in events.Histograms(HISTOGRAM_TAG)] == every_1000
+    # the snapshot of the best greedy evaluation, saved as the final model is
+    best, final = (torch.load(run_dir / name, weights_only=True) for name in ("best.pt", f"{script}.pt"))
+    assert best["args"] == final["args"] and best["model_state_dict"].keys() == final["model_state_dict"].keys()
+    assert f"the best greedy evaluation ({max(e.value for e in events.Scalars('eval/greedy_return')):.2f})" in result.stdout
     return run_dir, events
 
 

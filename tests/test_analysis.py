@@ -188,6 +188,24 @@ def test_rollout_of_the_pump_start_up_with_parameters(trained, tmp_path, capsys)
     assert "timeout" in capsys.readouterr().out
 
 
+def test_rollout_of_the_shipped_start_up_beside_the_expert(tmp_path, capsys):
+    png, path = rollout.main(rollout.Args(model=str(REPO / "models" / "pump_start_up_qrdqn.pt"),
+                                          env_id="PumpStartUp-v0", with_expert=True, out_dir=str(tmp_path)))
+    assert_png(png)
+    _, rows = read_csv(path)
+    learnt = [r for r in rows if r["episode"] == "0"]
+    expert = [r for r in rows if r["episode"] == "1"]
+    assert float(learnt[1]["time"]) == pytest.approx(0.6)  # the model decides every 3 FMU steps of 0.2 s
+    assert float(expert[1]["time"]) == pytest.approx(0.2) and float(expert[-1]["time"]) == pytest.approx(82.4)
+    assert float(learnt[-1]["time"]) < 82.4 and float(learnt[-1]["episode_done"]) == 1.0
+    assert "expert, seed 0: return -107.0" in capsys.readouterr().out
+
+
+def test_with_expert_needs_a_pump_start_up(trained, tmp_path):
+    with pytest.raises(SystemExit, match="--with-expert needs a pump start-up environment"):
+        rollout.main(rollout.Args(model=str(trained["qrdqn"]), with_expert=True, out_dir=str(tmp_path)))
+
+
 # --- return distributions ------------------------------------------------------------------------
 
 

@@ -561,3 +561,24 @@ def test_expert_baseline_script_reports_and_writes_the_trajectory(tmp_path, caps
 def test_expert_baseline_benchmark_runs(capsys):
     assert expert_baseline.main(expert_baseline.Args(benchmark=True, benchmark_episodes=1)) == []
     assert "us per env.step" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("normalize_obs", [True, False])
+def test_the_flow_error_observation_is_the_deviation_from_the_target(normalize_obs):
+    env = gym.make("PumpStartUpStochastic-v0", observe_flow_error=True, normalize_obs=normalize_obs)
+    check_env(env.unwrapped, skip_render_check=True)
+    assert env.observation_space.shape == (len(OBSERVATIONS) + 1,)
+    obs, _ = env.reset(seed=3)
+    expert = env.unwrapped.expert_policy()  # reads the 19 states, whatever follows them
+    expert.reset()
+    errors, terminated = [], False
+    while not terminated:
+        obs, _, terminated, truncated, info = env.step(expert(obs))
+        assert obs in env.observation_space and not truncated
+        deviation = np.clip((info["outputs"]["flow_rate"] - 0.090) / 0.009, -1.0, 1.0)
+        expected = 0.5 + 0.5 * deviation if normalize_obs else 0.009 * deviation
+        errors.append((obs[-1], expected))
+    assert info["outputs"]["episode_done"] == 1.0  # the expert still finishes
+    np.testing.assert_allclose(*zip(*errors), atol=1e-6)
+    assert errors[0][1] == (0.0 if normalize_obs else -0.009)  # no flow: 10 % or more below the target
+    env.close()

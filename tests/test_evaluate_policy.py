@@ -58,8 +58,9 @@ def test_bad_input_stops_with_a_message(args, message):
     assert message in str(exit_info.value.code)
 
 
-def test_the_shipped_qrdqn_start_up_loads_and_finishes_a_deterministic_episode_without_a_trip():
-    model = Path(__file__).resolve().parents[1] / "models" / "pump_start_up_qrdqn.pt"
+@pytest.mark.parametrize("algo", ["qrdqn", "iqn"])
+def test_a_shipped_start_up_loads_and_finishes_a_deterministic_episode_without_a_trip(algo):
+    model = Path(__file__).resolve().parents[1] / "models" / f"pump_start_up_{algo}.pt"
     summary = evaluate_policy.main(evaluate_policy.Args(model=str(model), env_id="PumpStartUp-v0", episodes=1))
     assert summary["done"] == 1 and summary["trips"] == 0
     assert summary["time_mean"] < 82.4  # faster than the expert

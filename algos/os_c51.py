@@ -252,7 +252,7 @@ class ReplayBuffer:
         self.discounts = np.zeros(capacity, dtype=np.float32)
         self.demos = np.zeros(capacity, dtype=np.float32)
         self.capacity, self.device, self.pos, self.size = capacity, device, 0, 0
-        self.n_step, self.gamma = n_step, gamma
+        self.n_step, self.discount_powers = n_step, gamma ** np.arange(n_step + 1)  # γ^0 .. γ^n
         self.pending = [deque() for _ in range(num_envs)]  # per env: the last < n_step (obs, action, reward)
 
     def add(self, obs, actions, next_obs, rewards, terminations, truncations, fmu_errors, demo: bool = False) -> None:
@@ -275,11 +275,10 @@ class ReplayBuffer:
 
     def _store(self, pending: deque, last_obs, terminated: bool, demo: bool) -> None:
         """The transition from the oldest pending step to `last_obs`."""
-        rewards = np.array([reward for _, _, reward in pending], dtype=np.float64)
         self.obs[self.pos], self.actions[self.pos] = pending[0][0], pending[0][1]
         self.next_obs[self.pos] = last_obs
-        self.rewards[self.pos] = rewards @ self.gamma ** np.arange(len(rewards))
-        self.discounts[self.pos] = 0.0 if terminated else self.gamma ** len(rewards)
+        self.rewards[self.pos] = sum(reward * discount for (_, _, reward), discount in zip(pending, self.discount_powers))
+        self.discounts[self.pos] = 0.0 if terminated else self.discount_powers[len(pending)]
         self.demos[self.pos] = demo
         self.pos = (self.pos + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
@@ -415,6 +414,7 @@ def main(args: Args) -> None:
         )
 
     best_greedy_return = -np.inf
+    no_fmu_errors = np.zeros(args.num_envs, dtype=bool)
     start_time = time.time()
     # global_step counts transitions; each iteration adds one per environment
     for global_step in range(0, args.total_timesteps, args.num_envs):
@@ -431,7 +431,7 @@ def main(args: Args) -> None:
 
         next_obs, rewards, terminations, truncations, infos = envs.step(actions)
         # Bootstrapping stops only at a true terminal state, not at a time-limit truncation.
-        rb.add(obs, actions, next_obs, rewards, terminations, truncations, infos.get("_fmu_error", np.zeros(args.num_envs, bool)))
+        rb.add(obs, actions, next_obs, rewards, terminations, truncations, infos.get("_fmu_error", no_fmu_errors))
 
         for name, values in infos.get("reward_terms", {}).items():
             if not name.startswith("_"):  # "_name" masks the envs that reported the term

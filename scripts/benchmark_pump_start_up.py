@@ -36,9 +36,12 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import tyro
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+import envs  # noqa: F401  (registers the project's environments)
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV_ID = "PumpStartUpStochastic-v0"
@@ -105,10 +108,6 @@ def flag_value(flags: list[str], name: str) -> str:
 
 def expert_returns(seeds: list[int]) -> float:
     """The expert's mean return on the plants of the given reset seeds."""
-    import gymnasium as gym
-
-    import envs  # noqa: F401
-
     env = gym.make(ENV_ID)
     expert = env.unwrapped.expert_policy()
     returns = []

@@ -145,11 +145,7 @@ def policy_and_env(args: Args):
             raise SystemExit(f"error: --expert needs an environment with an expert policy (the pump start-up "
                              f"ids); {env_id} has none")
         expert = env.unwrapped.expert_policy()
-
-        def act(obs):
-            return expert(obs)
-
-        return act, expert.reset, env, f"the expert on {env_id}"
+        return expert, expert.reset, env, f"the expert on {env_id}"
     model, saved = load_saved_model(args.model, args.algo_script)
     env_id = args.env_id or saved["args"]["env_id"]
     env = make_env(env_id, saved)

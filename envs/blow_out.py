@@ -6,9 +6,9 @@ from collections.abc import Mapping
 
 from envs.fmu_env import DiscreteActions, FMUEnv, Observation, ParameterValue, Uniform
 
-#: Plant parameters drawn at every reset by ``BlowOutStochastic-v0`` (physics.md): leakage
-#: ±30 %, valve conductance ±20 %, vessel charge 5-7 bar, submergence ±0.2 m, and any
-#: initial level.
+#: Plant parameters drawn at every reset by ``BlowOutStochastic-v0``
+#: (envs/fmus/BlowOut/readme.md): leakage ±30 %, valve conductance ±20 %, vessel charge
+#: 5-7 bar, submergence ±0.2 m, and any initial level.
 STOCHASTIC_PARAMETERS: dict[str, ParameterValue] = {
     "k_leak": Uniform(0.7 * 2.5e-8, 1.3 * 2.5e-8),
     "C_valve": Uniform(0.8 * 1.95e-9, 1.2 * 1.95e-9),

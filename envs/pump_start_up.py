@@ -75,7 +75,8 @@ JOINT_ACTION_TABLE: tuple[tuple[float, ...], ...] = tuple(
 #   leaving it at 4.3 bar): the vessel must be recharged before the next start, about a
 #   minute of lost availability: 60 u
 
-#: rated hydraulic input power of the lab unit, rho g Q_r H_r / eta_r, W (physics.md)
+#: rated hydraulic input power of the lab unit, rho g Q_r H_r / eta_r, W
+#: (envs/fmus/PumpStartUp/readme.md)
 P_RATED = 998.0 * 9.81 * 0.090 * 30.0 / 0.88
 #: isothermal compression work of the vessel air (6 bar from 1.013 bar at 293 K) over a
 #: compressor efficiency of 0.6, J/kg
@@ -127,8 +128,8 @@ class PumpStartUpEnv(FMUEnv):
     it there for 15 s. Spinning up with water in the runner needs more torque than the
     converter has (it stalls near 1300 rpm); too much air drops the level below the
     minimum switch; guide vanes open against a closed ball valve, or the ball valve
-    closed under flow, push the head over the 36 m trip. (Model B of physics.md; lab
-    scale.)
+    closed under flow, push the head over the 36 m trip. (Lab scale; the model is
+    described in envs/fmus/PumpStartUp/readme.md.)
 
     Observation, ``Box(0, 1, (19,))``: the 19 states of the thesis's Table 6.1, each
     scaled by the range the FMU declares (flags stay 0/1); ``normalize_obs=False``

@@ -1,4 +1,4 @@
-"""An independent reference for the blow-out FMU: the equations of physics.md (Model A)
+"""An independent reference for the blow-out FMU: the equations of envs/fmus/BlowOut/readme.md
 integrated with scipy's solve_ivp at tight tolerance, one interval per action."""
 
 import numpy as np

@@ -1,8 +1,8 @@
-"""An independent reference of the pump start-up model's continuous equations (physics.md,
-Model B): the right-hand sides written out again in numpy and integrated with scipy's
-stiff Radau solver at tight tolerances, for stretches of an episode without discrete
-events (no latch changes inside), so that the C model's splitting scheme, substeps and
-closed-form water column can be checked against the ODEs themselves."""
+"""An independent reference of the pump start-up model's continuous equations
+(envs/fmus/PumpStartUp/readme.md): the right-hand sides written out again in numpy and
+integrated with scipy's stiff Radau solver at tight tolerances, for stretches of an
+episode without discrete events (no latch changes inside), so that the C model's
+splitting scheme, substeps and closed-form water column can be checked against the ODEs themselves."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 
-# physics.md's values (c_0 refined to 0.40, see model.c)
+# the design values of envs/fmus/PumpStartUp/readme.md (c_0 refined to 0.40, see model.c)
 RHO, G, R, T, P_ATM = 998.0, 9.81, 287.05, 293.15, 1.013e5
 W_MAX, A_DT, V_0, Z_TW = 0.50, 0.070, 0.010, 1.50
 V_V, P_V0, C, B, TAU_V = 0.020, 6.0e5, 1.95e-9, 0.35, 0.3

@@ -1,4 +1,4 @@
-"""BlowOut-v0 and BlowOutStochastic-v0: the acceptance behaviours of physics.md (Model A)
+"""BlowOut-v0 and BlowOutStochastic-v0: the acceptance behaviours of envs/fmus/BlowOut/readme.md
 read through the environment, the thesis reward, and the Gymnasium contract."""
 
 import gymnasium as gym
@@ -47,7 +47,7 @@ def test_blow_for_40_seconds():
     assert in_band(t["level"]) == 111
     assert t["air"][-1] == pytest.approx(0.0459, rel=0.02)
     assert t["vessel"][0] < 6.0e5 and t["vessel"][-1] == pytest.approx(4.1e5, rel=0.02)
-    assert t["reward"].sum() == pytest.approx(97.4, abs=0.5)  # physics.md: "about 97"
+    assert t["reward"].sum() == pytest.approx(97.4, abs=0.5)  # BlowOut readme.md: "about 97"
     assert t["truncated"]  # 120 steps end by truncation
 
 

@@ -1,5 +1,5 @@
 """PumpStartUp FMU, PumpStartUp-v0 / PumpStartUpStochastic-v0 and the expert baseline: the
-acceptance behaviours of physics.md (Model B) on the real compiled FMU, the thesis
+acceptance behaviours of envs/fmus/PumpStartUp/readme.md on the real compiled FMU, the thesis
 reward term by term and the ordering of returns it must give, the action encoding, the
 Gymnasium contract, and the FMU's own contract (validation, state, robustness)."""
 
@@ -71,8 +71,8 @@ def first_time(trace, name, value=1.0):
 
 
 class ExpertCommands:
-    """The expert sequence of physics.md as fixed rules on the outputs, with hooks to
-    deviate from it (the failure scenarios)."""
+    """The expert sequence of envs/fmus/PumpStartUp/readme.md as fixed rules on the
+    outputs, with hooks to deviate from it (the failure scenarios)."""
 
     def __init__(self, gv_before_bv=False, close_bv_at=None, air_always=False, blow=True,
                  speed_at_start=False, ball_valve_delay=0.0):
@@ -256,7 +256,7 @@ def test_expert_sequence_starts_the_unit_in_about_82_seconds():
     assert last["torque"] == pytest.approx(194.0, rel=0.02)
     assert last["air_mass_total"] == pytest.approx(0.036, rel=0.05)
     assert last["guide_vane_opening"] == pytest.approx(0.55 * 0.020, rel=0.05)
-    # the milestones of physics.md
+    # the milestones of envs/fmus/PumpStartUp/readme.md
     assert first_time(trace, "level_switch_max") == pytest.approx(10.0, abs=1.0)
     assert first_time(trace, "synced") == pytest.approx(41.0, abs=1.0)
     assert first_time(trace, "runner_fill") == pytest.approx(47.0, abs=2.0)

@@ -40,7 +40,7 @@
     X(VR_EPISODE_DONE, "episode_done", KIND_OUTPUT, 0.0)                                  \
     X(VR_BALL_VALVE_SWITCH, "ball_valve_switch", KIND_OUTPUT, 0.0)                        \
     X(VR_GUIDE_VANE_ACTION, "guide_vane_action", KIND_OUTPUT, 0.0)                        \
-    /* further outputs (physics.md) */                                                    \
+    /* further outputs (readme.md) */                                                     \
     X(VR_WATER_LEVEL, "water_level", KIND_OUTPUT, 0.5)                                    \
     X(VR_RUNNER_FILL, "runner_fill", KIND_OUTPUT, 1.0)                                    \
     X(VR_CUSHION_PRESSURE, "cushion_pressure", KIND_OUTPUT, 1.013e5)                      \

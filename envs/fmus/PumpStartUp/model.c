@@ -1,5 +1,5 @@
 /* Pump start-up model: a pump-turbine from standstill to synchronized pumping at the
- * target flow (physics.md, Model B, sub-models B1-B7; lab scale).
+ * target flow (readme.md beside this file, sub-models B1-B7; lab scale).
  *
  * B1 air cushion in the draft-tube cone, fed from the air vessel (shared with the blow-out
  *    model: air_cushion.c), plus the priming vent k_vent (p_c - p_atm), open once the unit
@@ -32,7 +32,8 @@
  *    Q_target; episode done (latched) after t_done in a row at the target flow while synced
  *    with the ball valve fully open; reverse flow reported.
  *
- * Where this refines physics.md (the acceptance behaviours are kept, tests check them):
+ * Where this refines the design in readme.md (the acceptance behaviours are kept, tests
+ * check them):
  * - c_0 = 0.40, not 0.45: with 0.45 and P_r = 30.0 kW the watered zero-flow torque
  *   86 nu^2 N m meets the 60 N m converter limit at 1229 rpm, not "near 1310 rpm"; with
  *   0.40 the stall is at 1302 rpm. The end torque (194 N m at Q_r) does not depend on c_0.

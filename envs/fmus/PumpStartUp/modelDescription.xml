@@ -3,7 +3,7 @@
   fmiVersion="2.0"
   modelName="PumpStartUp"
   guid="{6f1b3c52-2d0e-4f7a-9a51-b10a0c7e0002}"
-  description="Start-up of a pump-turbine from standstill to synchronized pumping at the target flow (lab scale; physics.md Model B)"
+  description="Start-up of a pump-turbine from standstill to synchronized pumping at the target flow (lab scale; see readme.md)"
   generationTool="pumpturbine-drl (hand-written source FMU)"
   version="1.0"
   variableNamingConvention="flat"

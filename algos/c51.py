@@ -7,6 +7,9 @@ distribution at (s', a*), and the loss is its cross-entropy with the prediction.
 
 import os
 import random
+import signal
+import sys
+import tempfile
 import time
 import warnings
 from collections import defaultdict, deque
@@ -26,6 +29,10 @@ from envs import ActionRepeat  # importing envs registers the project's environm
 
 @dataclass
 class Args:
+    """The defaults are ours for the blow-out (95 % of the best schedule within two minutes of training,
+    BENCHMARKS.md §4); where the thesis's Table 7.1 differs, a flag's help gives the table's value, and
+    scripts/reproduce_thesis.py runs the table."""
+
     exp_name: str = os.path.basename(__file__)[: -len(".py")]
     """the name of this experiment"""
     seed: int = 1
@@ -35,7 +42,15 @@ class Args:
     cuda: bool = True
     """if toggled, cuda will be used when available"""
     save_model: bool = False
-    """whether to save the model (weights and args) to `runs/{run_name}` and evaluate it; with --eval-interval, the snapshot with the best greedy evaluation goes to `runs/{run_name}/best.pt`"""
+    """whether to save the model (weights and args) to `runs/{run_name}` and evaluate it; the snapshot with the best greedy evaluation (those of --eval-interval and the final one) goes to `runs/{run_name}/best.pt`"""
+    checkpoint_interval: int = 10_000
+    """every this many steps, write `runs/{run_name}/checkpoint.pt` for --resume, replacing the last one (0: only when SIGINT or SIGTERM stops the run)"""
+    checkpoint_buffer: bool = True
+    """whether checkpoints hold the replay buffer (--no-checkpoint-buffer for huge buffers: a run resumed without it collects --learning-starts steps into an empty buffer before it trains again)"""
+    resume: Optional[str] = None
+    """continue the run of this checkpoint (`runs/{run_name}/checkpoint.pt`) in its run directory, with the flags it was started with"""
+    progress_interval: float = 10.0
+    """every this many seconds, print the step, SPS, time left, ε, the last greedy evaluation and the FMU failures (0: never)"""
     eval_episodes: int = 10
     """the number of greedy episodes the evaluation of the saved model runs"""
     distribution_log_interval: int = 10_000
@@ -43,41 +58,41 @@ class Args:
     eval_interval: int = 10_000
     """every this many steps, log the mean return of --eval-episodes greedy episodes as `eval/greedy_return` (0: never)"""
 
-    # Algorithm specific arguments (defaults: the thesis's Table 7.1)
+    # Algorithm specific arguments
     env_id: str = "BlowOut-v0"
     """the id of the environment"""
     env_kwargs: dict[str, Union[bool, int, float, str]] = field(default_factory=dict)
     """keyword arguments of `gym.make`, e.g. `--env-kwargs w3 0.5` or, for `FMU-v0`, `--env-kwargs description my.toml`"""
-    total_timesteps: int = 305_000
-    """total timesteps of the experiments"""
-    learning_rate: float = 4e-4
-    """the learning rate of the optimizer"""
+    total_timesteps: int = 60_000
+    """total timesteps of the experiments (Table 7.1: 305,000)"""
+    learning_rate: float = 1e-3
+    """the learning rate of the optimizer (Table 7.1: 4e-4)"""
     num_envs: int = 1
     """the number of parallel environments feeding the replay buffer"""
-    n_atoms: int = 500
-    """the number of atoms"""
+    n_atoms: int = 101
+    """the number of atoms (Table 7.1: 500)"""
     v_min: Optional[float] = None
     """the return lower bound (default: the env's declared return_range, else its reward_range / (1 - gamma))"""
     v_max: Optional[float] = None
     """the return upper bound (default: the env's declared return_range, else its reward_range / (1 - gamma))"""
     buffer_size: int = 122_880
     """the replay memory buffer size"""
-    gamma: float = 0.9995
-    """the discount factor gamma"""
-    target_network_frequency: int = 10_000
-    """the timesteps it takes to update the target network"""
-    batch_size: int = 1024
-    """the batch size of sample from the replay memory"""
-    start_e: float = 0.4
-    """the starting epsilon for exploration"""
+    gamma: float = 0.99
+    """the discount factor gamma (Table 7.1: 0.9995)"""
+    target_network_frequency: int = 1_000
+    """the timesteps it takes to update the target network (Table 7.1: 10,000)"""
+    batch_size: int = 128
+    """the batch size of sample from the replay memory (Table 7.1: 1024)"""
+    start_e: float = 1.0
+    """the starting epsilon for exploration (Table 7.1: 0.4)"""
     end_e: float = 0.0
     """the ending epsilon for exploration"""
-    exploration_fraction: float = 0.4
-    """the fraction of `total-timesteps` it takes from start-e to go end-e"""
-    learning_starts: int = 1
-    """timestep to start learning"""
-    train_frequency: int = 8
-    """the frequency of training"""
+    exploration_fraction: float = 0.3
+    """the fraction of `total-timesteps` it takes from start-e to go end-e (Table 7.1: 0.4)"""
+    learning_starts: int = 1_000
+    """timestep to start learning (Table 7.1: 1)"""
+    train_frequency: int = 4
+    """the frequency of training (Table 7.1: 8)"""
     action_repeat: int = 1
     """hold each action for this many environment steps (a decision interval that many times the env's step); the step counts of the other flags count decisions"""
     n_step: int = 1
@@ -111,6 +126,11 @@ def check_args(args: Args) -> None:
         errors.append("--num-envs, --train-frequency, --target-network-frequency and --distribution-log-interval must be >= 1.")
     if args.eval_interval < 0:
         errors.append(f"--eval-interval ({args.eval_interval}) must be >= 0 (0: no greedy evaluation during training).")
+    if args.checkpoint_interval < 0 or args.progress_interval < 0:
+        errors.append(
+            f"--checkpoint-interval ({args.checkpoint_interval}) and --progress-interval ({args.progress_interval}) "
+            "must be >= 0 (0: never)."
+        )
     if min(args.action_repeat, args.n_step) < 1 or args.demo_episodes < 0:
         errors.append(
             f"--action-repeat ({args.action_repeat}) and --n-step ({args.n_step}) must be >= 1, "
@@ -287,6 +307,17 @@ class ReplayBuffer:
         arrays = (self.obs, self.actions, self.next_obs, self.rewards, self.discounts, self.demos)
         return Batch(*(torch.from_numpy(array[idx]).to(self.device) for array in arrays))
 
+    def state_dict(self) -> dict:
+        """The stored transitions, the write position and the steps still pending, for a checkpoint."""
+        arrays = {name: getattr(self, name)[: self.size] for name in Batch._fields}
+        return {**arrays, "pos": self.pos, "size": self.size, "pending": [list(pending) for pending in self.pending]}
+
+    def load_state_dict(self, state: dict) -> None:
+        for name in Batch._fields:
+            getattr(self, name)[: state["size"]] = state[name]
+        self.pos, self.size = state["pos"], state["size"]
+        self.pending = [deque(pending) for pending in state["pending"]]
+
 def add_demonstrations(rb: ReplayBuffer, env: gym.Env, policy, episodes: int, seed: int) -> list[float]:
     """Run the expert `policy` for `episodes` episodes (seeds seed, seed + 1, ...), every step into the buffer; their returns."""
     episodic_returns = []
@@ -307,6 +338,67 @@ def margin_loss(q_values: torch.Tensor, actions: torch.Tensor, demos: torch.Tens
     the batch with the agent's own transitions (demos 0) counting zero."""
     margins = torch.full_like(q_values, margin).scatter_(1, actions[:, None], 0.0)
     return (((q_values + margins).max(1).values - q_values.gather(1, actions[:, None])[:, 0]) * demos).mean()
+
+
+class StopSignal:
+    """SIGINT (Ctrl-C) and SIGTERM (a scheduler's stop) ask the training loop to stop after the current step,
+    so that the model and a checkpoint are saved; a second one stops at once."""
+
+    def __init__(self):
+        self.signum = None
+        self.previous = {signum: signal.signal(signum, self.handle) for signum in (signal.SIGINT, signal.SIGTERM)}
+
+    def handle(self, signum, frame) -> None:
+        if self.signum is not None:
+            os._exit(128 + signum)
+        self.signum = signum
+        print(f"{signal.Signals(signum).name}: saving the model and a checkpoint after this step (again: stop at once)", flush=True)
+
+    def restore(self) -> None:
+        for signum, handler in self.previous.items():
+            signal.signal(signum, handler)
+
+
+def write_checkpoint(state: dict, path: str) -> None:
+    """torch.save to a temporary file, then rename: a run killed while writing leaves the last checkpoint whole."""
+    torch.save(state, path + ".tmp")
+    os.replace(path + ".tmp", path)
+
+
+def load_checkpoint(path: str) -> dict:
+    """The checkpoint --resume names, with a clear error for a missing file or another script's."""
+    if not os.path.isfile(path):
+        raise SystemExit(f"error: --resume {path}: no such file (a run writes runs/<run>/checkpoint.pt).")
+    checkpoint = torch.load(path, map_location="cpu", weights_only=False)
+    script = os.path.basename(__file__)
+    if not isinstance(checkpoint, dict) or checkpoint.get("script") != script:
+        raise SystemExit(f"error: --resume {path} is not a checkpoint of {script}.")
+    return checkpoint
+
+
+def replay_episodes(envs: gym.vector.SyncVectorEnv, episode_starts: list, episode_actions: list, obs: np.ndarray) -> None:
+    """Bring every environment back to where the checkpoint left it: begin its episode as it began (the same seed,
+    or the same state of its random generator) and take the same actions; the observation must come out the same."""
+    for i, env in enumerate(envs.envs):
+        if "seed" in episode_starts[i]:
+            env_obs, _ = env.reset(seed=episode_starts[i]["seed"])
+        else:
+            env.unwrapped.np_random.bit_generator.state = episode_starts[i]["generator"]
+            env_obs, _ = env.reset(options={})
+        for action in episode_actions[i]:
+            env_obs, *_ = env.step(action)
+        if not np.array_equal(env_obs, obs[i]):
+            raise SystemExit(
+                f"error: environment {i} did not return to the checkpoint's state: --resume needs an environment "
+                "whose episodes depend only on its seed and actions."
+            )
+
+
+def duration(seconds: float) -> str:
+    """1h02m, 3m05s or 45s."""
+    minutes, seconds = divmod(int(seconds), 60)
+    hours, minutes = divmod(minutes, 60)
+    return f"{hours}h{minutes:02d}m" if hours else f"{minutes}m{seconds:02d}s" if minutes else f"{seconds}s"
 
 
 def linear_schedule(start_e: float, end_e: float, duration: float, t: int) -> float:
@@ -354,6 +446,9 @@ def evaluate(model_path: str, eval_episodes: int, seed: int, device: str = "cpu"
 
 
 def main(args: Args) -> None:
+    checkpoint = load_checkpoint(args.resume) if args.resume else None
+    if checkpoint is not None:
+        args = Args(**{**checkpoint["args"], "resume": args.resume})
     check_args(args)
     random.seed(args.seed)
     np.random.seed(args.seed)
@@ -382,29 +477,69 @@ def main(args: Args) -> None:
     if args.demo_episodes and expert_policy is None:
         raise SystemExit(f"error: --demo-episodes needs an environment with an expert policy; {args.env_id} has none.")
 
-    run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
-    writer = SummaryWriter(f"runs/{run_name}")
-    writer.add_text(
-        "hyperparameters",
-        "|param|value|\n|-|-|\n%s" % ("\n".join([f"|{key}|{value}|" for key, value in vars(args).items()])),
-    )
+    if checkpoint is None:
+        run_dir = f"runs/{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
+    else:
+        run_dir = os.path.dirname(args.resume) or "."
+    try:  # fail now, not at the first save
+        os.makedirs(run_dir, exist_ok=True)
+        tempfile.TemporaryFile(dir=run_dir).close()
+    except OSError as error:
+        raise SystemExit(f"error: cannot write the run directory {run_dir}: {error}")
+    # a resumed run hides whatever the interrupted one logged after its checkpoint
+    writer = SummaryWriter(run_dir, purge_step=None if checkpoint is None else checkpoint["step"])
+    if checkpoint is None:
+        writer.add_text(
+            "hyperparameters",
+            "|param|value|\n|-|-|\n%s" % ("\n".join([f"|{key}|{value}|" for key, value in vars(args).items()])),
+        )
 
     q_network = QNetwork(obs_dim, n_actions, args.n_atoms, args.v_min, args.v_max).to(device)
     optimizer = torch.optim.Adam(q_network.parameters(), lr=args.learning_rate, eps=0.01 / args.batch_size)
     target_network = QNetwork(obs_dim, n_actions, args.n_atoms, args.v_min, args.v_max).to(device)
     target_network.load_state_dict(q_network.state_dict())
+    trained = {"q_network": q_network, "target_network": target_network, "optimizer": optimizer}  # what a checkpoint holds
     rb = ReplayBuffer(args.buffer_size, obs_dim, device, args.num_envs, args.n_step, args.gamma)
     eval_env = make_env(args.env_id, args.env_kwargs, args.action_repeat)()
-    if args.demo_episodes:
+    buffer_restored = checkpoint is not None and checkpoint["replay_buffer"] is not None
+    if args.demo_episodes and not buffer_restored:
         demo_returns = add_demonstrations(rb, eval_env, expert_policy(), args.demo_episodes, seed=args.seed + 1_000_000)
         print(f"{args.demo_episodes} expert episodes in the replay buffer ({rb.size} transitions), mean return {np.mean(demo_returns):.2f}")
     batch_idx = torch.arange(args.batch_size, device=device)
 
-    obs, _ = envs.reset(seed=args.seed)
-    envs.action_space.seed(args.seed)
-    start_obs = torch.tensor(obs[:1], dtype=torch.float32, device=device)  # for the distribution histogram
     reward_term_sums = defaultdict(lambda: np.zeros(args.num_envs))
-    fmu_failures = 0
+    if checkpoint is None:
+        obs, _ = envs.reset(seed=args.seed)
+        envs.action_space.seed(args.seed)
+        start_obs = torch.tensor(obs[:1], dtype=torch.float32, device=device)  # for the distribution histogram
+        start_step, fmu_failures, best_greedy_return, last_evaluation = 0, 0, -np.inf, None
+        # how each environment's episode began and its actions since: what a resumed run replays
+        episode_starts = [{"seed": args.seed + i} for i in range(args.num_envs)]
+        episode_actions = [[] for _ in range(args.num_envs)]
+    else:
+        for name, part in trained.items():
+            part.load_state_dict(checkpoint[name])
+        if buffer_restored:
+            rb.load_state_dict(checkpoint["replay_buffer"])
+        obs, start_obs, episode_starts, episode_actions = (
+            checkpoint[key] for key in ("obs", "start_obs", "episode_starts", "episode_actions")
+        )
+        replay_episodes(envs, episode_starts, episode_actions, obs)
+        reward_term_sums.update(checkpoint["reward_term_sums"])
+        start_step, fmu_failures, best_greedy_return, last_evaluation = (
+            checkpoint[key] for key in ("step", "fmu_failures", "best_greedy_return", "last_evaluation")
+        )
+        random.setstate(checkpoint["rng"]["python"])
+        np.random.set_state(checkpoint["rng"]["numpy"])
+        torch.set_rng_state(checkpoint["rng"]["torch"])
+        if torch.cuda.is_available():
+            torch.cuda.set_rng_state_all(checkpoint["rng"]["cuda"])
+        envs.action_space.np_random.bit_generator.state = checkpoint["rng"]["action_space"]
+        print(f"resuming {run_dir} at step {start_step}/{args.total_timesteps}, with the flags it was started with")
+    # a run resumed without its buffer refills it before it trains again
+    learning_starts = args.learning_starts if checkpoint is None or buffer_restored else start_step + args.learning_starts
+    model_path, checkpoint_path = f"{run_dir}/{args.exp_name}.pt", f"{run_dir}/checkpoint.pt"
+
     def save_model(path: str) -> None:
         """Weights and flags, all that `load_model` needs."""
         torch.save(
@@ -412,15 +547,35 @@ def main(args: Args) -> None:
             path,
         )
 
-    best_greedy_return = -np.inf
+    def save_checkpoint(step: int) -> None:
+        """Everything the run needs to go on from `step` exactly as if it had not stopped."""
+        rng = {
+            "python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
+            "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
+            "action_space": envs.action_space.np_random.bit_generator.state,
+        }  # fmt: skip
+        write_checkpoint(
+            {
+                "script": os.path.basename(__file__), "args": dict(vars(args)), "step": step, "rng": rng,
+                **{name: part.state_dict() for name, part in trained.items()},
+                "replay_buffer": rb.state_dict() if args.checkpoint_buffer else None,
+                "obs": obs, "start_obs": start_obs, "episode_starts": episode_starts, "episode_actions": episode_actions,
+                "reward_term_sums": dict(reward_term_sums), "fmu_failures": fmu_failures,
+                "best_greedy_return": best_greedy_return, "last_evaluation": last_evaluation,
+            },
+            checkpoint_path,
+        )  # fmt: skip
+
     no_fmu_errors = np.zeros(args.num_envs, dtype=bool)
-    start_time = time.time()
+    stop, steps_done = StopSignal(), start_step
+    start_time = last_episode_line = time.time()
+    next_progress_line = start_time + args.progress_interval
     # global_step counts transitions; each iteration adds one per environment
-    for global_step in range(0, args.total_timesteps, args.num_envs):
+    for global_step in range(start_step, args.total_timesteps, args.num_envs):
         # ALGO LOGIC: ε-greedy on the expected returns, a coin per environment; the untrained network
         # has nothing to exploit, so actions are uniformly random until learning starts (as in SB3)
         epsilon = linear_schedule(args.start_e, args.end_e, args.exploration_fraction * args.total_timesteps, global_step)
-        epsilon = 1.0 if global_step < args.learning_starts else epsilon
+        epsilon = 1.0 if global_step < learning_starts else epsilon
         actions = envs.action_space.sample()
         explore = np.random.random(args.num_envs) < epsilon
         if not explore.all():
@@ -429,6 +584,8 @@ def main(args: Args) -> None:
             actions = np.where(explore, actions, q_values.argmax(1).cpu().numpy())
 
         next_obs, rewards, terminations, truncations, infos = envs.step(actions)
+        for i, action in enumerate(actions.tolist()):
+            episode_actions[i].append(action)
         # Bootstrapping stops only at a true terminal state, not at a time-limit truncation.
         rb.add(obs, actions, next_obs, rewards, terminations, truncations, infos.get("_fmu_error", no_fmu_errors))
 
@@ -443,17 +600,21 @@ def main(args: Args) -> None:
         dones = terminations | truncations
         if dones.any():
             for i in np.flatnonzero(dones):
-                print(f"global_step={global_step}, episodic_return={infos['episode']['r'][i]}")
+                if time.time() - last_episode_line >= 1.0:  # short episodes would flood the terminal
+                    print(f"global_step={global_step}, episodic_return={infos['episode']['r'][i]}")
+                    last_episode_line = time.time()
                 writer.add_scalar("charts/episodic_return", infos["episode"]["r"][i], global_step)
                 writer.add_scalar("charts/episodic_length", infos["episode"]["l"][i], global_step)
                 for name, sums in reward_term_sums.items():
                     writer.add_scalar(f"reward_terms/{name}", sums[i], global_step)
                     sums[i] = 0.0
+                episode_starts[i] = {"generator": envs.envs[i].unwrapped.np_random.bit_generator.state}
+                episode_actions[i] = []
             next_obs, _ = envs.reset(options={"reset_mask": dones})
         obs = next_obs
 
         # ALGO LOGIC: training
-        if global_step > args.learning_starts:
+        if global_step > learning_starts:
             # with several envs an iteration spans several steps, so it may owe more than one update
             n_updates = n_multiples(global_step, args.num_envs, args.train_frequency)
             for _ in range(n_updates):
@@ -490,9 +651,10 @@ def main(args: Args) -> None:
             # on an environment of its own, so that the training episodes run on undisturbed
             returns = greedy_returns(q_network, eval_env, args.eval_episodes, args.seed, str(device))
             writer.add_scalar("eval/greedy_return", np.mean(returns), global_step)
+            last_evaluation = (float(np.mean(returns)), global_step)
             if args.save_model and np.mean(returns) > best_greedy_return:  # greedy returns dip mid-run: keep the best
                 best_greedy_return = float(np.mean(returns))
-                save_model(f"runs/{run_name}/best.pt")
+                save_model(f"{run_dir}/best.pt")
         if n_multiples(global_step, args.num_envs, args.distribution_log_interval):
             # one bucket per atom holding that atom's probability: the categorical distribution itself
             with torch.no_grad():
@@ -511,19 +673,49 @@ def main(args: Args) -> None:
                 global_step=global_step,
             )
 
+        steps_done = global_step + args.num_envs
+        if args.progress_interval and time.time() >= next_progress_line:
+            sps = (steps_done - start_step) / (time.time() - start_time)
+            evaluation = "none yet" if last_evaluation is None else "%.2f at step %d" % last_evaluation
+            print(
+                f"step {steps_done}/{args.total_timesteps}, {sps:.0f} SPS, {duration((args.total_timesteps - steps_done) / sps)} "
+                f"left, epsilon {epsilon:.3f}, greedy return {evaluation}, {fmu_failures} FMU failures",
+                flush=True,
+            )
+            next_progress_line = time.time() + args.progress_interval
+        if stop.signum is not None or (args.checkpoint_interval and n_multiples(global_step + 1, args.num_envs, args.checkpoint_interval)):
+            save_checkpoint(steps_done)
+        if stop.signum is not None:
+            break
+    stop.restore()
+
     envs.close()
     eval_env.close()
-    if args.save_model:
-        model_path = f"runs/{run_name}/{args.exp_name}.pt"
+    if stop.signum is not None:
         save_model(model_path)
-        print(f"model saved to {model_path}")
-        if best_greedy_return > -np.inf:
-            print(f"the best greedy evaluation ({best_greedy_return:.2f}) saved to runs/{run_name}/best.pt")
+        writer.close()
+        print(
+            f"stopped by {signal.Signals(stop.signum).name} at step {steps_done}: model saved to {model_path}, checkpoint "
+            f"to {checkpoint_path}; resume with: python {os.path.relpath(__file__)} --resume {checkpoint_path}",
+            flush=True,
+        )
+        sys.exit(128 + stop.signum)
+    if args.save_model:
+        save_model(model_path)
         episodic_returns = evaluate(model_path, args.eval_episodes, args.seed, device=str(device))
         for idx, episodic_return in enumerate(episodic_returns):
             writer.add_scalar("eval/episodic_return", episodic_return, idx)
+        if np.mean(episodic_returns) > best_greedy_return:  # evaluated on the same seeds: the final model is the best
+            best_greedy_return = float(np.mean(episodic_returns))
+            save_model(f"{run_dir}/best.pt")
+        print(f"the best greedy evaluation ({best_greedy_return:.2f}) saved to {run_dir}/best.pt")
+        print(
+            f"model saved to {model_path}, greedy return {np.mean(episodic_returns):.2f} over {args.eval_episodes} "
+            f"episodes; evaluate it with: python scripts/evaluate_policy.py --model {model_path}"
+        )
 
     writer.close()
+
 
 
 if __name__ == "__main__":

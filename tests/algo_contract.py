@@ -7,6 +7,8 @@ of the collection loop, and the checks every script must pass live here once.
 
 import math
 import os
+import re
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -44,9 +46,10 @@ COMMON_BAD_FLAGS = [
     (["--n-step", "0"], "--n-step (0) must be >= 1"),
     (["--action-repeat", "0"], "--action-repeat (0)"),
     (["--demo-episodes", "2"], "--demo-episodes needs an environment with an expert policy; CartPole-v1 has none"),
+    (["--checkpoint-interval", "-1"], "--checkpoint-interval (-1) and --progress-interval (10.0) must be >= 0"),
 ]
 COMMON_BAD_FLAG_IDS = ["batch", "learning_starts", "eval_interval", "actions", "env_id", "env_kwargs", "n_step",
-                       "action_repeat", "demo_episodes"]
+                       "action_repeat", "demo_episodes", "checkpoint_interval"]
 #: a run of a few thousand steps that passes every logging interval at least twice
 SMOKE_FLAGS = [
     "--total-timesteps", "3000", "--learning-starts", "500", "--batch-size", "64", "--buffer-size", "3000",
@@ -212,6 +215,102 @@ def check_bad_flag_from_the_command_line(script: str, tmp_path: Path) -> None:
     assert not (tmp_path / "runs").exists()
 
 
+#: a blow-out run long enough to be stopped after training has started, reporting its step five times a second
+INTERRUPT_FLAGS = [
+    "--env-id", "BlowOut-v0", "--total-timesteps", "4000", "--learning-starts", "500", "--batch-size", "64",
+    "--buffer-size", "4000", "--target-network-frequency", "500", "--eval-interval", "1000", "--eval-episodes", "1",
+    "--save-model", "--progress-interval", "0.2",
+]  # fmt: skip
+
+
+def stop_with_signal(script: str, cwd: Path, signum: int, after_step: int, *flags: str) -> tuple[int, str]:
+    """Start ``algos/{script}.py`` in ``cwd``, send it ``signum`` once its progress line passes ``after_step``;
+    its exit status and everything it printed."""
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+    process = subprocess.Popen(
+        [sys.executable, str(ALGOS_DIR / f"{script}.py"), *flags],
+        cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    printed = []
+    for line in process.stdout:
+        printed.append(line)
+        step = re.match(r"step (\d+)/", line)
+        if step and int(step.group(1)) >= after_step:
+            process.send_signal(signum)
+            break
+    printed.append(process.stdout.read())
+    return process.wait(timeout=120), "".join(printed)
+
+
+def episodic_returns(run_dir: Path) -> list[tuple[int, float]]:
+    events = EventAccumulator(str(run_dir), size_guidance={"scalars": 0})
+    events.Reload()
+    return [(e.step, e.value) for e in events.Scalars("charts/episodic_return")]
+
+
+def check_interrupt_and_resume(script: str, module, tmp_path: Path) -> None:
+    """Ctrl-C after training has started: exit status 130, the model, the checkpoint and the events are there and
+    load; resumed, the run ends with the same episodic returns and the same final weights, bit for bit, as the
+    same run (same seed) left alone, on the real blow-out FMU."""
+    alone, stopped = tmp_path / "alone", tmp_path / "stopped"
+    alone.mkdir(), stopped.mkdir()
+    result = run_script(script, alone, *INTERRUPT_FLAGS)
+    assert result.returncode == 0, result.stderr[-3000:]
+    (alone_dir,) = (alone / "runs").iterdir()
+
+    status, printed = stop_with_signal(script, stopped, signal.SIGINT, 1200, *INTERRUPT_FLAGS)
+    assert status == 130, printed[-3000:]
+    (run_dir,) = (stopped / "runs").iterdir()
+    checkpoint_path = run_dir / "checkpoint.pt"
+    assert f"checkpoint to runs/{run_dir.name}/checkpoint.pt; resume with: python " in printed
+    checkpoint = torch.load(checkpoint_path, weights_only=False)
+    assert 1200 <= checkpoint["step"] < 4000 and checkpoint["replay_buffer"]["size"] > 500
+    module.load_model(str(run_dir / f"{script}.pt"))
+    module.load_model(str(run_dir / "best.pt"))  # the best greedy evaluation so far, saved at step 1000
+    assert 0 < episodic_returns(run_dir)[-1][0] < checkpoint["step"]  # the events were written before it stopped
+
+    result = run_script(script, stopped, "--resume", f"runs/{run_dir.name}/checkpoint.pt")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert f"resuming runs/{run_dir.name} at step {checkpoint['step']}/4000" in result.stdout
+    assert [path.name for path in (stopped / "runs").iterdir()] == [run_dir.name]  # the same run directory
+    assert episodic_returns(run_dir) == episodic_returns(alone_dir)
+    final, resumed = (torch.load(path / f"{script}.pt", weights_only=True) for path in (alone_dir, run_dir))
+    assert final["model_state_dict"].keys() == resumed["model_state_dict"].keys()
+    for name, weights in final["model_state_dict"].items():
+        assert torch.equal(weights, resumed["model_state_dict"][name]), name
+
+
+def check_terminate_without_buffer(script: str, module, tmp_path: Path) -> None:
+    """SIGTERM (a scheduler's stop): exit status 143 with the model and a checkpoint without the replay buffer
+    (--no-checkpoint-buffer), from which the run resumes, refills its buffer and finishes."""
+    flags = [*INTERRUPT_FLAGS, "--checkpoint-interval", "1000", "--no-checkpoint-buffer"]
+    status, printed = stop_with_signal(script, tmp_path, signal.SIGTERM, 1200, *flags)
+    assert status == 143, printed[-3000:]
+    assert "stopped by SIGTERM at step" in printed
+    (run_dir,) = (tmp_path / "runs").iterdir()
+    checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+    assert checkpoint["step"] >= 1200 and checkpoint["replay_buffer"] is None
+    assert not (run_dir / "checkpoint.pt.tmp").exists()
+    module.load_model(str(run_dir / f"{script}.pt"))
+    result = run_script(script, tmp_path, "--resume", f"runs/{run_dir.name}/checkpoint.pt")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert module.load_model(str(run_dir / f"{script}.pt"))[1]["args"]["total_timesteps"] == 4000
+
+
+def check_bad_resume_and_run_directory(script: str, module, tmp_path: Path, monkeypatch) -> None:
+    """A missing checkpoint, another script's checkpoint and a run directory that cannot be written stop the run
+    before training, saying so."""
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit, match="no such file"):
+        module.main(module.Args(resume="runs/nothing/checkpoint.pt"))
+    torch.save({"script": "another.py", "args": {}}, tmp_path / "other.pt")
+    with pytest.raises(SystemExit, match=f"is not a checkpoint of {script}.py"):
+        module.main(module.Args(resume="other.pt"))
+    (tmp_path / "runs").write_text("a file where the run directories would go")
+    with pytest.raises(SystemExit, match="cannot write the run directory runs/CartPole-v1__"):
+        module.main(module.Args(env_id="CartPole-v1"))
+
+
 def check_end_to_end(script: str, tmp_path: Path, env_id: str, num_envs: int, *flags: str):
     """A smoke run: the CleanRL tags, the evaluations, the reward terms of the project's
     environments and the distribution histograms are there; returns the run folder and events."""
@@ -230,7 +329,9 @@ def check_end_to_end(script: str, tmp_path: Path, env_id: str, num_envs: int, *f
     # the snapshot of the best greedy evaluation, saved as the final model is
     best, final = (torch.load(run_dir / name, weights_only=True) for name in ("best.pt", f"{script}.pt"))
     assert best["args"] == final["args"] and best["model_state_dict"].keys() == final["model_state_dict"].keys()
-    assert f"the best greedy evaluation ({max(e.value for e in events.Scalars('eval/greedy_return')):.2f})" in result.stdout
+    final_return = np.mean([e.value for e in events.Scalars("eval/episodic_return")])
+    best_return = max(final_return, *(e.value for e in events.Scalars("eval/greedy_return")))
+    assert f"the best greedy evaluation ({best_return:.2f})" in result.stdout
     return run_dir, events
 
 

@@ -2,6 +2,7 @@
 
 import csv
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -246,7 +247,7 @@ def test_learnt_against_true(trained, tmp_path, capsys):
     assert columns == ["source", "index", "seed", "value", "weight", "undiscounted_return"]
     true = [r for r in rows if r["source"] == "true"]
     learnt = [r for r in rows if r["source"] == "learnt"]
-    assert [r["seed"] for r in true] == ["0", "1", "2", "3"] and len(learnt) == 100
+    assert [r["seed"] for r in true] == ["0", "1", "2", "3"] and len(learnt) == 50  # qrdqn.py's default --n-quantiles
     w1 = common.wasserstein_1([float(r["value"]) for r in learnt], [float(r["weight"]) for r in learnt],
                               [float(r["value"]) for r in true], None)
     assert summary["w1"] == pytest.approx(w1)
@@ -278,14 +279,21 @@ def test_monte_carlo_episodes_run_until_the_discount_is_spent():
 # --- thesis reproduction -------------------------------------------------------------------------
 
 
-def test_table_7_1_flags_are_the_script_defaults_except_three_of_fqf():
+def test_every_default_that_is_not_table_7_1_says_the_tables_value_in_its_help():
+    """reproduce_thesis.py runs Table 7.1; where a script's default differs from it, the flag's help names the
+    table's value (the number reproduce_thesis.py passes), so that --help tells which defaults come from where."""
     for algo in reproduce.ALGORITHMS:
-        script = common.import_script(str(REPO / "algos" / f"{algo}.py"))
+        path = REPO / "algos" / f"{algo}.py"
+        script = common.import_script(str(path))
+        helps = dict(re.findall(r'\n    (\w+): [^\n]+ = [^\n]+\n    """(.*?)"""', path.read_text(), re.S))
         flags = reproduce.settings(algo, reproduce.THESIS_TIMESTEPS, fqf_table_settings=True)
         parsed = tyro.cli(script.Args, args=[p for k, v in flags.items() for p in (f"--{k}", str(v))])
         defaults = script.Args()
-        differ = {k for k in flags if getattr(defaults, k.replace("-", "_")) != getattr(parsed, k.replace("-", "_"))}
-        assert differ == (set(reproduce.FQF_SCRIPT_DEFAULTS) if algo == "fqf" else set()), algo
+        differ = [k.replace("-", "_") for k in flags if getattr(defaults, k.replace("-", "_")) != getattr(parsed, k.replace("-", "_"))]
+        assert {"batch_size", "gamma", "learning_starts"} <= set(differ), algo
+        for name in differ:
+            numbers = [float(n) for n in re.findall(r"\d[\d,]*\.?\d*(?:e-?\d+)?", helps[name].replace(",", ""))]
+            assert "Table 7.1" in helps[name] and float(getattr(parsed, name)) in numbers, (algo, name, helps[name])
 
 
 def test_reproduction_dry_run_and_quick_run_settings(capsys, tmp_path):

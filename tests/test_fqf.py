@@ -5,6 +5,9 @@ import numpy as np
 import pytest
 import torch
 from algo_contract import (
+    check_bad_resume_and_run_directory,
+    check_interrupt_and_resume,
+    check_terminate_without_buffer,
     COMMON_BAD_FLAG_IDS,
     COMMON_BAD_FLAGS,
     ENV_IDS,
@@ -328,6 +331,21 @@ def test_end_to_end(tmp_path, env_id, num_envs, extra):
 
 def test_env_kwargs_reach_training_and_evaluation(tmp_path):
     check_env_kwargs("fqf", fqf, tmp_path)
+
+
+# --- interruption, checkpoints and resumption --------------------------------------------------
+
+
+def test_ctrl_c_saves_everything_and_the_resumed_run_equals_the_run_left_alone(tmp_path):
+    check_interrupt_and_resume("fqf", fqf, tmp_path)
+
+
+def test_sigterm_saves_a_checkpoint_without_the_buffer_that_resumes(tmp_path):
+    check_terminate_without_buffer("fqf", fqf, tmp_path)
+
+
+def test_bad_checkpoint_and_unwritable_run_directory_stop_before_training(tmp_path, monkeypatch):
+    check_bad_resume_and_run_directory("fqf", fqf, tmp_path, monkeypatch)
 
 
 # --- learning ----------------------------------------------------------------------------------

@@ -3,6 +3,9 @@
 import pytest
 import torch
 from algo_contract import (
+    check_bad_resume_and_run_directory,
+    check_interrupt_and_resume,
+    check_terminate_without_buffer,
     COMMON_BAD_FLAG_IDS,
     COMMON_BAD_FLAGS,
     ENV_IDS,
@@ -128,7 +131,7 @@ def test_bad_flag_exits_nonzero_from_the_command_line(tmp_path):
 @pytest.mark.parametrize("env_id, num_envs", [(env_id, 1) for env_id in ENV_IDS] + [("CartPole-v1", 3)], ids=ENV_IDS + ["CartPole-v1-3envs"])
 def test_end_to_end(tmp_path, env_id, num_envs):
     run_dir, events = check_end_to_end("qrdqn", tmp_path, env_id, num_envs)
-    assert events.Histograms(HISTOGRAM_TAG)[-1].histogram_value.num == 100  # the N quantiles, equally weighted
+    assert events.Histograms(HISTOGRAM_TAG)[-1].histogram_value.num == 50  # the N = 50 quantiles, equally weighted
     model, saved = qrdqn.load_model(str(run_dir / "qrdqn.pt"))
     assert saved["args"]["env_id"] == env_id
     values, weights, q_values = check_return_distribution(model, saved, saved["args"]["n_quantiles"])
@@ -138,6 +141,21 @@ def test_end_to_end(tmp_path, env_id, num_envs):
 
 def test_env_kwargs_reach_training_and_evaluation(tmp_path):
     check_env_kwargs("qrdqn", qrdqn, tmp_path)
+
+
+# --- interruption, checkpoints and resumption --------------------------------------------------
+
+
+def test_ctrl_c_saves_everything_and_the_resumed_run_equals_the_run_left_alone(tmp_path):
+    check_interrupt_and_resume("qrdqn", qrdqn, tmp_path)
+
+
+def test_sigterm_saves_a_checkpoint_without_the_buffer_that_resumes(tmp_path):
+    check_terminate_without_buffer("qrdqn", qrdqn, tmp_path)
+
+
+def test_bad_checkpoint_and_unwritable_run_directory_stop_before_training(tmp_path, monkeypatch):
+    check_bad_resume_and_run_directory("qrdqn", qrdqn, tmp_path, monkeypatch)
 
 
 # --- learning ----------------------------------------------------------------------------------

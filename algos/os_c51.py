@@ -652,6 +652,7 @@ def main(args: Args) -> None:
             # on an environment of its own, so that the training episodes run on undisturbed
             returns = greedy_returns(q_network, eval_env, args.eval_episodes, args.seed, str(device))
             writer.add_scalar("eval/greedy_return", np.mean(returns), global_step)
+            print(f"global_step={global_step}, greedy_return={np.mean(returns)}", flush=True)
             last_evaluation = (float(np.mean(returns)), global_step)
             if args.save_model and np.mean(returns) > best_greedy_return:  # greedy returns dip mid-run: keep the best
                 best_greedy_return = float(np.mean(returns))

@@ -12,10 +12,17 @@ seeds, every 20th episode as in the thesis, and a dashed line at the best schedu
 return (``scripts/best_schedule.py`` with 2 switches, 97.38 on BlowOut-v0).
 
 The Table 7.1 flags are passed explicitly (``TABLE_7_1`` below; ``--dry-run`` prints the
-commands). They are the scripts' defaults, except three of FQF that ``algos/fqf.py``
-changed because they do not train (learning rate 0.02, fraction learning rate 1e-8, 128
-fractions; the thesis's FQF did not learn either): ``--no-fqf-table-settings`` runs FQF
-with the script's defaults for these three instead.
+commands): the scripts' defaults are ours for the blow-out, and each flag's ``--help``
+gives Table 7.1's value where it differs. Three of FQF's do not train (learning rate 0.02,
+fraction learning rate 1e-8, 128 fractions; the thesis's FQF did not learn either):
+``--no-fqf-table-settings`` runs FQF with the script's defaults for these three instead.
+
+``--storage URL`` puts the grid (algorithms × seeds) into an Optuna study with its grid
+sampler (``sweep.py``'s storages: a journal file, or an SQLAlchemy URL such as
+``postgresql://user@host/db``): the same command on any number of machines pulls the next
+run that nobody has started until the grid is done, each run exactly once (``--jobs``
+at a time here); each machine draws the curves of the runs it made. Without it, the
+runs go ``--jobs`` at a time on this machine alone.
 
 ``--total-timesteps`` below 305,000 makes a quick run: the settings counted in steps
 (learning starts, replay buffer size, target network interval) shrink in proportion, and
@@ -24,6 +31,7 @@ the batch size to at most the buffer, so that the run has the shape of the full 
     python scripts/reproduce_thesis.py --jobs 6                      # the full 30 runs
     python scripts/reproduce_thesis.py --dry-run                     # print the commands
     python scripts/reproduce_thesis.py --seeds 1 2 --total-timesteps 20000 --jobs 2 --out-dir quick
+    python scripts/reproduce_thesis.py --jobs 2 --storage postgresql://me@db/thesis   # on every machine
 """
 
 from __future__ import annotations
@@ -40,6 +48,7 @@ from typing import Literal
 
 
 import plot_learning_curves
+import sweep
 from analysis_common import ALGOS_DIR, pyplot, run_cli
 
 THESIS_TIMESTEPS = 305_000
@@ -93,6 +102,10 @@ class Args:
     """smooth each run by a moving average over this many episodes first (1: none, as the thesis)"""
     dry_run: bool = False
     """only print the commands"""
+    storage: str | None = None
+    """an Optuna storage (journal file or SQLAlchemy URL) whose study hands the grid's runs out to every machine"""
+    study: str | None = None
+    """the grid's study name (default: thesis__<env-id>__<total-timesteps>)"""
 
 
 @dataclass
@@ -143,6 +156,63 @@ def run(job: Job, env: dict[str, str], cwd: Path) -> tuple[int, float]:
     return code, time.time() - start
 
 
+class RunFailed(Exception):
+    """A run of the grid exited with an error: its trial is marked failed, the grid goes on."""
+
+
+def run_grid(args: Args, jobs: list[Job], env: dict[str, str], out_dir: Path, record) -> None:
+    """The grid as an Optuna study: every worker, here and on other machines, pulls a run nobody has started;
+    the runs that failed or were interrupted before are run again."""
+    optuna = sweep.optuna_module()
+    from optuna.trial import TrialState
+
+    optuna.logging.set_verbosity(optuna.logging.ERROR)  # not the grid sampler's warning when it hands a run out again
+    by_key = {(job.algo, job.seed): job for job in jobs}
+    grid = {"algo": list(args.algos), "seed": list(args.seeds)}
+
+    class Grid(optuna.samplers.GridSampler):
+        def after_trial(self, study, trial, state, values) -> None:
+            """The grid sampler stops the study once every point is finished, failed ones included; the
+            objective below stops it instead, so that the failed runs queued again are run too."""
+
+    study = optuna.create_study(
+        study_name=args.study or f"thesis__{args.env_id}__{args.total_timesteps}", storage=sweep.open_storage(args.storage),
+        sampler=Grid(grid), load_if_exists=True,
+    )  # fmt: skip
+
+    def trials_of(params: dict, states) -> list:
+        return [t for t in study.get_trials(deepcopy=False, states=states) if t.params == params]
+
+    for algo, seed in by_key:  # again: the runs that failed or were interrupted, unless one is queued or going
+        params = {"algo": algo, "seed": seed}
+        if trials_of(params, (TrialState.FAIL,)) and not trials_of(params, (TrialState.COMPLETE, TrialState.RUNNING, TrialState.WAITING)):
+            study.enqueue_trial(params)
+
+    if all(trials_of({"algo": algo, "seed": seed}, (TrialState.COMPLETE,)) for algo, seed in by_key):
+        print(f"the grid of study {study.study_name} is done: every run has finished")
+        return
+
+    def objective(trial) -> float:
+        key = (trial.suggest_categorical("algo", grid["algo"]), trial.suggest_categorical("seed", grid["seed"]))
+        # when every run has been handed out, the grid sampler hands out one again, and two workers may draw the
+        # same one at once: a run belongs to its earliest trial, and a later one leaves it
+        for other in trials_of(trial.params, (TrialState.RUNNING, TrialState.COMPLETE)):
+            if other.state == TrialState.COMPLETE or other.number < trial.number:
+                started = (trials_of({"algo": a, "seed": s}, (TrialState.RUNNING, TrialState.COMPLETE, TrialState.FAIL))
+                           for a, s in by_key)
+                if all(started):  # nothing left to start: this worker is done
+                    trial.study.stop()
+                raise optuna.TrialPruned(f"{key} is trial {other.number}'s")
+        job = by_key[key]
+        code, seconds = run(job, env, out_dir)
+        record(job, code, seconds)
+        if code != 0:
+            raise RunFailed(f"{job.algo} seed {job.seed}: exit {code}, see {job.log}")
+        return seconds  # a grid optimises nothing: the value is the run's wall time
+
+    study.optimize(objective, n_jobs=args.jobs, catch=(RunFailed,))
+
+
 def main(args: Args) -> Path:
     if args.jobs < 1 or args.total_timesteps < 1 or not args.seeds or not args.algos:
         raise SystemExit("error: --jobs and --total-timesteps must be positive, and --seeds and --algos not empty")
@@ -163,18 +233,19 @@ def main(args: Args) -> Path:
     env.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // args.jobs)))
     print(f"{len(jobs)} runs of {args.total_timesteps} steps on {args.env_id}, {args.jobs} at a time, in {out_dir}")
     finished, failed = [], []
-    with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        futures = {pool.submit(run, job, env, out_dir): job for job in jobs}
-        for n, future in enumerate(as_completed(futures), 1):
-            job = futures[future]
-            code, seconds = future.result()
-            if code == 0:
-                finished.append(job)
-                print(f"[{n}/{len(jobs)}] {job.algo} seed {job.seed}: done in {seconds:.0f} s")
-            else:
-                failed.append((job, code))
-                print(f"[{n}/{len(jobs)}] {job.algo} seed {job.seed}: FAILED (exit {code}) after {seconds:.0f} s, "
-                      f"see {job.log}")
+
+    def record(job: Job, code: int, seconds: float) -> None:
+        (finished if code == 0 else failed).append(job if code == 0 else (job, code))
+        outcome = f"done in {seconds:.0f} s" if code == 0 else f"FAILED (exit {code}) after {seconds:.0f} s, see {job.log}"
+        print(f"[{len(finished) + len(failed)}/{len(jobs)}] {job.algo} seed {job.seed}: {outcome}", flush=True)
+
+    if args.storage:
+        run_grid(args, jobs, env, out_dir, record)
+    else:
+        with ThreadPoolExecutor(max_workers=args.jobs) as pool:
+            futures = {pool.submit(run, job, env, out_dir): job for job in jobs}
+            for future in as_completed(futures):
+                record(futures[future], *future.result())
 
     new_runs = sorted(set(runs_dir.glob(f"{args.env_id}__*")) - before) if runs_dir.exists() else []
     done = {(job.algo, str(job.seed)) for job in finished}

@@ -1,0 +1,374 @@
+"""Hyperparameter sweeps of the five algos/ scripts on Optuna, from one machine to many.
+
+Each trial runs a script as it is, ``python algos/<algo>.py --env-id ... <--fixed-flags>
+<sampled flags>``: a trial is exactly a run you could repeat from its command line, which
+is printed when it starts and stored with the trial (``command``). The sampled flags come
+from a built-in space per algorithm (``SPACES``) or from a TOML file of yours
+(``--space``): one table per flag, with ``low``/``high`` (``log = true`` for a log scale,
+``step`` for integers) or ``choices``::
+
+    [learning-rate]
+    low = 1e-4
+    high = 3e-3
+    log = true
+
+    [gamma]
+    choices = [0.98, 0.99, 0.995]
+
+The objective is the greedy return the script prints at every ``--eval-interval``
+(``eval/greedy_return``): each evaluation is reported to Optuna as it happens, so that the
+pruner (median by default) stops a bad trial early, and the trial's value is the mean of
+its last ``--last-evaluations`` evaluations, not one lucky one. A trial whose run fails
+(bad flags, an FMU failure that kills the process) is marked failed with its last output
+lines and the sweep goes on; Ctrl-C stops the running trials cleanly (each saves its model
+and checkpoint), marks them failed, and leaves a study that the same command continues.
+
+The study lives in ``--storage``: by default a journal file (``<out-dir>/<study>/journal.log``)
+that any number of processes on this machine share safely; any SQLAlchemy URL, e.g.
+``postgresql://user@host/db``, for many machines: the same command on each joins one study
+(``--study``, loaded if it exists), until the study holds ``--trials`` trials.
+``--workers K`` runs K worker processes here. At the end, or with ``--report`` on an
+existing study: the best trial's command, every trial in ``trials.csv``, and the figures
+``optimization_history.png`` and ``param_importances.png``, in ``<out-dir>/<study>/``.
+
+    python scripts/sweep.py --algo qrdqn --env-id BlowOut-v0 --trials 40 --workers 2
+    python scripts/sweep.py --algo c51 --env-id CartPole-v1 --space my_space.toml --storage postgresql://me@db/sweeps \
+        --fixed-flags="--total-timesteps 50000 --eval-interval 5000"
+    python scripts/sweep.py --algo qrdqn --env-id BlowOut-v0 --report
+
+Needs the ``sweep`` extra: ``pip install -e ".[sweep]"`` (Optuna, and psycopg for PostgreSQL).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import multiprocessing
+import os
+import re
+import shlex
+import signal
+import subprocess
+import sys
+import time
+import warnings
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from analysis_common import ALGOS_DIR, import_script, pyplot, run_cli
+from envs.fmu_env import closest_matches
+
+try:
+    import tomllib
+except ImportError:  # Python 3.10
+    import tomli as tomllib
+
+ALGORITHMS = ("c51", "os_c51", "qrdqn", "iqn", "fqf")
+#: what every script has, around the defaults that learn the blow-out (BENCHMARKS.md §4)
+COMMON_SPACE = {
+    "learning-rate": {"low": 1e-4, "high": 3e-3, "log": True},
+    "gamma": {"choices": [0.95, 0.98, 0.99, 0.995]},
+    "batch-size": {"choices": [32, 64, 128, 256]},
+    "train-frequency": {"choices": [1, 2, 4, 8]},
+    "target-network-frequency": {"choices": [250, 500, 1000, 2000, 5000]},
+    "n-step": {"choices": [1, 3, 5]},
+    "exploration-fraction": {"low": 0.05, "high": 0.5},
+}
+#: each script's own size of the return distribution
+SPACES = {
+    "c51": {**COMMON_SPACE, "n-atoms": {"choices": [51, 101, 201]}},
+    "os_c51": {**COMMON_SPACE, "n-atoms": {"choices": [51, 101, 201]}},
+    "qrdqn": {**COMMON_SPACE, "n-quantiles": {"choices": [25, 50, 100, 200]}},
+    "iqn": {**COMMON_SPACE, "num-tau-samples": {"choices": [8, 16, 32, 64]},
+            "num-tau-prime-samples": {"choices": [8, 16, 32, 64]}},
+    "fqf": {**COMMON_SPACE, "num-fractions": {"choices": [8, 16, 32, 64]}},
+}  # fmt: skip
+#: the line each script prints after a greedy evaluation
+GREEDY_LINE = re.compile(r"global_step=(\d+), greedy_return=(\S+)")
+INTERRUPTED = (130, 143, -signal.SIGINT, -signal.SIGTERM)
+
+
+@dataclass
+class Args:
+    algo: Literal["c51", "os_c51", "qrdqn", "iqn", "fqf"] = "qrdqn"
+    """the script to tune, algos/<algo>.py"""
+    env_id: str = "BlowOut-v0"
+    """the environment of every trial (FMU-v0 too: give its description in --fixed-flags)"""
+    trials: int = 40
+    """the study's size: workers here and on other machines start trials until it holds this many"""
+    fixed_flags: str = "--total-timesteps 20000 --eval-interval 2000 --eval-episodes 1"
+    """flags every trial gets, before the sampled ones: one shell-quoted string, given as --fixed-flags="..." """
+    space: str | None = None
+    """a TOML file of the flags to sample (default: the built-in space of --algo, SPACES)"""
+    last_evaluations: int = 3
+    """a trial's value: the mean greedy return of its last this-many evaluations"""
+    pruner: Literal["median", "none"] = "median"
+    """stop trials whose greedy return is below the median of the finished trials' at the same step"""
+    pruner_startup_trials: int = 5
+    """the median pruner prunes nothing before this many trials have finished"""
+    pruner_warmup_steps: int = 0
+    """nor before a trial has run this many steps"""
+    storage: str | None = None
+    """a journal file, or an SQLAlchemy URL such as postgresql://user@host/db (default: <out-dir>/<study>/journal.log)"""
+    study: str | None = None
+    """the study's name (default: <algo>__<env-id>); an existing study of that name is continued"""
+    workers: int = 1
+    """worker processes on this machine, each running one trial at a time"""
+    seed: int | None = None
+    """seed of the sampler (worker i: seed + i); the same on two machines would propose the same trials"""
+    out_dir: str = "sweeps"
+    """where each trial's run directory and log, the CSV and the figures go (<out-dir>/<study>/)"""
+    report: bool = False
+    """only report on the existing study: best command, CSV, figures"""
+
+
+class TrialFailed(Exception):
+    """The trial's run ended with an error: the trial is marked failed and the sweep goes on."""
+
+
+def optuna_module():
+    try:
+        import optuna
+    except ImportError:
+        raise SystemExit('error: sweeps need Optuna, an optional extra of this project: pip install -e ".[sweep]"') from None
+    return optuna
+
+
+def load_space(args: Args, flag_names: set[str]) -> dict[str, dict]:
+    """The flags to sample, each checked against the script's flags and the format above."""
+    if args.space is None:
+        return SPACES[args.algo]
+    path = Path(args.space)
+    if not path.is_file():
+        raise SystemExit(f"error: --space {path}: no such file")
+    try:
+        space = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as error:
+        raise SystemExit(f"error: --space {path} is not valid TOML: {error}") from None
+    if not space:
+        raise SystemExit(f"error: --space {path} names no flag to sample")
+    for flag, spec in space.items():
+        if flag not in flag_names:
+            hint = closest_matches(flag, sorted(flag_names))
+            raise SystemExit(f"error: --space {path}: {args.algo}.py has no flag --{flag}{hint}")
+        if not isinstance(spec, dict) or set(spec) - {"low", "high", "log", "step", "choices"}:
+            raise SystemExit(f"error: --space {path}, [{flag}]: give low and high (with log or step), or choices")
+        if "choices" in spec:
+            if not isinstance(spec["choices"], list) or not spec["choices"]:
+                raise SystemExit(f"error: --space {path}, [{flag}]: choices must be a non-empty list")
+        elif not ("low" in spec and "high" in spec and spec["low"] < spec["high"]):
+            raise SystemExit(f"error: --space {path}, [{flag}]: needs low < high, or choices")
+    return space
+
+
+def suggest(trial, space: dict[str, dict]) -> list[str]:
+    """The trial's sampled flags, as command-line words."""
+    words = []
+    for flag, spec in space.items():
+        if "choices" in spec:
+            value = trial.suggest_categorical(flag, spec["choices"])
+        elif isinstance(spec["low"], int) and isinstance(spec["high"], int):
+            value = trial.suggest_int(flag, spec["low"], spec["high"], step=spec.get("step", 1), log=spec.get("log", False))
+        else:
+            value = trial.suggest_float(flag, spec["low"], spec["high"], log=spec.get("log", False))
+        words += [f"--{flag}", str(value)]
+    return words
+
+
+def open_storage(url_or_path: str):
+    """An SQLAlchemy URL, anything else as a journal file that processes share through a lock. A plain
+    postgresql:// URL gets the driver of the sweep extra, psycopg 3 (SQLAlchemy < 2.1 would pick psycopg2)."""
+    optuna = optuna_module()
+    if url_or_path.startswith("postgresql://"):
+        return "postgresql+psycopg://" + url_or_path[len("postgresql://"):]
+    if "://" in url_or_path:
+        return url_or_path
+    Path(url_or_path).parent.mkdir(parents=True, exist_ok=True)
+    return optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(url_or_path))
+
+
+def study_paths(args: Args) -> tuple[str, Path, str]:
+    """The study's name, its folder and its storage."""
+    name = args.study or f"{args.algo}__{args.env_id}"
+    folder = Path(args.out_dir) / name
+    return name, folder, args.storage or str(folder / "journal.log")
+
+
+def make_objective(args: Args, space: dict, folder: Path, fixed: list[str]):
+    optuna = optuna_module()
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // args.workers)))
+
+    def objective(trial) -> float:
+        command = ["python", f"algos/{args.algo}.py", "--env-id", args.env_id, *fixed, *suggest(trial, space)]
+        trial.set_user_attr("command", shlex.join(command))
+        print(f"trial {trial.number}: {shlex.join(command)}", flush=True)
+        trial_dir = folder / f"trial_{trial.number:04d}"
+        trial_dir.mkdir(parents=True, exist_ok=True)
+        returns, last_lines = [], deque(maxlen=20)
+        with open(trial_dir / "log.txt", "w", buffering=1) as log, subprocess.Popen(
+            [sys.executable, str(ALGOS_DIR / f"{args.algo}.py"), *command[2:]],
+            cwd=trial_dir, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        ) as process:  # fmt: skip
+            try:
+                for line in process.stdout:
+                    log.write(line)
+                    last_lines.append(line)
+                    evaluation = GREEDY_LINE.match(line)
+                    if evaluation:
+                        step, value = int(evaluation.group(1)), float(evaluation.group(2))
+                        returns.append(value)
+                        trial.report(value, step)
+                        if trial.should_prune():
+                            process.terminate()
+                            process.wait()
+                            print(f"trial {trial.number}: pruned at step {step} (greedy return {value:.2f})", flush=True)
+                            raise optuna.TrialPruned(f"greedy return {value} at step {step}")
+                code = process.wait()
+            finally:
+                if process.poll() is None:  # interrupted here; Ctrl-C reached the run too, unless it went to us alone
+                    try:
+                        process.wait(timeout=10)
+                    except subprocess.TimeoutExpired:  # the run saves its model and checkpoint on SIGINT
+                        process.send_signal(signal.SIGINT)
+                        process.wait()
+        if code in INTERRUPTED:
+            raise KeyboardInterrupt
+        if code != 0:
+            trial.set_user_attr("last_output", "".join(last_lines))
+            raise TrialFailed(f"exit status {code}; its last lines:\n{''.join(last_lines)}")
+        if not returns:
+            raise TrialFailed("the run printed no greedy evaluation: give --eval-interval in --fixed-flags")
+        value = sum(returns[-args.last_evaluations:]) / len(returns[-args.last_evaluations:])
+        print(f"trial {trial.number}: {value:.2f}", flush=True)
+        return value
+
+    return objective
+
+
+def work(args: Args, index: int, n_trials: int) -> None:
+    """One worker: trials of the study, one at a time, up to its share or until the study is full."""
+    optuna = optuna_module()
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    name, folder, storage = study_paths(args)
+    fixed = shlex.split(args.fixed_flags)
+    space = load_space(args, flag_names(args.algo))
+    sampler = optuna.samplers.TPESampler(seed=None if args.seed is None else args.seed + index)
+    pruner = (
+        optuna.pruners.MedianPruner(n_startup_trials=args.pruner_startup_trials, n_warmup_steps=args.pruner_warmup_steps)
+        if args.pruner == "median" else optuna.pruners.NopPruner()
+    )  # fmt: skip
+    study = optuna.create_study(study_name=name, storage=open_storage(storage), sampler=sampler, pruner=pruner,
+                                direction="maximize", load_if_exists=True)
+    try:
+        study.optimize(make_objective(args, space, folder, fixed), n_trials=n_trials, catch=(TrialFailed,),
+                       callbacks=[optuna.study.MaxTrialsCallback(args.trials, states=None)])
+    except KeyboardInterrupt:
+        sys.exit(130)
+
+
+def flag_names(algo: str) -> set[str]:
+    script = import_script(str(ALGOS_DIR / f"{algo}.py"))
+    return {field.name.replace("_", "-") for field in dataclasses.fields(script.Args)}
+
+
+def check_fixed_flags(args: Args) -> None:
+    """Bad --fixed-flags would fail every trial: say so before the first."""
+    script = import_script(str(ALGOS_DIR / f"{args.algo}.py"))
+    import tyro
+
+    try:
+        tyro.cli(script.Args, args=["--env-id", args.env_id, *shlex.split(args.fixed_flags)])
+    except SystemExit:
+        raise SystemExit(f"error: --fixed-flags {args.fixed_flags!r} are not flags of {args.algo}.py (its message is above)")
+
+
+def report(args: Args) -> None:
+    """The best trial's command, every trial in trials.csv, and the figures."""
+    optuna = optuna_module()
+    name, folder, storage = study_paths(args)
+    try:
+        study = optuna.load_study(study_name=name, storage=open_storage(storage))
+    except KeyError:
+        raise SystemExit(f"error: no study {name} in {storage}") from None
+    trials = study.get_trials(deepcopy=False)
+    states = {state: sum(t.state == state for t in trials) for state in optuna.trial.TrialState}
+    folder.mkdir(parents=True, exist_ok=True)
+    params = sorted({param for t in trials for param in t.params})
+    with open(folder / "trials.csv", "w", newline="") as file:
+        writer = csv.writer(file)
+        writer.writerow(["number", "state", "value", "seconds", "last_step", *params, "command"])
+        for t in trials:
+            seconds = (t.datetime_complete - t.datetime_start).total_seconds() if t.datetime_complete else ""
+            last_step = max(t.intermediate_values, default="")
+            writer.writerow([t.number, t.state.name, "" if t.value is None else t.value, seconds, last_step,
+                             *(t.params.get(p, "") for p in params), t.user_attrs.get("command", "")])
+    print(f"study {name} ({storage}): {len(trials)} trials, {states[optuna.trial.TrialState.COMPLETE]} complete, "
+          f"{states[optuna.trial.TrialState.PRUNED]} pruned, {states[optuna.trial.TrialState.FAIL]} failed, "
+          f"{states[optuna.trial.TrialState.RUNNING]} running")
+    print(f"wrote {folder / 'trials.csv'}")
+    if not states[optuna.trial.TrialState.COMPLETE]:
+        print("no trial has completed yet: no best trial")
+        return
+    best = study.best_trial
+    print(f"best: trial {best.number}, value {best.value:.2f}; rerun it from the repository root:\n"
+          f"{best.user_attrs['command']}")
+    plt = pyplot()
+    from optuna.visualization import matplotlib as optuna_plots
+
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+
+    figures = {"optimization_history": lambda: optuna_plots.plot_optimization_history(study)}
+    if states[optuna.trial.TrialState.COMPLETE] >= 2 and params:
+        evaluator = optuna.importance.PedAnovaImportanceEvaluator()
+        figures["param_importances"] = lambda: optuna_plots.plot_param_importances(study, evaluator=evaluator)
+    for figure, plot in figures.items():
+        try:
+            axes = plot()
+        except (ValueError, RuntimeError) as error:  # e.g. parameters that never varied
+            print(f"no {figure}.png: {error}")
+            continue
+        axes.figure.savefig(folder / f"{figure}.png", dpi=120, bbox_inches="tight")
+        plt.close(axes.figure)
+        print(f"wrote {folder / f'{figure}.png'}")
+
+
+def main(args: Args) -> None:
+    if args.trials < 1 or args.workers < 1 or args.last_evaluations < 1:
+        raise SystemExit("error: --trials, --workers and --last-evaluations must be >= 1")
+    optuna = optuna_module()
+    if args.report:
+        report(args)
+        return
+    load_space(args, flag_names(args.algo))
+    check_fixed_flags(args)
+    name, folder, storage = study_paths(args)
+    study = optuna.create_study(study_name=name, storage=open_storage(storage), direction="maximize", load_if_exists=True)
+    remaining = args.trials - len(study.get_trials(deepcopy=False))
+    print(f"study {name} in {storage}: {args.trials - remaining} trials so far, {max(remaining, 0)} to go on "
+          f"{args.workers} worker(s) here", flush=True)
+    start = time.time()
+    shares = [remaining // args.workers + (i < remaining % args.workers) for i in range(args.workers)]
+    context = multiprocessing.get_context("spawn")
+    workers = [context.Process(target=work, args=(args, i, share)) for i, share in enumerate(shares) if share > 0]
+    for worker in workers:
+        worker.start()
+    try:
+        for worker in workers:
+            worker.join()
+    except KeyboardInterrupt:  # the workers stop their trials cleanly and mark them failed
+        for worker in workers:
+            if worker.is_alive():
+                os.kill(worker.pid, signal.SIGINT)
+        for worker in workers:
+            worker.join()
+        print(f"stopped after {time.time() - start:.0f} s; the same command continues the study {name} in {storage}")
+        sys.exit(130)
+    print(f"sweep done in {time.time() - start:.0f} s")
+    report(args)
+
+
+if __name__ == "__main__":
+    run_cli(main, Args, __doc__)

@@ -5,6 +5,7 @@ z_1 < ... < z_N. The target is the Cramér projection of r + γ z under the targ
 distribution at (s', a*), and the loss is its cross-entropy with the prediction.
 """
 
+import copy
 import os
 import random
 import signal
@@ -81,6 +82,8 @@ class Args:
     """the discount factor gamma (Table 7.1: 0.9995)"""
     target_network_frequency: int = 1_000
     """the timesteps it takes to update the target network (Table 7.1: 10,000)"""
+    tau: float = 1.0
+    """the soft update coefficient of the target network (1: copy the weights)"""
     batch_size: int = 128
     """the batch size of sample from the replay memory (Table 7.1: 1024)"""
     start_e: float = 1.0
@@ -93,6 +96,8 @@ class Args:
     """timestep to start learning (Table 7.1: 1)"""
     train_frequency: int = 4
     """the frequency of training (Table 7.1: 8)"""
+    gradient_steps: int = 1
+    """the number of gradient steps each training round"""
     action_repeat: int = 1
     """hold each action for this many environment steps (a decision interval that many times the env's step); the step counts of the other flags count decisions"""
     n_step: int = 1
@@ -122,8 +127,13 @@ def check_args(args: Args) -> None:
         )
     if not 0 < args.gamma <= 1:
         errors.append(f"--gamma ({args.gamma}) must lie in (0, 1].")
-    if min(args.num_envs, args.train_frequency, args.target_network_frequency, args.distribution_log_interval) < 1:
-        errors.append("--num-envs, --train-frequency, --target-network-frequency and --distribution-log-interval must be >= 1.")
+    if not 0 < args.tau <= 1:
+        errors.append(f"--tau ({args.tau}) must lie in (0, 1].")
+    if min(args.num_envs, args.train_frequency, args.gradient_steps, args.target_network_frequency, args.distribution_log_interval) < 1:
+        errors.append(
+            "--num-envs, --train-frequency, --gradient-steps, --target-network-frequency "
+            "and --distribution-log-interval must be >= 1."
+        )
     if args.eval_interval < 0:
         errors.append(f"--eval-interval ({args.eval_interval}) must be >= 0 (0: no greedy evaluation during training).")
     if args.checkpoint_interval < 0 or args.progress_interval < 0:
@@ -495,9 +505,9 @@ def main(args: Args) -> None:
         )
 
     q_network = QNetwork(obs_dim, n_actions, args.n_atoms, args.v_min, args.v_max).to(device)
-    optimizer = torch.optim.Adam(q_network.parameters(), lr=args.learning_rate, eps=0.01 / args.batch_size)
-    target_network = QNetwork(obs_dim, n_actions, args.n_atoms, args.v_min, args.v_max).to(device)
-    target_network.load_state_dict(q_network.state_dict())
+    # fused: one kernel for all parameters, a third of an update's time on small networks
+    optimizer = torch.optim.Adam(q_network.parameters(), lr=args.learning_rate, eps=0.01 / args.batch_size, fused=True)
+    target_network = copy.deepcopy(q_network)
     trained = {"q_network": q_network, "target_network": target_network, "optimizer": optimizer}  # what a checkpoint holds
     rb = ReplayBuffer(args.buffer_size, obs_dim, device, args.num_envs, args.n_step, args.gamma)
     eval_env = make_env(args.env_id, args.env_kwargs, args.action_repeat)()
@@ -617,7 +627,7 @@ def main(args: Args) -> None:
         if global_step > learning_starts:
             # with several envs an iteration spans several steps, so it may owe more than one update
             n_updates = n_multiples(global_step, args.num_envs, args.train_frequency)
-            for _ in range(n_updates):
+            for _ in range(n_updates * args.gradient_steps):
                 data = rb.sample(args.batch_size)
                 with torch.no_grad():
                     next_probs = target_network(data.next_obs).exp()
@@ -642,7 +652,9 @@ def main(args: Args) -> None:
                 writer.add_scalar("losses/q_values", old_q_values.mean().item(), global_step)
 
             if n_multiples(global_step, args.num_envs, args.target_network_frequency):
-                target_network.load_state_dict(q_network.state_dict())
+                with torch.no_grad():
+                    for param, target_param in zip(q_network.parameters(), target_network.parameters()):
+                        target_param.lerp_(param, args.tau)
 
         if n_multiples(global_step, args.num_envs, 100):
             writer.add_scalar("charts/SPS", int((global_step + args.num_envs) / (time.time() - start_time)), global_step)
@@ -716,7 +728,6 @@ def main(args: Args) -> None:
         )
 
     writer.close()
-
 
 
 if __name__ == "__main__":

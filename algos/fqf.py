@@ -671,10 +671,9 @@ def main(args: Args) -> None:
         # Bootstrapping stops only at a true terminal state, not at a time-limit truncation.
         rb.add(obs, actions, next_obs, rewards, terminations, truncations, infos.get("_fmu_error", no_fmu_errors))
 
-        if "reward_terms" in infos:
-            terms = infos["reward_terms"]
-            for name in (key for key in terms if not key.startswith("_")):
-                reward_term_sums[name] += np.where(terms["_" + name], terms[name], 0.0)
+        for name, values in infos.get("reward_terms", {}).items():
+            if not name.startswith("_"):  # "_name" masks the envs that reported the term
+                reward_term_sums[name] += np.where(infos["reward_terms"]["_" + name], values, 0.0)
         if "fmu_error" in infos:
             for message in infos["fmu_error"][infos["_fmu_error"]]:
                 fmu_failures += 1
@@ -807,7 +806,6 @@ def main(args: Args) -> None:
         )
 
     writer.close()
-
 
 
 if __name__ == "__main__":

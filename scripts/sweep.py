@@ -80,7 +80,7 @@ COMMON_SPACE = {
 SPACES = {
     "c51": {**COMMON_SPACE, "n-atoms": {"choices": [51, 101, 201]}},
     "os_c51": {**COMMON_SPACE, "n-atoms": {"choices": [51, 101, 201]}},
-    "qrdqn": {**COMMON_SPACE, "n-quantiles": {"choices": [25, 50, 100, 200]}},
+    "qrdqn": {**COMMON_SPACE, "n-quantiles": {"choices": [25, 50, 100]}},
     "iqn": {**COMMON_SPACE, "num-tau-samples": {"choices": [8, 16, 32, 64]},
             "num-tau-prime-samples": {"choices": [8, 16, 32, 64]}},
     "fqf": {**COMMON_SPACE, "num-fractions": {"choices": [8, 16, 32, 64]}},
@@ -108,8 +108,9 @@ class Args:
     """stop trials whose greedy return is below the median of the finished trials' at the same step"""
     pruner_startup_trials: int = 5
     """the median pruner prunes nothing before this many trials have finished"""
-    pruner_warmup_steps: int = 0
-    """nor before a trial has run this many steps"""
+    pruner_warmup_fraction: float = 1 / 3
+    """nor before a trial has run this fraction of its --total-timesteps (RL Zoo: a third of its evaluations),
+    since an untrained network's greedy return says nothing"""
     storage: str | None = None
     """a journal file, or an SQLAlchemy URL such as postgresql://user@host/db (default: <out-dir>/<study>/journal.log)"""
     study: str | None = None
@@ -253,11 +254,12 @@ def work(args: Args, index: int, n_trials: int) -> None:
     optuna = optuna_module()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     name, folder, storage = study_paths(args)
-    fixed = shlex.split(args.fixed_flags)
+    fixed = fixed_flags(args)
     space = load_space(args, flag_names(args.algo))
     sampler = optuna.samplers.TPESampler(seed=None if args.seed is None else args.seed + index)
+    warmup_steps = int(args.pruner_warmup_fraction * total_timesteps(args, fixed))
     pruner = (
-        optuna.pruners.MedianPruner(n_startup_trials=args.pruner_startup_trials, n_warmup_steps=args.pruner_warmup_steps)
+        optuna.pruners.MedianPruner(n_startup_trials=args.pruner_startup_trials, n_warmup_steps=warmup_steps)
         if args.pruner == "median" else optuna.pruners.NopPruner()
     )  # fmt: skip
     study = optuna.create_study(study_name=name, storage=open_storage(storage), sampler=sampler, pruner=pruner,
@@ -267,6 +269,19 @@ def work(args: Args, index: int, n_trials: int) -> None:
                        callbacks=[optuna.study.MaxTrialsCallback(args.trials, states=None)])
     except KeyboardInterrupt:
         sys.exit(130)
+
+
+def fixed_flags(args: Args) -> list[str]:
+    """--fixed-flags as words; those that name a file here (an FMU-v0 description, say) made absolute, since
+    each trial runs in its own folder."""
+    return [str(Path(word).resolve()) if Path(word).is_file() else word for word in shlex.split(args.fixed_flags)]
+
+
+def total_timesteps(args: Args, fixed: list[str]) -> int:
+    """A trial's --total-timesteps: the fixed flags', else the script's default."""
+    if "--total-timesteps" in fixed:
+        return int(fixed[fixed.index("--total-timesteps") + 1])
+    return import_script(str(ALGOS_DIR / f"{args.algo}.py")).Args().total_timesteps
 
 
 def flag_names(algo: str) -> set[str]:
@@ -280,7 +295,7 @@ def check_fixed_flags(args: Args) -> None:
     import tyro
 
     try:
-        tyro.cli(script.Args, args=["--env-id", args.env_id, *shlex.split(args.fixed_flags)])
+        tyro.cli(script.Args, args=["--env-id", args.env_id, *fixed_flags(args)])
     except SystemExit:
         raise SystemExit(f"error: --fixed-flags {args.fixed_flags!r} are not flags of {args.algo}.py (its message is above)")
 
@@ -338,6 +353,8 @@ def report(args: Args) -> None:
 def main(args: Args) -> None:
     if args.trials < 1 or args.workers < 1 or args.last_evaluations < 1:
         raise SystemExit("error: --trials, --workers and --last-evaluations must be >= 1")
+    if not 0 <= args.pruner_warmup_fraction < 1:
+        raise SystemExit(f"error: --pruner-warmup-fraction ({args.pruner_warmup_fraction}) must lie in [0, 1)")
     optuna = optuna_module()
     if args.report:
         report(args)
@@ -346,6 +363,11 @@ def main(args: Args) -> None:
     check_fixed_flags(args)
     name, folder, storage = study_paths(args)
     study = optuna.create_study(study_name=name, storage=open_storage(storage), direction="maximize", load_if_exists=True)
+    for key, value in (("algo", args.algo), ("env_id", args.env_id), ("fixed_flags", args.fixed_flags)):
+        if study.user_attrs.setdefault(key, value) != value:
+            raise SystemExit(f"error: study {name} in {storage} was started with --{key.replace('_', '-')} "
+                             f"{study.user_attrs[key]!r}, not {value!r}: give another --study")
+        study.set_user_attr(key, value)
     remaining = args.trials - len(study.get_trials(deepcopy=False))
     print(f"study {name} in {storage}: {args.trials - remaining} trials so far, {max(remaining, 0)} to go on "
           f"{args.workers} worker(s) here", flush=True)

@@ -99,6 +99,10 @@ def test_a_failing_trial_is_marked_failed_with_its_last_lines_and_the_sweep_goes
     for trial in study.trials:
         assert trial.state == TrialState.FAIL
         assert "--batch-size (5000) is larger than --buffer-size (1000)" in trial.user_attrs["last_output"]
+    # the same study with other fixed flags would mix two sweeps
+    other = sweep(tmp_path, "--algo", "qrdqn", "--env-id", "CartPole-v1", "--trials", "3", "--space", "space.toml",
+                  "--fixed-flags=--total-timesteps 3000")  # fmt: skip
+    assert other.returncode != 0 and "was started with --fixed-flags '--total-timesteps 2000 --buffer-size 1000'" in other.stderr
 
 
 def test_ctrl_c_stops_the_sweep_cleanly_and_the_study_stays_valid(tmp_path):

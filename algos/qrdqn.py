@@ -5,6 +5,7 @@ The return distribution of each action is N equally weighted Diracs at learnt lo
 target network, with a* greedy under the online one, and the loss is the quantile Huber loss (thesis eq. 22).
 """
 
+import copy
 import os
 import random
 import signal
@@ -461,9 +462,9 @@ def main(args: Args) -> None:
         )
 
     q_network = QNetwork(obs_dim, n_actions, args.n_quantiles).to(device)
-    optimizer = torch.optim.Adam(q_network.parameters(), lr=args.learning_rate, eps=0.01 / args.batch_size)
-    target_network = QNetwork(obs_dim, n_actions, args.n_quantiles).to(device)
-    target_network.load_state_dict(q_network.state_dict())
+    # fused: one kernel for all parameters, a third of an update's time on small networks
+    optimizer = torch.optim.Adam(q_network.parameters(), lr=args.learning_rate, eps=0.01 / args.batch_size, fused=True)
+    target_network = copy.deepcopy(q_network)
     trained = {"q_network": q_network, "target_network": target_network, "optimizer": optimizer}  # what a checkpoint holds
     rb = ReplayBuffer(args.buffer_size, obs_dim, device, args.num_envs, args.n_step, args.gamma)
     eval_env = make_env(args.env_id, args.env_kwargs, args.action_repeat)()

@@ -257,6 +257,12 @@ class FMUEnv(gym.Env):
     """
 
     metadata = {"render_modes": []}
+    #: bounds of one step's reward, for algorithms that size a support of returns (Gymnasium 1 no longer
+    #: declares it); subclasses that know their reward narrow it
+    reward_range: tuple[float, float] = (-math.inf, math.inf)
+    #: bounds of a whole episode's undiscounted return, where the environment can give tighter ones than
+    #: reward_range times the horizon (None: not declared)
+    return_range: tuple[float, float] | None = None
 
     def __init__(
         self,
@@ -660,8 +666,12 @@ class FMUEnv(gym.Env):
         """The values an action writes to the FMU's inputs, in the order of ``inputs``."""
         spec = self.action_spec
         if isinstance(spec, DiscreteActions):
+            if not 0 <= int(action) < len(self._action_table):  # numpy would wrap -1 round to the last row
+                raise ValueError(f"action {action!r} is not in the action space {self.action_space}")
             return self._action_table[int(action)]
         if isinstance(spec, MultiDiscreteActions):
+            if not self.action_space.contains(np.asarray(action, dtype=self.action_space.dtype)):
+                raise ValueError(f"action {action!r} is not in the action space {self.action_space}")
             return np.array([table[int(choice)] for choice, table in zip(action, self._action_table)])
         return np.clip(action, self.action_space.low, self.action_space.high)
 

@@ -37,19 +37,17 @@ HISTOGRAM_TAG = "distributions/start_state_return"
 ENV_IDS = ["CartPole-v1", "BlowOut-v0", "PumpStartUp-v0"]
 #: flags no script accepts, with what its message must say (the scripts' own ones are in their test files)
 COMMON_BAD_FLAGS = [
-    (["--batch-size", "256", "--buffer-size", "128"], "lower the batch size or enlarge the buffer"),
-    (["--learning-starts", "1000", "--total-timesteps", "1000"], "must be below --total-timesteps"),
-    (["--eval-interval", "-1"], "--eval-interval (-1) must be >= 0"),
-    (["--env-id", "Pendulum-v1"], "needs a Discrete one"),
-    (["--env-id", "CartPol-v1"], "cannot make --env-id CartPol-v1"),
-    (["--env-kwargs", "no_such_argument", "1"], "cannot make --env-id CartPole-v1 with --env-kwargs"),
-    (["--n-step", "0"], "--n-step (0) must be >= 1"),
-    (["--action-repeat", "0"], "--action-repeat (0)"),
-    (["--demo-episodes", "2"], "--demo-episodes needs an environment with an expert policy; CartPole-v1 has none"),
-    (["--checkpoint-interval", "-1"], "--checkpoint-interval (-1) and --progress-interval (10.0) must be >= 0"),
+    pytest.param(["--batch-size", "256", "--buffer-size", "128"], "lower the batch size or enlarge the buffer", id="batch"),
+    pytest.param(["--learning-starts", "1000", "--total-timesteps", "1000"], "must be below --total-timesteps", id="learning_starts"),
+    pytest.param(["--eval-interval", "-1"], "--eval-interval (-1) must be >= 0", id="eval_interval"),
+    pytest.param(["--env-id", "Pendulum-v1"], "needs a Discrete one", id="actions"),
+    pytest.param(["--env-id", "CartPol-v1"], "cannot make --env-id CartPol-v1", id="env_id"),
+    pytest.param(["--env-kwargs", "no_such_argument", "1"], "cannot make --env-id CartPole-v1 with --env-kwargs", id="env_kwargs"),
+    pytest.param(["--n-step", "0"], "--n-step (0) must be >= 1", id="n_step"),
+    pytest.param(["--action-repeat", "0"], "--action-repeat (0)", id="action_repeat"),
+    pytest.param(["--demo-episodes", "2"], "--demo-episodes needs an environment with an expert policy; CartPole-v1 has none", id="demo_episodes"),
+    pytest.param(["--checkpoint-interval", "-1"], "--checkpoint-interval (-1) and --progress-interval (10.0) must be >= 0", id="checkpoint_interval"),
 ]
-COMMON_BAD_FLAG_IDS = ["batch", "learning_starts", "eval_interval", "actions", "env_id", "env_kwargs", "n_step",
-                       "action_repeat", "demo_episodes", "checkpoint_interval"]
 #: a run of a few thousand steps that passes every logging interval at least twice
 SMOKE_FLAGS = [
     "--total-timesteps", "3000", "--learning-starts", "500", "--batch-size", "64", "--buffer-size", "3000",

@@ -8,7 +8,6 @@ from algo_contract import (
     check_bad_resume_and_run_directory,
     check_interrupt_and_resume,
     check_terminate_without_buffer,
-    COMMON_BAD_FLAG_IDS,
     COMMON_BAD_FLAGS,
     ENV_IDS,
     HISTOGRAM_TAG,
@@ -117,13 +116,12 @@ def test_steps_that_ended_with_an_fmu_error_stay_out_of_the_buffer(categorical, 
 # --- flag checks -------------------------------------------------------------------------------
 
 BAD_FLAGS = [
-    (["--v-min", "5", "--v-max", "5"], "--v-min (5.0) must be below --v-max (5.0)"),
-    (["--n-atoms", "1"], "at least 2 atoms"),
+    pytest.param(["--v-min", "5", "--v-max", "5"], "--v-min (5.0) must be below --v-max (5.0)", id="v_range"),
+    pytest.param(["--n-atoms", "1"], "at least 2 atoms", id="atoms"),
 ] + COMMON_BAD_FLAGS
-BAD_FLAG_IDS = ["v_range", "atoms"] + COMMON_BAD_FLAG_IDS
 
 
-@pytest.mark.parametrize("flags, message", BAD_FLAGS, ids=BAD_FLAG_IDS)
+@pytest.mark.parametrize("flags, message", BAD_FLAGS)
 def test_bad_flags_stop_before_training(categorical, tmp_path, monkeypatch, flags, message):
     check_bad_flags(categorical, tmp_path, monkeypatch, flags, message)
 

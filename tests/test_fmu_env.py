@@ -137,6 +137,31 @@ def test_an_error_mid_episode_ends_it_and_the_next_reset_reinstantiates(private_
     assert os.listdir(private_tempdir) == []
 
 
+@pytest.mark.parametrize(
+    "env_id, kwargs, action",
+    [
+        pytest.param("BlowOut-v0", {}, 2, id="discrete_too_high"),
+        pytest.param("BlowOut-v0", {}, -1, id="discrete_negative"),
+        pytest.param("PumpStartUp-v0", {"action_space": "multi_discrete"}, [0, 0, 5, 0], id="multi_discrete"),
+    ],
+)
+def test_an_action_outside_the_action_space_says_which_and_which_space(env_id, kwargs, action):
+    env = gym.make(env_id, disable_env_checker=True, **kwargs)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=re.escape(f"action {action!r} is not in the action space {env.action_space}")):
+        env.step(action)
+    env.close()
+
+
+def test_every_fmu_env_declares_its_reward_and_return_ranges():
+    """The training scripts size C51's support from them; an FMUEnv that knows nothing declares the widest."""
+    assert FMUEnv.reward_range == (-math.inf, math.inf) and FMUEnv.return_range is None
+    blow_out, pump = gym.make("BlowOut-v0").unwrapped, gym.make("PumpStartUp-v0").unwrapped
+    assert blow_out.reward_range == (-2.0, 1.0) and blow_out.return_range is None
+    assert all(math.isfinite(bound) for bound in (*pump.reward_range, *pump.return_range))
+    blow_out.close(), pump.close()
+
+
 def test_bad_parameters_at_reset_raise_with_the_fmus_message():
     env = gym.make("BlowOut-v0")
     with pytest.raises(FMUEnvError, match="V_vessel must be positive|w_max, A_dt, V_0 and V_vessel"):

@@ -8,7 +8,6 @@ from algo_contract import (
     check_bad_resume_and_run_directory,
     check_interrupt_and_resume,
     check_terminate_without_buffer,
-    COMMON_BAD_FLAG_IDS,
     COMMON_BAD_FLAGS,
     ENV_IDS,
     HISTOGRAM_TAG,
@@ -278,18 +277,17 @@ def test_steps_that_ended_with_an_fmu_error_stay_out_of_the_buffer(tmp_path, mon
 # --- flag checks -------------------------------------------------------------------------------
 
 BAD_FLAGS = [
-    (["--num-fractions", "1"], "at least 2 are needed"),
-    (["--num-cosines", "0"], "at least 1 cosine"),
-    (["--fraction-lr", "-1e-5"], "--fraction-lr (-1e-05) must not be negative"),
-    (["--ent-coef", "-0.1"], "--ent-coef (-0.1) must not be negative"),
-    (["--kappa", "0"], "--kappa (0.0) must be positive"),
-    (["--risk-measure", "cvar", "--risk-eta", "0"], "--risk-eta (0.0) of cvar"),
-    (["--risk-measure", "cpw", "--risk-eta", "0.1"], "--risk-eta (0.1) of cpw must be >= 0.28"),
+    pytest.param(["--num-fractions", "1"], "at least 2 are needed", id="fractions"),
+    pytest.param(["--num-cosines", "0"], "at least 1 cosine", id="cosines"),
+    pytest.param(["--fraction-lr", "-1e-5"], "--fraction-lr (-1e-05) must not be negative", id="fraction_lr"),
+    pytest.param(["--ent-coef", "-0.1"], "--ent-coef (-0.1) must not be negative", id="ent_coef"),
+    pytest.param(["--kappa", "0"], "--kappa (0.0) must be positive", id="kappa"),
+    pytest.param(["--risk-measure", "cvar", "--risk-eta", "0"], "--risk-eta (0.0) of cvar", id="cvar"),
+    pytest.param(["--risk-measure", "cpw", "--risk-eta", "0.1"], "--risk-eta (0.1) of cpw must be >= 0.28", id="cpw"),
 ] + COMMON_BAD_FLAGS
-BAD_FLAG_IDS = ["fractions", "cosines", "fraction_lr", "ent_coef", "kappa", "cvar", "cpw"] + COMMON_BAD_FLAG_IDS
 
 
-@pytest.mark.parametrize("flags, message", BAD_FLAGS, ids=BAD_FLAG_IDS)
+@pytest.mark.parametrize("flags, message", BAD_FLAGS)
 def test_bad_flags_stop_before_training(tmp_path, monkeypatch, flags, message):
     check_bad_flags(fqf, tmp_path, monkeypatch, flags, message)
 

@@ -8,7 +8,6 @@ from algo_contract import (
     check_bad_resume_and_run_directory,
     check_interrupt_and_resume,
     check_terminate_without_buffer,
-    COMMON_BAD_FLAG_IDS,
     COMMON_BAD_FLAGS,
     ENV_IDS,
     HISTOGRAM_TAG,
@@ -203,18 +202,17 @@ def test_steps_that_ended_with_an_fmu_error_stay_out_of_the_buffer(tmp_path, mon
 # --- flag checks -------------------------------------------------------------------------------
 
 BAD_FLAGS = [
-    (["--num-tau-samples", "0"], "--num-tau-samples, --num-tau-prime-samples"),
-    (["--num-cosines", "0"], "--num-quantile-samples and --num-cosines must be >= 1"),
-    (["--kappa", "0"], "--kappa (0.0) must be positive"),
-    (["--risk-measure", "cvar", "--risk-eta", "1.5"], "--risk-eta (1.5) of cvar"),
-    (["--risk-measure", "cpw", "--risk-eta", "0.1"], "--risk-eta (0.1) of cpw must be >= 0.28"),
-    (["--tau", "1.5"], "--tau (1.5) must lie in (0, 1]"),
-    (["--env-id", "FrozenLake-v1"], "needs a 1-D Box"),
+    pytest.param(["--num-tau-samples", "0"], "--num-tau-samples, --num-tau-prime-samples", id="taus"),
+    pytest.param(["--num-cosines", "0"], "--num-quantile-samples and --num-cosines must be >= 1", id="cosines"),
+    pytest.param(["--kappa", "0"], "--kappa (0.0) must be positive", id="kappa"),
+    pytest.param(["--risk-measure", "cvar", "--risk-eta", "1.5"], "--risk-eta (1.5) of cvar", id="cvar"),
+    pytest.param(["--risk-measure", "cpw", "--risk-eta", "0.1"], "--risk-eta (0.1) of cpw must be >= 0.28", id="cpw"),
+    pytest.param(["--tau", "1.5"], "--tau (1.5) must lie in (0, 1]", id="tau"),
+    pytest.param(["--env-id", "FrozenLake-v1"], "needs a 1-D Box", id="observations"),
 ] + COMMON_BAD_FLAGS
-BAD_FLAG_IDS = ["taus", "cosines", "kappa", "cvar", "cpw", "tau", "observations"] + COMMON_BAD_FLAG_IDS
 
 
-@pytest.mark.parametrize("flags, message", BAD_FLAGS, ids=BAD_FLAG_IDS)
+@pytest.mark.parametrize("flags, message", BAD_FLAGS)
 def test_bad_flags_stop_before_training(tmp_path, monkeypatch, flags, message):
     check_bad_flags(iqn, tmp_path, monkeypatch, flags, message)
 

@@ -6,7 +6,6 @@ from algo_contract import (
     check_bad_resume_and_run_directory,
     check_interrupt_and_resume,
     check_terminate_without_buffer,
-    COMMON_BAD_FLAG_IDS,
     COMMON_BAD_FLAGS,
     ENV_IDS,
     HISTOGRAM_TAG,
@@ -107,14 +106,13 @@ def test_steps_that_ended_with_an_fmu_error_stay_out_of_the_buffer(tmp_path, mon
 # --- flag checks -------------------------------------------------------------------------------
 
 BAD_FLAGS = [
-    (["--n-quantiles", "0"], "at least 1 quantile"),
-    (["--kappa", "0"], "--kappa (0.0) must be positive"),
-    (["--tau", "1.5"], "--tau (1.5) must lie in (0, 1]"),
+    pytest.param(["--n-quantiles", "0"], "at least 1 quantile", id="quantiles"),
+    pytest.param(["--kappa", "0"], "--kappa (0.0) must be positive", id="kappa"),
+    pytest.param(["--tau", "1.5"], "--tau (1.5) must lie in (0, 1]", id="tau"),
 ] + COMMON_BAD_FLAGS
-BAD_FLAG_IDS = ["quantiles", "kappa", "tau"] + COMMON_BAD_FLAG_IDS
 
 
-@pytest.mark.parametrize("flags, message", BAD_FLAGS, ids=BAD_FLAG_IDS)
+@pytest.mark.parametrize("flags, message", BAD_FLAGS)
 def test_bad_flags_stop_before_training(tmp_path, monkeypatch, flags, message):
     check_bad_flags(qrdqn, tmp_path, monkeypatch, flags, message)
 

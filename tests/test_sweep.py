@@ -131,13 +131,13 @@ def test_ctrl_c_stops_the_sweep_cleanly_and_the_study_stays_valid(tmp_path):
 @pytest.mark.parametrize(
     "space, message",
     [
-        (None, "--space missing.toml: no such file"),
-        ("[learning-rat]\nlow = 1e-4\nhigh = 1e-3\n", "c51.py has no flag --learning-rat; closest: 'learning-rate'"),
-        ("[gamma]\nlow = 0.99\nhigh = 0.9\n", "[gamma]: needs low < high, or choices"),
-        ("[gamma]\nvalues = [0.9]\n", "[gamma]: give low and high (with log or step), or choices"),
-        ("[gamma\n", "is not valid TOML"),
+        pytest.param(None, "--space missing.toml: no such file", id="missing"),
+        pytest.param("[learning-rat]\nlow = 1e-4\nhigh = 1e-3\n", "c51.py has no flag --learning-rat; closest: 'learning-rate'",
+                     id="unknown_flag"),
+        pytest.param("[gamma]\nlow = 0.99\nhigh = 0.9\n", "[gamma]: needs low < high, or choices", id="empty_range"),
+        pytest.param("[gamma]\nvalues = [0.9]\n", "[gamma]: give low and high (with log or step), or choices", id="unknown_key"),
+        pytest.param("[gamma\n", "is not valid TOML", id="not_toml"),
     ],
-    ids=["missing", "unknown_flag", "empty_range", "unknown_key", "not_toml"],
 )
 def test_bad_spaces_stop_before_any_trial(tmp_path, space, message):
     if space is not None:

@@ -43,7 +43,7 @@ class Args:
     cuda: bool = True
     """if toggled, cuda will be used when available"""
     save_model: bool = False
-    """whether to save the model (weights and args) to `runs/{run_name}` and evaluate it; the snapshot with the best greedy evaluation (those of --eval-interval and the final one) goes to `runs/{run_name}/best.pt`"""
+    """whether to save the model (weights and args) to `runs/{run_name}`, evaluate it, and keep the best evaluated one as `best.pt`"""
     checkpoint_interval: int = 10_000
     """every this many steps, write `runs/{run_name}/checkpoint.pt` for --resume, replacing the last one (0: only when SIGINT or SIGTERM stops the run)"""
     checkpoint_buffer: bool = True

@@ -47,7 +47,7 @@ class Args:
     cuda: bool = True
     """if toggled, cuda will be used when available"""
     save_model: bool = False
-    """whether to save the model (weights and args) to `runs/{run_name}` and evaluate it; the snapshot with the best greedy evaluation (those of --eval-interval and the final one) goes to `runs/{run_name}/best.pt`"""
+    """whether to save the model (weights and args) to `runs/{run_name}`, evaluate it, and keep the best evaluated one as `best.pt`"""
     checkpoint_interval: int = 10_000
     """every this many steps, write `runs/{run_name}/checkpoint.pt` for --resume, replacing the last one (0: only when SIGINT or SIGTERM stops the run)"""
     checkpoint_buffer: bool = True
@@ -71,15 +71,11 @@ class Args:
     total_timesteps: int = 60_000
     """total timesteps of the experiments (Table 7.1: 305,000)"""
     learning_rate: float = 1e-3
-    """the learning rate of the quantile network's Adam. Not Table 7.1's 0.02: Adam moves every weight by about
-    the rate each step, and 0.02 kills the state embedding (on CartPole-v1, 89% of its ReLUs dead after 20k steps
-    against 19% at 1e-3, greedy returns 91 against 500)"""
+    """the learning rate of the quantile network's Adam (Table 7.1: 0.02; README.md says why not)"""
     num_envs: int = 1
     """the number of parallel environments feeding the replay buffer"""
     fraction_lr: float = 2.5e-5
-    """the learning rate of the fraction proposal network's RMSprop. Not Table 7.1's 1e-8: RMSprop moves each
-    weight by about the rate per update, so 305k steps move them by 4e-4 at most and the fractions stay uniform
-    (their entropy stays log N): FQF becomes QR-DQN. At 2.5e-5 they move within a CartPole-v1 run"""
+    """the learning rate of the fraction proposal network's RMSprop (Table 7.1: 1e-8; README.md says why not)"""
     num_fractions: int = 32
     """the number N of fractions per state (not Table 7.1's 128: the FQF paper's 32, at a quarter of the cost)"""
     ent_coef: float = 0.0

@@ -45,7 +45,7 @@ class Args:
     cuda: bool = True
     """if toggled, cuda will be used when available"""
     save_model: bool = False
-    """whether to save the model (weights and args) to `runs/{run_name}` and evaluate it; the snapshot with the best greedy evaluation (those of --eval-interval and the final one) goes to `runs/{run_name}/best.pt`"""
+    """whether to save the model (weights and args) to `runs/{run_name}`, evaluate it, and keep the best evaluated one as `best.pt`"""
     checkpoint_interval: int = 10_000
     """every this many steps, write `runs/{run_name}/checkpoint.pt` for --resume, replacing the last one (0: only when SIGINT or SIGTERM stops the run)"""
     checkpoint_buffer: bool = True
@@ -77,8 +77,7 @@ class Args:
     num_tau_prime_samples: int = 32
     """N': the number of levels τ' drawn for the target quantiles of each transition (Table 7.1: 64)"""
     num_quantile_samples: int = 32
-    """K: the number of levels τ̃ that estimate Q for choosing an action, greedy or a* (Table 7.1's
-    "100 quantiles" of IQN: the count its SB3-contrib branch used for exactly these two choices)"""
+    """K: the number of levels τ̃ that estimate Q for choosing an action, greedy or a* (Table 7.1: 100)"""
     num_cosines: int = 64
     """the number n of cosines cos(π i τ) embedding a level τ (thesis eq. 25)"""
     kappa: float = 1.0

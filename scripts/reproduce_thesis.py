@@ -13,9 +13,10 @@ return (``scripts/best_schedule.py`` with 2 switches, 97.38 on BlowOut-v0).
 
 The Table 7.1 flags are passed explicitly (``TABLE_7_1`` below; ``--dry-run`` prints the
 commands): the scripts' defaults are ours for the blow-out, and each flag's ``--help``
-gives Table 7.1's value where it differs. Three of FQF's do not train (learning rate 0.02,
-fraction learning rate 1e-8, 128 fractions; the thesis's FQF did not learn either):
-``--no-fqf-table-settings`` runs FQF with the script's defaults for these three instead.
+gives Table 7.1's value where it differs. Two of FQF's settings kept it from learning here
+(learning rate 0.02, fraction learning rate 1e-8; the README says why, and the thesis's FQF
+did not learn either) and its 128 fractions cost four times 32: ``--no-fqf-table-settings``
+runs FQF with the script's defaults for these three instead.
 
 ``--storage URL`` puts the grid (algorithms × seeds) into an Optuna study with its grid
 sampler (``sweep.py``'s storages: a journal file, or an SQLAlchemy URL such as

@@ -4,6 +4,7 @@ Importing the package registers the Gymnasium ids:
 
 - ``BlowOut-v0``: the blow-out task of the thesis (120 steps of 1 s)
 - ``BlowOutStochastic-v0``: the same with plant parameters and initial level drawn at reset
+- ``BlowOutNoisy-v0``: the same with the valve's flow and the tailwater disturbed at every step
 - ``PumpStartUp-v0``: the pump start-up task of the thesis (0.2 s steps, at most 150 s)
 - ``PumpStartUpStochastic-v0``: the same with plant parameters drawn at reset
 - ``FMU-v0``: any co-simulation FMU from a description file,
@@ -12,6 +13,7 @@ Importing the package registers the Gymnasium ids:
 
 import gymnasium as gym
 
+from envs.blow_out import NOISY_DISTURBANCES as _BLOW_OUT_NOISY
 from envs.blow_out import STOCHASTIC_PARAMETERS as _BLOW_OUT_STOCHASTIC
 from envs.pump_start_up import STOCHASTIC_PARAMETERS as _PUMP_START_UP_STOCHASTIC
 from envs.fmu_env import (BoxActions, DiscreteActions, FMUEnv, FMUEnvError,
@@ -25,6 +27,8 @@ gym.register("BlowOut-v0", entry_point="envs.blow_out:BlowOutEnv", max_episode_s
 gym.register("BlowOutStochastic-v0", entry_point="envs.blow_out:BlowOutEnv",
              max_episode_steps=120,
              kwargs={"parameters": _BLOW_OUT_STOCHASTIC})
+gym.register("BlowOutNoisy-v0", entry_point="envs.blow_out:BlowOutEnv", max_episode_steps=120,
+             kwargs={"disturbances": _BLOW_OUT_NOISY})
 gym.register("FMU-v0", entry_point="envs.description:DescribedFMUEnv")
 
 # no TimeLimit: the pump start-up ends at its max_time by itself, as a terminal state

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
 
 from envs.fmu_env import DiscreteActions, FMUEnv, Observation, ParameterValue, Uniform
 
@@ -15,6 +18,31 @@ STOCHASTIC_PARAMETERS: dict[str, ParameterValue] = {
     "p_vessel_0": Uniform(5.0e5, 7.0e5),
     "z_tw": Uniform(1.3, 1.7),
     "w_start": Uniform(0.0, 0.5),
+}
+
+
+@dataclass(frozen=True)
+class ValveFlow:
+    """The share of its nominal flow the air valve delivers in a step: nothing with probability
+    ``p_stuck`` (the valve does not respond to its command), else uniform in [low, high]
+    (supply pressure and stroke)."""
+
+    p_stuck: float
+    low: float
+    high: float
+
+    def __call__(self, rng: np.random.Generator) -> float:
+        return 0.0 if rng.random() < self.p_stuck else float(rng.uniform(self.low, self.high))
+
+
+#: Disturbances drawn afresh at every step by ``BlowOutNoisy-v0``: the air valve fails to
+#: respond in a quarter of the steps and otherwise delivers 50-150 % of its nominal flow,
+#: and the tailwater stands up to 0.2 m above or below its mean (waves). Drawn every step
+#: from the environment's seeded generator, they keep the plant Markov: the return
+#: distribution a distributional agent learns can be the truth.
+NOISY_DISTURBANCES: dict[str, ParameterValue] = {
+    "valve_flow_share": ValveFlow(0.25, 0.5, 1.5),
+    "tailwater_wave": Uniform(-0.2, 0.2),
 }
 
 
@@ -47,7 +75,10 @@ class BlowOutEnv(FMUEnv):
 
     Start: runner full (w = w_max), no air blown in, vessel charged to 6 bar, valve
     closed. ``BlowOutStochastic-v0`` draws leakage, valve conductance, vessel pressure,
-    submergence and the initial level at every reset (`STOCHASTIC_PARAMETERS`).
+    submergence and the initial level at every reset (`STOCHASTIC_PARAMETERS`), once per
+    episode and hidden from the agent; ``BlowOutNoisy-v0`` instead disturbs the valve's
+    flow and the tailwater afresh at every step (`NOISY_DISTURBANCES`, FMU inputs
+    ``valve_flow_share`` and ``tailwater_wave``), so that the plant stays Markov.
 
     End: truncation after 120 steps of 1 s (the registered ``TimeLimit``); the task has
     no terminal state. An FMU failure ends the episode early (see `FMUEnv`).
@@ -60,6 +91,8 @@ class BlowOutEnv(FMUEnv):
         w_max: cone height in metres (the level of a full runner).
         parameters: FMU parameters to set at every reset (values or distributions),
             by the names above.
+        disturbances: FMU inputs to set before every step (values or distributions drawn
+            each step), by the names above; see `FMUEnv`.
         variable_names: our variable name -> the FMU's, for FMUs that name them otherwise.
         observation_bounds: our observation name -> (low, high) in SI units, where the
             FMU declares no min/max.
@@ -81,6 +114,7 @@ class BlowOutEnv(FMUEnv):
         observation_bounds: Mapping[str, tuple[float, float]] | None = None,
         normalize_obs: bool = True,
         step_size: float = 1.0,
+        disturbances: Mapping[str, ParameterValue] | None = None,
     ):
         names = dict(variable_names or {})
 
@@ -103,6 +137,7 @@ class BlowOutEnv(FMUEnv):
             step_size=step_size,
             parameters={fmu_name(k): v for k, v in (parameters or {}).items()},
             normalize_obs=normalize_obs,
+            disturbances={fmu_name(k): v for k, v in (disturbances or {}).items()},
         )
         self.w1, self.w2, self.w3 = w1, w2, w3
         self.level_min, self.level_max, self.w_max = level_min, level_max, w_max

@@ -245,6 +245,11 @@ class FMUEnv(gym.Env):
             name: a number, or a callable drawing from the environment's seeded
             generator (e.g. `Uniform`). ``reset(options={"parameters": {...}})``
             overrides them for one episode.
+        disturbances: FMU inputs the agent does not drive, set before every step, by name:
+            a number, or a callable drawing from the environment's seeded generator
+            afresh at every step (noise that keeps the plant Markov, unlike parameters
+            drawn once per episode and hidden). Each step's values are in
+            ``info["disturbances"]``.
         normalize_obs: scale observations to [0, 1] by their bounds (else SI units);
             either way values outside the bounds are clipped into them.
         max_episode_steps: truncate after this many steps (None: never; registered
@@ -277,6 +282,7 @@ class FMUEnv(gym.Env):
         start_time: float = 0.0,
         stop_time: float | None = None,
         debug_logging: bool = False,
+        disturbances: Mapping[str, ParameterValue] | None = None,
     ):
         self.fmu_path = str(Path(fmu))
         md = read_model_description(self.fmu_path)
@@ -329,6 +335,12 @@ class FMUEnv(gym.Env):
 
         self.action_spec = actions
         self.action_space, self._action_table = self._action_space(actions)
+        self.disturbances = dict(disturbances or {})
+        for name in self.disturbances:
+            variable = self._variable(name, "disturbance")
+            if variable.causality != "input" or name in actions.inputs:
+                raise FMUEnvError(f"disturbance {name!r} must be an FMU input that the actions do not drive "
+                                  f"(its causality is {variable.causality!r})")
 
         self._instance: _Instance | None = None
         self._finalizer = None
@@ -493,7 +505,7 @@ class FMUEnv(gym.Env):
         """Preallocated buffers, argument tuples and raw C functions for the per-step
         calls: fmpy's high-level calls rebuild their ctypes arrays on every call."""
         vr_type = fmi3.fmi3ValueReference if self._fmi3 else fmi2.fmi2ValueReference
-        inputs = list(self.action_spec.inputs)
+        inputs = [*self.action_spec.inputs, *self.disturbances]  # the disturbances after the actions
         component = ctypes.c_void_p(fmu.component)
         in_vr = (vr_type * len(inputs))(*[self._variables[n].valueReference for n in inputs])
         self._in_buffer = (ctypes.c_double * len(inputs))()
@@ -678,7 +690,11 @@ class FMUEnv(gym.Env):
     def step(self, action):
         if self._last_obs is None:
             raise gym.error.ResetNeeded("call reset() before step()")
-        self._in_values[:] = self.action_values(action)
+        n_actions = len(self.action_spec.inputs)
+        self._in_values[:n_actions] = self.action_values(action)
+        if self.disturbances:
+            disturbances = {name: float(v(self.np_random) if callable(v) else v) for name, v in self.disturbances.items()}
+            self._in_values[n_actions:] = list(disturbances.values())
         h = self.step_size
         status = self._set_inputs()
         if status <= fmi2.fmi2Warning:
@@ -703,6 +719,8 @@ class FMUEnv(gym.Env):
         terminated = stop_request or self.is_terminated(outputs)
         truncated = self.max_episode_steps is not None and self._elapsed_steps >= self.max_episode_steps
         info = {"outputs": outputs, "reward_terms": terms}
+        if self.disturbances:
+            info["disturbances"] = disturbances
         if stop_request:
             info["fmu_status"] = "discard" if status == fmi2.fmi2Discard else "terminate"
             info["fmu_message"] = self._last_message

@@ -35,6 +35,16 @@ It prints the 1-Wasserstein distance between the two (``scipy.stats.wasserstein_
 with the weights above) and that distance relative to the range (max - min) of the true
 returns, with the mean and standard deviation of each.
 
+``--state-after T`` compares at the state the greedy policy reaches T seconds into the
+episode instead (the start state alone can be fitted by luck): every episode is reset with
+the same seed and follows the policy for T seconds, so that all reach the same state, and
+from there each draws its own disturbances (seed, seed + 1, ...); the true return is
+discounted from T on. This is the truth on a Markov plant such as ``BlowOutNoisy-v0``; on a
+plant with hidden parameters drawn at reset, every episode keeps the first one's.
+
+``--json PATH`` writes the numbers: ``w1``, ``w1_over_range``, ``range``, and ``true`` and
+``learnt`` each with ``mean``, ``std`` and ``quantiles`` (5, 25, 50, 75 and 95 %).
+
 Writes ``learnt_vs_true.png``, ``learnt_vs_true.csv`` (``source`` true/learnt, ``index``
 episode or atom, ``seed``, ``value`` the discounted return, ``weight``,
 ``undiscounted_return``) and ``learnt_vs_true_summary.csv`` (one row of the numbers
@@ -45,7 +55,9 @@ printed) beside the model, or in ``--out-dir``.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -80,12 +92,16 @@ class Args:
     """the discount of the returns (default: the run's gamma, the one the distribution was learnt with)"""
     out_dir: str | None = None
     """where the figure and CSV files go (default: beside the model)"""
+    state_after: float | None = None
+    """compare at the state the greedy policy reaches after this many seconds (default: the start state)"""
+    json: str | None = None
+    """also write the numbers to this JSON file"""
 
 
 def stochastic_variant(env_id: str) -> str:
-    """The registered ``{name}Stochastic-v{version}`` of an environment id; a stochastic id is its own."""
+    """The registered ``{name}Stochastic-v{version}`` of an environment id; a stochastic or noisy id is its own."""
     name, _, version = env_id.rpartition("-v")
-    if name.endswith("Stochastic"):
+    if name.endswith(("Stochastic", "Noisy")):
         return env_id
     variant = f"{name}Stochastic-v{version}"
     if not name or variant not in gym.registry:
@@ -109,6 +125,8 @@ def main(args: Args) -> dict:
         raise SystemExit("error: --episodes must be at least 2 for a distribution")
     if args.steps is not None and args.steps < 1:
         raise SystemExit("error: --steps must be at least 1")
+    if args.state_after is not None and args.state_after <= 0:
+        raise SystemExit(f"error: --state-after ({args.state_after}) must be a positive number of seconds")
     model, saved = load_saved_model(args.model, args.algo_script)
     run_args = saved["args"]
     env_id = args.env_id or stochastic_variant(run_args["env_id"])
@@ -125,16 +143,27 @@ def main(args: Args) -> dict:
         raise SystemExit(f"error: {env_id} has no w_max to scale --level by; leave --level out")
     fixed = {args.parameter: level_si}
     drawn = sorted(name for name, value in inner.parameters.items() if callable(value) and name not in fixed)
+    noise = sorted(name for name, value in getattr(inner, "disturbances", {}).items() if callable(value))
+    decision_seconds = inner.step_size * run_args.get("action_repeat", 1)
+    before = 0 if args.state_after is None else int(round(args.state_after / decision_seconds))
 
     steps = args.steps or monte_carlo_steps(gamma, env)
     env.close()
-    episode_envs = [make_env(env_id, saved, max_episode_steps=steps) for _ in range(args.episodes)]
+    episode_envs = [make_env(env_id, saved, max_episode_steps=before + steps) for _ in range(args.episodes)]
     observations = []
     for i, episode_env in enumerate(episode_envs):
-        obs, _ = episode_env.reset(seed=args.seed + i, options={"parameters": fixed})
+        # after a common prefix, each episode draws its own noise from its own seed
+        obs, _ = episode_env.reset(seed=args.seed + (0 if before else i), options={"parameters": fixed})
+        for _ in range(before):
+            obs, _, terminated, truncated, _ = episode_env.step(int(greedy_actions(model, obs[None])[0]))
+            if terminated or truncated:
+                raise SystemExit(f"error: the greedy episode ended before --state-after {args.state_after} s")
+        if before:
+            episode_env.unwrapped.np_random = np.random.default_rng(args.seed + i)
         if observations and not np.allclose(obs, observations[0], atol=1e-6):
             raise SystemExit(f"error: episode {i} starts from {obs}, not {observations[0]}: the reset of {env_id} "
-                             "draws more of the initial observation than --parameter fixes")
+                             "draws more of the initial observation than --parameter fixes"
+                             + (" (or the policy's first steps differ)" if before else ""))
         observations.append(np.asarray(obs, dtype=np.float32))
     start_obs, observations = observations[0], np.stack(observations)
     rewards = np.zeros((args.episodes, steps))
@@ -182,8 +211,10 @@ def main(args: Args) -> dict:
 
     name = f"{label(run_args['exp_name'])} (seed {run_args['seed']}, trained on {run_args['env_id']})"
     print(f"{name}, greedy action {action} at the initial observation {summary['initial_observation']}")
-    print(f"the same initial state: {summary['fixed']} fixed at every reset of {env_id}; drawn anew at every reset "
-          f"(seeds {args.seed}..{args.seed + args.episodes - 1}): {', '.join(drawn) or 'nothing'}")
+    where = "initial state" if not before else f"state after {before * decision_seconds:g} s of the greedy policy"
+    print(f"the same {where}: {summary['fixed']} fixed at every reset of {env_id}; drawn anew at every reset "
+          f"(seeds {args.seed}..{args.seed + args.episodes - 1}): {', '.join(drawn) or 'nothing'}; drawn at every "
+          f"step: {', '.join(noise) or 'nothing'}")
     print(f"true (Monte Carlo, {len(returns)} episodes of {steps} steps, gamma {gamma:g}; the return after them is "
           f"at most {tail:.3g} in size, with |r| <= {reward_bound:.3g} {bound_source}): mean {returns.mean():.4f}, "
           f"std {returns.std():.4f}, range [{returns.min():.4f}, {returns.max():.4f}]")
@@ -219,7 +250,25 @@ def main(args: Args) -> dict:
                          ["source", "index", "seed", "value", "weight", "undiscounted_return"], rows)
     summary_path = write_csv(folder / "learnt_vs_true_summary.csv", SUMMARY_COLUMNS, [summary.values()])
     print(f"wrote {png}, {csv_path} and {summary_path}")
+    if args.json:
+        levels = [0.05, 0.25, 0.5, 0.75, 0.95]
+        numbers = {
+            "w1": w1, "w1_over_range": relative, "range": spread, "state_after": before * decision_seconds,
+            "true": {"mean": float(returns.mean()), "std": float(returns.std()),
+                     "quantiles": dict(zip(map(str, levels), np.quantile(returns, levels).tolist()))},
+            "learnt": {"mean": float(mean_learnt), "std": float(np.sqrt(var_learnt)),
+                       "quantiles": dict(zip(map(str, levels), weighted_quantiles(values, weights, levels)))},
+        }  # fmt: skip
+        Path(args.json).write_text(json.dumps(numbers, indent=2))
+        print(f"wrote {args.json}")
     return summary
+
+
+def weighted_quantiles(values: np.ndarray, weights: np.ndarray, levels: list[float]) -> list[float]:
+    """The quantiles of the distribution sum_k w_k delta_{v_k}: the smallest v whose cumulative weight reaches the level."""
+    order = np.argsort(values)
+    cumulative = np.cumsum(weights[order]) / weights.sum()
+    return [float(values[order][min(np.searchsorted(cumulative, level - 1e-12), len(values) - 1)]) for level in levels]
 
 
 if __name__ == "__main__":

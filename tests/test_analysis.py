@@ -262,6 +262,38 @@ def test_learnt_against_true(trained, tmp_path, capsys):
     assert "the same initial state: w_start=0.25 fixed" in out and "relative to the range" in out
 
 
+def test_learnt_against_true_on_the_noisy_plant_after_10_seconds_as_json(trained, tmp_path, capsys):
+    """From half a runner every episode follows the greedy policy for 10 s on the same noise, then draws its own
+    (the waves move the level even with the valve closed); the JSON holds
+    every number, W1 as scipy.stats.wasserstein_distance computes it."""
+    import json
+
+    from scipy.stats import wasserstein_distance
+
+    path = tmp_path / "numbers.json"
+    learnt_vs_true.main(learnt_vs_true.Args(model=str(trained["qrdqn"]), env_id="BlowOutNoisy-v0", episodes=5, level=0.5,
+                                            steps=60, state_after=10.0, json=str(path), out_dir=str(tmp_path)))
+    numbers = json.loads(path.read_text())
+    assert set(numbers) == {"w1", "w1_over_range", "range", "state_after", "true", "learnt"}
+    assert numbers["state_after"] == 10.0
+    _, rows = read_csv(tmp_path / "learnt_vs_true.csv")
+    true = np.array([float(r["value"]) for r in rows if r["source"] == "true"])
+    values = np.array([float(r["value"]) for r in rows if r["source"] == "learnt"])
+    weights = np.array([float(r["weight"]) for r in rows if r["source"] == "learnt"])
+    assert numbers["w1"] == pytest.approx(wasserstein_distance(values, true, weights, None), rel=1e-6)
+    assert numbers["range"] == pytest.approx(true.max() - true.min()) and len(set(true)) == 5  # the noise differs
+    assert numbers["w1_over_range"] == pytest.approx(numbers["w1"] / numbers["range"])
+    for source, sample in (("true", true), ("learnt", values)):
+        assert set(numbers[source]) == {"mean", "std", "quantiles"}
+        quantiles = list(numbers[source]["quantiles"].values())
+        assert list(numbers[source]["quantiles"]) == ["0.05", "0.25", "0.5", "0.75", "0.95"]
+        assert quantiles == sorted(quantiles) and sample.min() <= quantiles[0] and quantiles[-1] <= sample.max()
+    assert numbers["true"]["mean"] == pytest.approx(true.mean()) and numbers["true"]["std"] == pytest.approx(true.std())
+    out = capsys.readouterr().out
+    assert "the same state after 10 s of the greedy policy" in out
+    assert "drawn at every step: tailwater_wave, valve_flow_share" in out
+
+
 def test_true_returns_come_from_the_stochastic_variant():
     assert learnt_vs_true.stochastic_variant("BlowOut-v0") == "BlowOutStochastic-v0"
     assert learnt_vs_true.stochastic_variant("BlowOutStochastic-v0") == "BlowOutStochastic-v0"

@@ -7,7 +7,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import envs  # noqa: F401
-from envs.blow_out import STOCHASTIC_PARAMETERS
+from envs.blow_out import NOISY_DISTURBANCES, STOCHASTIC_PARAMETERS
 from envs.fmu_env import FMUEnvError
 
 
@@ -97,7 +97,7 @@ def test_observation_is_level_air_and_previous_action():
     norm_env.close()
 
 
-@pytest.mark.parametrize("env_id", ["BlowOut-v0", "BlowOutStochastic-v0"])
+@pytest.mark.parametrize("env_id", ["BlowOut-v0", "BlowOutStochastic-v0", "BlowOutNoisy-v0"])
 def test_passes_the_gymnasium_checker(env_id):
     env = gym.make(env_id)
     check_env(env.unwrapped, skip_render_check=True)
@@ -115,6 +115,51 @@ def test_stochastic_variant_draws_parameters_reproducibly():
     returns = {run([1] * 40 + [0] * 80, "BlowOutStochastic-v0", seed=s)["reward"].sum() for s in range(4)}
     assert len(returns) == 4
     assert set(STOCHASTIC_PARAMETERS) == {"k_leak", "C_valve", "p_vessel_0", "z_tw", "w_start"}
+
+
+def test_noisy_variant_disturbs_every_step_reproducibly_and_leaves_the_others_alone():
+    schedule = [1] * 40 + [0] * 80
+    nominal = run(schedule)
+    assert nominal["reward"].sum() == pytest.approx(97.3848, abs=1e-4)  # the deterministic id is unchanged
+    noisy = [run(schedule, "BlowOutNoisy-v0", seed=s) for s in (1, 2, 1)]
+    for name in ("level", "air", "reward"):
+        np.testing.assert_array_equal(noisy[0][name], noisy[2][name])  # the seed fixes every step's draw
+    assert not np.array_equal(noisy[0]["level"], noisy[1]["level"])
+    assert not np.array_equal(noisy[0]["level"], nominal["level"])
+    # drawn afresh every step, within their ranges, and reported
+    env = gym.make("BlowOutNoisy-v0")
+    env.reset(seed=0)
+    draws = [env.step(1)[4]["disturbances"] for _ in range(50)]
+    env.close()
+    waves = [d["tailwater_wave"] for d in draws]
+    assert len(set(waves)) == 50 and -0.2 <= min(waves) and max(waves) <= 0.2
+    flows = np.array([d["valve_flow_share"] for d in draws])
+    stuck = flows == 0  # the valve did not respond
+    assert 0 < stuck.sum() < 25 and np.all((flows[~stuck] >= 0.5) & (flows[~stuck] <= 1.5))
+    assert NOISY_DISTURBANCES["valve_flow_share"].p_stuck == 0.25
+
+
+def test_the_disturbance_inputs_act_on_the_plant():
+    """No valve flow, no air; the nominal inputs change nothing; a wave up pushes back on the cushion."""
+    without_flow = run([1] * 10, disturbances={"valve_flow_share": 0.0})
+    assert np.all(without_flow["air"] == 0) and np.all(without_flow["level"] == 1.0)
+    nominal = run([1] * 10, disturbances={"valve_flow_share": 1.0, "tailwater_wave": 0.0})
+    np.testing.assert_array_equal(nominal["level"], run([1] * 10)["level"])
+    wave_up = run([1] * 10, disturbances={"tailwater_wave": 0.2})
+    assert np.all(wave_up["level"][3:] > nominal["level"][3:])
+
+
+@pytest.mark.parametrize(
+    "disturbances, message",
+    [
+        pytest.param({"valve_flow_shar": 1.0}, "closest", id="unknown"),
+        pytest.param({"water_level": 1.0}, "must be an FMU input that the actions do not drive", id="output"),
+        pytest.param({"air_valve_cmd": 1.0}, "must be an FMU input that the actions do not drive", id="action"),
+    ],
+)
+def test_bad_disturbances_are_refused_when_the_environment_is_made(disturbances, message):
+    with pytest.raises(FMUEnvError, match=message):
+        gym.make("BlowOut-v0", disturbances=disturbances)
 
 
 def renamed_copy(fmu_path, directory, prefix="Plant."):

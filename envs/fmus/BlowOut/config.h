@@ -45,7 +45,9 @@
     X(VR_W_START, "w_start", KIND_PARAMETER_FIXED, 0.50)                             \
     X(VR_LEVEL_MAX_RATIO, "level_max_ratio", KIND_PARAMETER_TUNABLE, 0.79)           \
     X(VR_LEVEL_MIN_RATIO, "level_min_ratio", KIND_PARAMETER_TUNABLE, 0.28)           \
-    X(VR_SOLVER_TOLERANCE, "solver_tolerance", KIND_PARAMETER_TUNABLE, 1e-8)
+    X(VR_SOLVER_TOLERANCE, "solver_tolerance", KIND_PARAMETER_TUNABLE, 1e-8)         \
+    X(VR_VALVE_FLOW_SHARE, "valve_flow_share", KIND_INPUT, 1.0)                      \
+    X(VR_TAILWATER_WAVE, "tailwater_wave", KIND_INPUT, 0.0)
 
 #define DECLARE_REFERENCE(vr, name, kind, start) vr,
 enum { MODEL_VARIABLES(DECLARE_REFERENCE) N_REALS };

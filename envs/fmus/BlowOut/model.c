@@ -38,6 +38,15 @@ static AirCushionParams air_cushion_params(const double *r) {
         .tau_esc = r[VR_TAU_ESC]};
 }
 
+/* the plant during one step: the parameters, disturbed by the inputs valve_flow_share (the valve's
+ * flow is proportional to its conductance) and tailwater_wave (the submergence of the moment) */
+static AirCushionParams step_params(const double *r) {
+    AirCushionParams air = air_cushion_params(r);
+    air.C_valve *= fmax(0.0, r[VR_VALVE_FLOW_SHARE]);
+    air.z_tw += r[VR_TAILWATER_WAVE];
+    return air;
+}
+
 static void derivatives(const void *context, double t, const double *x, double *dx) {
     const StepContext *c = context;
     AirCushionFlows f;
@@ -97,7 +106,7 @@ static const char *check_parameters(const double *r, const AirCushionParams *air
 fmi2Status model_initialize(ModelInstance *m) {
     ModelData *d = &m->data;
     double *r = d->r;
-    AirCushionParams air = air_cushion_params(r);
+    AirCushionParams air = step_params(r);
     const char *problem = check_parameters(r, &air);
     if (problem) {
         model_log(m, fmi2Error, "logStatusError", "invalid parameters: %s", problem);
@@ -116,7 +125,7 @@ fmi2Status model_initialize(ModelInstance *m) {
 fmi2Status model_do_step(ModelInstance *m, double h) {
     ModelData *d = &m->data;
     double *r = d->r;
-    StepContext context = {.air = air_cushion_params(r),
+    StepContext context = {.air = step_params(r),
                            .tau_valve = r[VR_TAU_VALVE],
                            .valve_command = fmin(1.0, fmax(0.0, r[VR_AIR_VALVE_CMD]))};
     const char *problem = check_parameters(r, &context.air);

@@ -229,6 +229,16 @@
       description="Relative tolerance of the embedded Dormand-Prince 5(4) integrator">
       <Real min="1e-300" max="0.1" start="1e-08"/>
     </ScalarVariable>
+    <!-- index 38 -->
+    <ScalarVariable name="valve_flow_share" valueReference="37" causality="input" variability="continuous"
+      description="Share of the air valve's nominal flow it delivers during the step (supply pressure and stroke disturbances; 1: nominal)">
+      <Real min="0.0" max="10.0" start="1.0"/>
+    </ScalarVariable>
+    <!-- index 39 -->
+    <ScalarVariable name="tailwater_wave" valueReference="38" causality="input" variability="continuous"
+      description="Tailwater level above its mean z_tw during the step (waves and surges)">
+      <Real unit="m" min="-1.0" max="1.0" start="0.0"/>
+    </ScalarVariable>
   </ModelVariables>
 
   <ModelStructure>

@@ -336,6 +336,7 @@ class FMUEnv(gym.Env):
         self.action_spec = actions
         self.action_space, self._action_table = self._action_space(actions)
         self.disturbances = dict(disturbances or {})
+        self._n_action_inputs = len(actions.inputs)  # the disturbances follow them in the input buffer
         for name in self.disturbances:
             variable = self._variable(name, "disturbance")
             if variable.causality != "input" or name in actions.inputs:
@@ -505,7 +506,7 @@ class FMUEnv(gym.Env):
         """Preallocated buffers, argument tuples and raw C functions for the per-step
         calls: fmpy's high-level calls rebuild their ctypes arrays on every call."""
         vr_type = fmi3.fmi3ValueReference if self._fmi3 else fmi2.fmi2ValueReference
-        inputs = [*self.action_spec.inputs, *self.disturbances]  # the disturbances after the actions
+        inputs = [*self.action_spec.inputs, *self.disturbances]
         component = ctypes.c_void_p(fmu.component)
         in_vr = (vr_type * len(inputs))(*[self._variables[n].valueReference for n in inputs])
         self._in_buffer = (ctypes.c_double * len(inputs))()
@@ -646,10 +647,13 @@ class FMUEnv(gym.Env):
 
     # ------------------------------------------------------------------ Gymnasium API
 
+    def _draw(self, values: Mapping[str, ParameterValue]) -> dict[str, float]:
+        """Numbers as they are, distributions drawn from the environment's seeded generator."""
+        return {name: float(v(self.np_random) if callable(v) else v) for name, v in values.items()}
+
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        values = {name: float(v(self.np_random) if callable(v) else v)
-                  for name, v in self.parameters.items()}
+        values = self._draw(self.parameters)
         overrides = (options or {}).get("parameters", {})
         for name, v in overrides.items():
             self._settable(name, "parameter")
@@ -678,9 +682,10 @@ class FMUEnv(gym.Env):
         """The values an action writes to the FMU's inputs, in the order of ``inputs``."""
         spec = self.action_spec
         if isinstance(spec, DiscreteActions):
-            if not 0 <= int(action) < len(self._action_table):  # numpy would wrap -1 round to the last row
+            index = int(action)
+            if not 0 <= index < len(self._action_table):  # numpy would wrap -1 round to the last row
                 raise ValueError(f"action {action!r} is not in the action space {self.action_space}")
-            return self._action_table[int(action)]
+            return self._action_table[index]
         if isinstance(spec, MultiDiscreteActions):
             if not self.action_space.contains(np.asarray(action, dtype=self.action_space.dtype)):
                 raise ValueError(f"action {action!r} is not in the action space {self.action_space}")
@@ -690,11 +695,10 @@ class FMUEnv(gym.Env):
     def step(self, action):
         if self._last_obs is None:
             raise gym.error.ResetNeeded("call reset() before step()")
-        n_actions = len(self.action_spec.inputs)
-        self._in_values[:n_actions] = self.action_values(action)
+        self._in_values[:self._n_action_inputs] = self.action_values(action)
         if self.disturbances:
-            disturbances = {name: float(v(self.np_random) if callable(v) else v) for name, v in self.disturbances.items()}
-            self._in_values[n_actions:] = list(disturbances.values())
+            disturbances = self._draw(self.disturbances)
+            self._in_values[self._n_action_inputs:] = list(disturbances.values())
         h = self.step_size
         status = self._set_inputs()
         if status <= fmi2.fmi2Warning:

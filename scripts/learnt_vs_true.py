@@ -150,12 +150,14 @@ def main(args: Args) -> dict:
     steps = args.steps or monte_carlo_steps(gamma, env)
     env.close()
     episode_envs = [make_env(env_id, saved, max_episode_steps=before + steps) for _ in range(args.episodes)]
-    observations = []
+    observations, prefix = [], []  # prefix: the greedy actions of the first --state-after seconds
     for i, episode_env in enumerate(episode_envs):
-        # after a common prefix, each episode draws its own noise from its own seed
+        # every episode runs the same first T s (same seed, same actions), then draws its own noise
         obs, _ = episode_env.reset(seed=args.seed + (0 if before else i), options={"parameters": fixed})
-        for _ in range(before):
-            obs, _, terminated, truncated, _ = episode_env.step(int(greedy_actions(model, obs[None])[0]))
+        for t in range(before):
+            if i == 0:
+                prefix.append(int(greedy_actions(model, obs[None])[0]))
+            obs, _, terminated, truncated, _ = episode_env.step(prefix[t])
             if terminated or truncated:
                 raise SystemExit(f"error: the greedy episode ended before --state-after {args.state_after} s")
         if before:
@@ -211,10 +213,14 @@ def main(args: Args) -> dict:
 
     name = f"{label(run_args['exp_name'])} (seed {run_args['seed']}, trained on {run_args['env_id']})"
     print(f"{name}, greedy action {action} at the initial observation {summary['initial_observation']}")
-    where = "initial state" if not before else f"state after {before * decision_seconds:g} s of the greedy policy"
+    seeds_text = f"seeds {args.seed}..{args.seed + args.episodes - 1}"
+    if before:
+        where, reset_seeds = f"state after {before * decision_seconds:g} s of the greedy policy", f"seed {args.seed}"
+    else:
+        where, reset_seeds = "initial state", seeds_text
     print(f"the same {where}: {summary['fixed']} fixed at every reset of {env_id}; drawn anew at every reset "
-          f"(seeds {args.seed}..{args.seed + args.episodes - 1}): {', '.join(drawn) or 'nothing'}; drawn at every "
-          f"step: {', '.join(noise) or 'nothing'}")
+          f"({reset_seeds}): {', '.join(drawn) or 'nothing'}; drawn at every step ({seeds_text}"
+          + (f" from {before * decision_seconds:g} s" if before else "") + f"): {', '.join(noise) or 'nothing'}")
     print(f"true (Monte Carlo, {len(returns)} episodes of {steps} steps, gamma {gamma:g}; the return after them is "
           f"at most {tail:.3g} in size, with |r| <= {reward_bound:.3g} {bound_source}): mean {returns.mean():.4f}, "
           f"std {returns.std():.4f}, range [{returns.min():.4f}, {returns.max():.4f}]")

@@ -181,15 +181,20 @@ def run_grid(args: Args, jobs: list[Job], env: dict[str, str], out_dir: Path, re
         sampler=Grid(grid), load_if_exists=True,
     )  # fmt: skip
 
-    def trials_of(params: dict, states) -> list:
-        return [t for t in study.get_trials(deepcopy=False, states=states) if t.params == params]
+    def states_of_runs() -> dict[tuple, set]:
+        """For every run of the grid, the states of its trials so far."""
+        states = {key: set() for key in by_key}
+        for t in study.get_trials(deepcopy=False):
+            params = t.params or t.system_attrs.get("fixed_params", {})  # a queued trial has only these
+            key = (params.get("algo"), params.get("seed"))
+            if key in states:
+                states[key].add(t.state)
+        return states
 
-    for algo, seed in by_key:  # again: the runs that failed or were interrupted, unless one is queued or going
-        params = {"algo": algo, "seed": seed}
-        if trials_of(params, (TrialState.FAIL,)) and not trials_of(params, (TrialState.COMPLETE, TrialState.RUNNING, TrialState.WAITING)):
-            study.enqueue_trial(params)
-
-    if all(trials_of({"algo": algo, "seed": seed}, (TrialState.COMPLETE,)) for algo, seed in by_key):
+    for key, states in states_of_runs().items():  # again: the runs that failed or were interrupted, unless queued or going
+        if TrialState.FAIL in states and not states & {TrialState.COMPLETE, TrialState.RUNNING, TrialState.WAITING}:
+            study.enqueue_trial({"algo": key[0], "seed": key[1]})
+    if all(TrialState.COMPLETE in states for states in states_of_runs().values()):
         print(f"the grid of study {study.study_name} is done: every run has finished")
         return
 
@@ -197,12 +202,11 @@ def run_grid(args: Args, jobs: list[Job], env: dict[str, str], out_dir: Path, re
         key = (trial.suggest_categorical("algo", grid["algo"]), trial.suggest_categorical("seed", grid["seed"]))
         # when every run has been handed out, the grid sampler hands out one again, and two workers may draw the
         # same one at once: a run belongs to its earliest trial, and a later one leaves it
-        for other in trials_of(trial.params, (TrialState.RUNNING, TrialState.COMPLETE)):
-            if other.state == TrialState.COMPLETE or other.number < trial.number:
-                started = (trials_of({"algo": a, "seed": s}, (TrialState.RUNNING, TrialState.COMPLETE, TrialState.FAIL))
-                           for a, s in by_key)
-                if all(started):  # nothing left to start: this worker is done
-                    trial.study.stop()
+        for other in trial.study.get_trials(deepcopy=False, states=(TrialState.RUNNING, TrialState.COMPLETE)):
+            if other.params == trial.params and (other.state == TrialState.COMPLETE or other.number < trial.number):
+                started = {TrialState.RUNNING, TrialState.COMPLETE, TrialState.FAIL}
+                if all(states & started for states in states_of_runs().values()):
+                    trial.study.stop()  # nothing left to start: this worker is done
                 raise optuna.TrialPruned(f"{key} is trial {other.number}'s")
         job = by_key[key]
         code, seconds = run(job, env, out_dir)
@@ -236,8 +240,12 @@ def main(args: Args) -> Path:
     finished, failed = [], []
 
     def record(job: Job, code: int, seconds: float) -> None:
-        (finished if code == 0 else failed).append(job if code == 0 else (job, code))
-        outcome = f"done in {seconds:.0f} s" if code == 0 else f"FAILED (exit {code}) after {seconds:.0f} s, see {job.log}"
+        if code == 0:
+            finished.append(job)
+            outcome = f"done in {seconds:.0f} s"
+        else:
+            failed.append((job, code))
+            outcome = f"FAILED (exit {code}) after {seconds:.0f} s, see {job.log}"
         print(f"[{len(finished) + len(failed)}/{len(jobs)}] {job.algo} seed {job.seed}: {outcome}", flush=True)
 
     if args.storage:

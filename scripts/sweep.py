@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import multiprocessing
 import os
 import re
@@ -65,7 +66,7 @@ try:
 except ImportError:  # Python 3.10
     import tomli as tomllib
 
-ALGORITHMS = ("c51", "os_c51", "qrdqn", "iqn", "fqf")
+
 #: what every script has, around the defaults that learn the blow-out (BENCHMARKS.md §4)
 COMMON_SPACE = {
     "learning-rate": {"low": 1e-4, "high": 3e-3, "log": True},
@@ -277,25 +278,29 @@ def fixed_flags(args: Args) -> list[str]:
     return [str(Path(word).resolve()) if Path(word).is_file() else word for word in shlex.split(args.fixed_flags)]
 
 
+@functools.cache
+def script_args(algo: str) -> type:
+    """The ``Args`` of algos/<algo>.py, its flags and their defaults."""
+    return import_script(str(ALGOS_DIR / f"{algo}.py")).Args
+
+
 def total_timesteps(args: Args, fixed: list[str]) -> int:
     """A trial's --total-timesteps: the fixed flags', else the script's default."""
     if "--total-timesteps" in fixed:
         return int(fixed[fixed.index("--total-timesteps") + 1])
-    return import_script(str(ALGOS_DIR / f"{args.algo}.py")).Args().total_timesteps
+    return script_args(args.algo)().total_timesteps
 
 
 def flag_names(algo: str) -> set[str]:
-    script = import_script(str(ALGOS_DIR / f"{algo}.py"))
-    return {field.name.replace("_", "-") for field in dataclasses.fields(script.Args)}
+    return {field.name.replace("_", "-") for field in dataclasses.fields(script_args(algo))}
 
 
 def check_fixed_flags(args: Args) -> None:
     """Bad --fixed-flags would fail every trial: say so before the first."""
-    script = import_script(str(ALGOS_DIR / f"{args.algo}.py"))
     import tyro
 
     try:
-        tyro.cli(script.Args, args=["--env-id", args.env_id, *fixed_flags(args)])
+        tyro.cli(script_args(args.algo), args=["--env-id", args.env_id, *fixed_flags(args)])
     except SystemExit:
         raise SystemExit(f"error: --fixed-flags {args.fixed_flags!r} are not flags of {args.algo}.py (its message is above)")
 
@@ -364,10 +369,12 @@ def main(args: Args) -> None:
     name, folder, storage = study_paths(args)
     study = optuna.create_study(study_name=name, storage=open_storage(storage), direction="maximize", load_if_exists=True)
     for key, value in (("algo", args.algo), ("env_id", args.env_id), ("fixed_flags", args.fixed_flags)):
-        if study.user_attrs.setdefault(key, value) != value:
+        started_with = study.user_attrs.get(key)
+        if started_with is None:
+            study.set_user_attr(key, value)
+        elif started_with != value:
             raise SystemExit(f"error: study {name} in {storage} was started with --{key.replace('_', '-')} "
-                             f"{study.user_attrs[key]!r}, not {value!r}: give another --study")
-        study.set_user_attr(key, value)
+                             f"{started_with!r}, not {value!r}: give another --study")
     remaining = args.trials - len(study.get_trials(deepcopy=False))
     print(f"study {name} in {storage}: {args.trials - remaining} trials so far, {max(remaining, 0)} to go on "
           f"{args.workers} worker(s) here", flush=True)

@@ -291,7 +291,8 @@ def test_learnt_against_true_on_the_noisy_plant_after_10_seconds_as_json(trained
     assert numbers["true"]["mean"] == pytest.approx(true.mean()) and numbers["true"]["std"] == pytest.approx(true.std())
     out = capsys.readouterr().out
     assert "the same state after 10 s of the greedy policy" in out
-    assert "drawn at every step: tailwater_wave, valve_flow_share" in out
+    assert "drawn anew at every reset (seed 0)" in out
+    assert "drawn at every step (seeds 0..4 from 10 s): tailwater_wave, valve_flow_share" in out
 
 
 def test_true_returns_come_from_the_stochastic_variant():

@@ -114,7 +114,13 @@ def test_ctrl_c_stops_the_sweep_cleanly_and_the_study_stays_valid(tmp_path):
     for line in process.stdout:
         if line.startswith("trial 0: python"):
             break
-    time.sleep(6)  # the run is training
+    log = tmp_path / "sweeps/qrdqn__BlowOut-v0/trial_0000/log.txt"
+    deadline = time.time() + 120
+    # wait until the run is training (its first evaluation), not for a fixed time: a slow start
+    # would otherwise take the signal before the run's handler is installed
+    while not (log.exists() and "global_step=" in log.read_text()):
+        assert time.time() < deadline and process.poll() is None, "the trial never reached its first evaluation"
+        time.sleep(0.2)
     os.killpg(process.pid, signal.SIGINT)  # what Ctrl-C does: the whole foreground group
     output = process.stdout.read()
     assert process.wait(timeout=120) == 130, output

@@ -1,0 +1,435 @@
+"""What the off-policy evaluation scripts share: policies with known action probabilities, the
+logged-data format, the importance-sampling estimators and the lower confidence bounds.
+
+Not a script itself; ``scripts/ope_collect.py``, ``scripts/ope_is.py``, ``scripts/ope_fle.py``
+and ``scripts/ope_coverage.py`` import it. The estimand is the finite-episode return
+``J(pi) = E[sum_{t<T} gamma^t r_t]`` of an evaluation policy pi_e, estimated from episodes that
+a behaviour policy pi_b logged together with its probability of every action it took.
+Everything is computed in log space and float64.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Literal
+
+import gymnasium as gym
+import numpy as np
+import scipy.stats
+import torch
+
+from analysis_common import check_fits, load_saved_model
+
+#: what every logged-data file holds (``ope_collect.py`` writes them): per step, then per episode
+STEP_KEYS = ("obs", "next_obs", "action", "reward", "terminated", "truncated", "episode", "t",
+             "behaviour_logp", "behaviour_probs")
+EPISODE_KEYS = ("episode_seed", "episode_return", "episode_length")
+
+#: the policy kinds that read a saved model's expected returns
+MODEL_KINDS = ("greedy", "epsilon-greedy", "softmax")
+
+#: policy log-probabilities are computed over this many observations at a time, so that the
+#: logged data and the truth rollouts see the same float rounding whatever their batch
+CHUNK = 4096
+
+
+@dataclass
+class PolicySpec:
+    """A stochastic policy over an environment's discrete actions whose probabilities are known."""
+
+    kind: Literal["greedy", "epsilon-greedy", "softmax", "uniform", "threshold", "expert"] = "epsilon-greedy"
+    """greedy, epsilon-greedy or softmax on a saved model's expected returns; uniform; threshold
+    (BlowOut, model-free: the valve opens while the level is above --threshold); expert
+    (PumpStartUp, behaviour only: the manual start-up sequence with epsilon-uniform noise)"""
+    model: str | None = None
+    """the file an algos/ script's --save-model wrote (greedy, epsilon-greedy, softmax)"""
+    epsilon: float = 0.05
+    """the share of uniformly random actions (epsilon-greedy, threshold, expert)"""
+    temperature: float = 1.0
+    """the softmax temperature on the expected returns"""
+    threshold: float = 0.6
+    """threshold: the water level above which the valve opens, as a share of w_max"""
+
+    def check(self, flag: str) -> None:
+        if self.kind in MODEL_KINDS and not self.model:
+            raise SystemExit(f"error: {flag}.kind {self.kind} reads a saved model: give {flag}.model")
+        if self.kind not in MODEL_KINDS and self.model:
+            raise SystemExit(f"error: {flag}.kind {self.kind} reads no model; {flag}.model is for "
+                             f"{', '.join(MODEL_KINDS)}")
+        if not 0.0 <= self.epsilon <= 1.0:
+            raise SystemExit(f"error: {flag}.epsilon must lie in [0, 1], not {self.epsilon}")
+        if self.temperature <= 0:
+            raise SystemExit(f"error: {flag}.temperature must be > 0, not {self.temperature}")
+
+    def describe(self) -> str:
+        if self.kind == "greedy":
+            return f"greedy({Path(self.model).name})"
+        if self.kind == "softmax":
+            return f"softmax({Path(self.model).name}, T={self.temperature:g})"
+        if self.kind == "epsilon-greedy":
+            return f"eps-greedy({Path(self.model).name}, eps={self.epsilon:g})"
+        if self.kind == "threshold":
+            return f"threshold({self.threshold:g}, eps={self.epsilon:g})"
+        return self.kind if self.kind == "uniform" else f"expert(eps={self.epsilon:g})"
+
+
+def epsilon_mixture(greedy: np.ndarray, n_actions: int, epsilon: float) -> np.ndarray:
+    """Log-probabilities [B, A] of taking ``greedy`` with 1 - epsilon and a uniform action otherwise."""
+    probs = np.full((len(greedy), n_actions), epsilon / n_actions)
+    probs[np.arange(len(greedy)), greedy] += 1.0 - epsilon
+    with np.errstate(divide="ignore"):
+        return np.log(probs)
+
+
+class Policy:
+    """A `PolicySpec` made concrete for one environment id. ``log_probs(obs)`` gives [B, A]
+    float64; the stateful expert also needs ``reset(slot, env)`` at every episode start and
+    the slot of each observation."""
+
+    def __init__(self, spec: PolicySpec, env_id: str, env: gym.Env, flag: str = "--policy"):
+        spec.check(flag)
+        self.spec, self.env_id = spec, env_id
+        self.n_actions = int(env.action_space.n)
+        self.model = self.saved = None
+        self.experts: dict[int, object] = {}
+        if spec.kind in MODEL_KINDS:
+            self.model, self.saved = load_saved_model(spec.model)
+            check_fits(env, self.saved, env_id)
+        if spec.kind == "threshold":
+            from envs.blow_out import BlowOutEnv
+
+            if not isinstance(env.unwrapped, BlowOutEnv):
+                raise SystemExit(f"error: {flag}.kind threshold reads the blow-out's water level; {env_id} is not a blow-out")
+            self.level_threshold = spec.threshold * float(env.observation_space.high[0])
+        if spec.kind == "expert":
+            from envs.pump_start_up import PumpStartUpEnv
+
+            if not isinstance(env.unwrapped, PumpStartUpEnv):
+                raise SystemExit(f"error: {flag}.kind expert is the pump start-up's manual sequence; "
+                                 f"{env_id} is not a pump start-up")
+
+    @property
+    def stateful(self) -> bool:
+        return self.spec.kind == "expert"
+
+    def reset(self, slot: int, env: gym.Env) -> None:
+        """A new episode starts in ``slot`` (only the expert keeps a state)."""
+        if self.stateful:
+            from expert_baseline import Args as ExpertArgs
+            from envs.pump_start_up import ExpertPolicy
+
+            defaults = ExpertArgs()
+            self.experts[slot] = ExpertPolicy(env.unwrapped, defaults.air_budget, defaults.rewater_wait,
+                                              defaults.flow_margin)
+            self.experts[slot].reset()
+
+    def q_values(self, obs: np.ndarray) -> np.ndarray:
+        """The model's expected returns [B, A] in float64, a fixed chunk at a time."""
+        chunks = []
+        with torch.inference_mode():
+            for start in range(0, len(obs), CHUNK):
+                batch = torch.as_tensor(np.asarray(obs[start:start + CHUNK], dtype=np.float32))
+                chunks.append(self.model.q_values(batch).double().numpy())
+        return np.concatenate(chunks) if chunks else np.zeros((0, self.n_actions))
+
+    def log_probs(self, obs: np.ndarray, slots: Sequence[int] | None = None) -> np.ndarray:
+        spec, n = self.spec, self.n_actions
+        if spec.kind == "uniform":
+            return np.full((len(obs), n), -math.log(n))
+        if spec.kind == "threshold":
+            return epsilon_mixture((obs[:, 0] > self.level_threshold).astype(np.int64), n, spec.epsilon)
+        if spec.kind == "expert":
+            if slots is None:
+                raise SystemExit("error: the expert is stateful: it can be a behaviour policy only")
+            greedy = np.array([int(self.experts[slot](o)) for slot, o in zip(slots, obs)], dtype=np.int64)
+            return epsilon_mixture(greedy, n, spec.epsilon)
+        q = self.q_values(obs)
+        if spec.kind == "softmax":
+            return scipy.special.log_softmax(q / spec.temperature, axis=1)
+        return epsilon_mixture(q.argmax(1), n, 0.0 if spec.kind == "greedy" else spec.epsilon)
+
+    def near_ties(self, obs: np.ndarray) -> int:
+        """How many observations have their two best expected returns within float noise, where
+        a greedy choice can flip with the batch (0 for model-free policies)."""
+        if self.model is None or self.n_actions < 2:
+            return 0
+        top = np.sort(self.q_values(obs), axis=1)[:, -2:]
+        return int((top[:, 1] - top[:, 0] < 1e-6 * (1 + np.abs(top[:, 1]))).sum())
+
+    def metadata(self) -> dict:
+        meta = asdict(self.spec)
+        if self.spec.model:
+            import hashlib
+
+            meta["model_sha256"] = hashlib.sha256(Path(self.spec.model).read_bytes()).hexdigest()
+        return meta
+
+
+def sample_actions(log_probs: np.ndarray, rngs: Sequence[np.random.Generator]) -> np.ndarray:
+    """One action per row, drawn with that row's generator by inverting the cumulative probabilities."""
+    cumulative = np.cumsum(np.exp(log_probs), axis=1)
+    draws = np.array([rng.random() for rng in rngs]) * cumulative[:, -1]
+    return np.minimum((cumulative <= draws[:, None]).sum(1), log_probs.shape[1] - 1)
+
+
+# ---------------------------------------------------------------------------- logged data
+
+
+def load_data(path: str | Path) -> tuple[dict[str, np.ndarray], dict]:
+    """The arrays and the metadata of a logged-data file, or a message saying what is wrong."""
+    path = Path(path)
+    if not path.is_file():
+        raise SystemExit(f"error: data file {str(path)!r} does not exist (scripts/ope_collect.py writes them)")
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            data = {key: npz[key] for key in npz.files}
+    except (OSError, ValueError) as error:
+        raise SystemExit(f"error: {str(path)!r} is not a data file of scripts/ope_collect.py: {error}") from None
+    missing = [key for key in (*STEP_KEYS, *EPISODE_KEYS, "meta") if key not in data]
+    if missing:
+        raise SystemExit(f"error: {str(path)!r} lacks {', '.join(missing)}: not a data file of scripts/ope_collect.py")
+    if not np.all(np.isfinite(data["behaviour_logp"])) or np.isnan(data["reward"]).any():
+        raise SystemExit(f"error: {str(path)!r} logs an action its behaviour policy could not take "
+                         "(log-probability -inf) or a NaN reward")
+    if len(data["episode_return"]) < 2:
+        raise SystemExit(f"error: {str(path)!r} holds {len(data['episode_return'])} episode(s); the estimators need at least 2")
+    return data, json.loads(str(data["meta"]))
+
+
+@dataclass
+class Episodes:
+    """Logged steps as [n episodes, horizon] matrices, zero after each episode's end."""
+
+    rewards: np.ndarray
+    log_ratios: np.ndarray  #: log pi_e(a|o) - log pi_b(a|o) of the logged actions
+    mask: np.ndarray  #: True on the logged steps
+    rows: np.ndarray  #: [n, horizon] index into the flat step arrays (-1 after the end)
+
+    @property
+    def n(self) -> int:
+        return len(self.rewards)
+
+
+def by_episode(episode: np.ndarray, t: np.ndarray, horizon: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``(rows, mask)``: where each (episode, step) of the flat arrays lies, as [n, horizon]."""
+    _, index = np.unique(episode, return_inverse=True)
+    horizon = max(int(t.max()) + 1, horizon or 0)
+    rows = np.full((index.max() + 1, horizon), -1, dtype=np.int64)
+    rows[index, t] = np.arange(len(t))
+    return rows, rows >= 0
+
+
+def episodes(data: dict[str, np.ndarray], eval_logp: np.ndarray, horizon: int | None = None) -> Episodes:
+    """The matrices of the logged data given log pi_e of each logged action."""
+    rows, mask = by_episode(data["episode"], data["t"], horizon)
+    take = np.where(mask, rows, 0)
+    log_ratios = np.where(mask, eval_logp[take] - data["behaviour_logp"][take], 0.0)
+    return Episodes(np.where(mask, data["reward"][take], 0.0), log_ratios, mask, np.where(mask, rows, -1))
+
+
+# ---------------------------------------------------------------------------- estimators
+
+
+def cumulative_log_weights(e: Episodes) -> np.ndarray:
+    """log rho_{0:t} per episode and step; after the end it stays at its last value (absorbing)."""
+    return np.cumsum(e.log_ratios, axis=1)
+
+
+def discounts(horizon: int, gamma: float) -> np.ndarray:
+    return gamma ** np.arange(horizon, dtype=np.float64)
+
+
+def returns(e: Episodes, gamma: float) -> np.ndarray:
+    return e.rewards @ discounts(e.rewards.shape[1], gamma)
+
+
+def weighted_mean(log_w: np.ndarray, values: np.ndarray) -> float:
+    """sum(w v) / sum(w) with w = exp(log_w), shifted by the largest log weight."""
+    w = np.exp(log_w - log_w.max())
+    return float((w * values).sum() / w.sum())
+
+
+def scaled_mean_and_se(log_w: np.ndarray, values: np.ndarray) -> tuple[float, float]:
+    """Mean and standard error of w v with w = exp(log_w), computed as exp(max) * mean(...)."""
+    shift = log_w.max()
+    terms = np.exp(log_w - shift) * values
+    scale = math.exp(shift) if shift < 709 else math.inf
+    return float(scale * terms.mean()), float(scale * terms.std(ddof=1) / math.sqrt(len(terms)))
+
+
+def point_estimates(e: Episodes, gamma: float, dr_q: np.ndarray | None = None, dr_v: np.ndarray | None = None,
+                    bootstrap: int = 200, seed: int = 0) -> dict[str, tuple[float, float]]:
+    """``{estimator: (estimate, standard error)}`` for IS, WIS, PDIS, WPDIS and, given the
+    fitted values Q^_t(x_t, a_t) and V^_t(x_t) on the logged steps ([n, horizon]), DR, WDR and DM.
+    The weighted estimators' errors come from an episode bootstrap."""
+    log_w = cumulative_log_weights(e)
+    discount = discounts(e.rewards.shape[1], gamma)
+    g = returns(e, gamma)
+    estimates = {"IS": scaled_mean_and_se(log_w[:, -1], g)}
+    # per-decision: each reward weighted by the ratio up to its own step
+    shift = log_w.max()
+    per_decision = (np.exp(log_w - shift) * e.rewards) @ discount
+    estimates["PDIS"] = scaled_mean_and_se(np.full(e.n, shift), per_decision)
+
+    def wis(idx):
+        return weighted_mean(log_w[idx, -1], g[idx])
+
+    def wpdis(idx):
+        lw = log_w[idx]
+        w = np.exp(lw - lw.max(0))
+        return float(discount @ ((w * e.rewards[idx]).sum(0) / w.sum(0)))
+
+    weighted = {"WIS": wis, "WPDIS": wpdis}
+    if dr_q is not None:
+        previous = np.concatenate([np.zeros((e.n, 1)), log_w[:, :-1]], axis=1)  # log rho_{0:t-1}, rho_{0:-1} = 1
+        q, v = np.where(e.mask, dr_q, 0.0), np.where(e.mask, dr_v, 0.0)
+        dr_terms = (np.exp(log_w - shift) * (e.rewards - q) + np.exp(previous - shift) * v) @ discount
+        estimates["DR"] = scaled_mean_and_se(np.full(e.n, shift), dr_terms)
+        estimates["DM"] = (float(v[:, 0].mean()), float(v[:, 0].std(ddof=1) / math.sqrt(e.n)))
+
+        def wdr(idx):
+            lw, lp = log_w[idx], previous[idx]
+            w = np.exp(lw - lw.max(0))
+            wp = np.exp(lp - lp.max(0))
+            w, wp = w / w.mean(0), wp / wp.mean(0)
+            return float(((w * (e.rewards[idx] - q[idx]) + wp * v[idx]) @ discount).mean())
+
+        weighted["WDR"] = wdr
+    rng = np.random.default_rng(seed)
+    resamples = [rng.integers(0, e.n, e.n) for _ in range(bootstrap)]
+    everything = np.arange(e.n)
+    for name, estimator in weighted.items():
+        spread = np.std([estimator(idx) for idx in resamples], ddof=1) if bootstrap > 1 else math.nan
+        estimates[name] = (estimator(everything), float(spread))
+    return {name: estimates[name] for name in ("IS", "WIS", "PDIS", "WPDIS", "DR", "WDR", "DM") if name in estimates}
+
+
+def weight_diagnostics(e: Episodes) -> dict[str, float]:
+    """Effective sample size (sum rho)^2 / sum rho^2, the largest weight and the share of the
+    weight that the top 1 % of the episodes hold."""
+    log_w = cumulative_log_weights(e)[:, -1]
+    w = np.exp(log_w - log_w.max())
+    top = np.sort(w)[::-1][:max(1, e.n // 100)]
+    return {"ess": float(w.sum() ** 2 / (w ** 2).sum()), "max_weight": float(np.exp(log_w.max())),
+            "top1_share": float(top.sum() / w.sum()), "mean_weight": float(np.exp(log_w.max()) * w.mean())}
+
+
+# ---------------------------------------------------------------------------- lower bounds
+
+
+def check_bound_inputs(x: np.ndarray, delta: float) -> None:
+    if not 0 < delta < 1:
+        raise SystemExit(f"error: --delta must lie in (0, 1), not {delta}")
+    if len(x) < 2:
+        raise SystemExit(f"error: a bound needs at least 2 episodes, got {len(x)}")
+    if np.any(x < 0):
+        raise SystemExit("error: the concentration bound needs X >= 0: a return lies below --return-min")
+
+
+def thomas_bound(x: np.ndarray, c: np.ndarray, delta: float) -> float:
+    """Thomas et al. (2015), Theorem 1 (the thesis's Theorem 4, eq. 33), with a threshold per sample:
+    with probability at least 1 - delta the mean of the X_i is at least this."""
+    x, c = np.asarray(x, float), np.broadcast_to(np.asarray(c, float), np.shape(x))
+    check_bound_inputs(x, delta)
+    n, y, log_term = len(x), np.minimum(x, c), math.log(2 / delta)
+    s_inverse = 1.0 / (1.0 / c).sum()
+    scaled = y / c
+    pairwise = ((scaled[:, None] - scaled[None, :]) ** 2).sum()
+    return float(s_inverse * scaled.sum() - s_inverse * 7 * n * log_term / (3 * (n - 1))
+                 - s_inverse * math.sqrt(log_term / (n - 1) * pairwise))
+
+
+def ch_bound(x: np.ndarray, c: float, delta: float, m: int | None = None) -> float:
+    """The same bound with one threshold c for all samples, in its short form. With ``m`` it is
+    the prediction, from a small sample, of the bound that m samples would give (to choose c)."""
+    x = np.asarray(x, float)
+    check_bound_inputs(x, delta)
+    m = m or len(x)
+    y, log_term = np.minimum(x, c), math.log(2 / delta)
+    return float(y.mean() - 7 * c * log_term / (3 * (m - 1)) - math.sqrt(2 * log_term * y.var(ddof=1) / m))
+
+
+def choose_threshold(x_pre: np.ndarray, m: int, delta: float) -> float:
+    """The c that maximises the bound predicted for m samples, among quantiles of the held-out
+    part and multiples of its largest value."""
+    candidates = np.concatenate([np.quantile(x_pre, np.linspace(0.3, 1.0, 50)), x_pre.max() * np.array([1.5, 2, 4, 8])])
+    candidates = candidates[candidates > 0]
+    if len(candidates) == 0:
+        return 1.0  # every X is 0: any c gives the bound 0
+    return float(max(candidates, key=lambda c: ch_bound(x_pre, c, delta, m)))
+
+
+@dataclass
+class HighConfidenceBound:
+    lower: float  #: the lower bound on E X (not clipped at 0)
+    c: float  #: the threshold, chosen on the held-out part
+    post: np.ndarray  #: the X the bound was computed on
+
+
+def ch_lower_bound(x: np.ndarray, delta: float, split: float, rng: np.random.Generator) -> HighConfidenceBound:
+    """Thomas et al.'s high-confidence lower bound on E X: a random ``split`` share of the samples
+    (at least 2) chooses c, the rest apply the bound, so c does not depend on them."""
+    x = np.asarray(x, float)
+    check_bound_inputs(x, delta)
+    n_pre = max(2, int(round(split * len(x))))
+    if len(x) - n_pre < 2:
+        raise SystemExit(f"error: {len(x)} episodes are too few to hold out {n_pre} for choosing c and bound with the rest")
+    order = rng.permutation(len(x))
+    pre, post = x[order[:n_pre]], x[order[n_pre:]]
+    c = choose_threshold(pre, len(post), delta)
+    return HighConfidenceBound(ch_bound(post, c, delta), c, post)
+
+
+def ch_confidence(post: np.ndarray, c: float, mu: float) -> float:
+    """The confidence 1 - delta with which the bound says E X >= mu (the inverse of the bound;
+    the thesis prints k3 wrongly, here k3 = mu sum 1/c - sum Y/c)."""
+    m, y = len(post), np.minimum(post, c) / c
+    k1 = 7 * m / (3 * (m - 1))
+    k2 = math.sqrt(max(2 * (m * (y ** 2).sum() - y.sum() ** 2) / (m - 1), 0.0))
+    k3 = mu * m / c - y.sum()
+    discriminant = k2 ** 2 - 4 * k1 * k3
+    if discriminant < 0:
+        return 0.0
+    zeta = (-k2 + math.sqrt(discriminant)) / (2 * k1)
+    return 1.0 - min(1.0, 2 * math.exp(-zeta ** 2)) if zeta > 0 else 0.0
+
+
+def t_lower_bound(x: np.ndarray, delta: float) -> float:
+    """Student-t one-sided lower bound on E X (approximate: heavy-tailed weights under-cover)."""
+    x = np.asarray(x, float)
+    return float(x.mean() - scipy.stats.t.ppf(1 - delta, len(x) - 1) * x.std(ddof=1) / math.sqrt(len(x)))
+
+
+def bca_lower_bound(x: np.ndarray, delta: float, seed: int) -> float:
+    """The lower end of a BCa bootstrap interval at 1 - 2 delta (approximate)."""
+    x = np.asarray(x, float)
+    if np.ptp(x) == 0:
+        return float(x[0])
+    result = scipy.stats.bootstrap((x,), np.mean, method="BCa", confidence_level=1 - 2 * delta, n_resamples=2000,
+                                   random_state=np.random.default_rng(seed))
+    return float(result.confidence_interval.low)
+
+
+def return_bounds(meta: dict, horizon: int, gamma: float, return_min: float | None,
+                  return_max: float | None) -> tuple[tuple[float, float], tuple[float, float] | None]:
+    """``((G_min, G_max), (r_min, r_max) or None)``: the bounds on an episode's return that make
+    IS-CH's X lie in [0, 1], from --return-min/--return-max, the env's return_range or its
+    reward_range times the discounted horizon; and the per-step reward bounds that PDIS-CH needs."""
+    reward_range = meta.get("reward_range")
+    per_step = tuple(reward_range) if reward_range and all(map(math.isfinite, reward_range)) else None
+    total = float(discounts(horizon, gamma).sum())
+    declared = meta.get("return_range") if gamma == 1 else None
+    if declared is None and per_step is not None:
+        declared = (per_step[0] * total, per_step[1] * total)
+    low = return_min if return_min is not None else (declared[0] if declared else None)
+    high = return_max if return_max is not None else (declared[1] if declared else None)
+    if low is None or high is None or not (math.isfinite(low) and math.isfinite(high)):
+        raise SystemExit(f"error: {meta['env_id']} declares no finite reward_range or return_range: "
+                         "give --return-min and --return-max")
+    if not low < high:
+        raise SystemExit(f"error: needs --return-min < --return-max, got {low} and {high}")
+    return (float(low), float(high)), per_step

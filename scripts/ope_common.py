@@ -10,6 +10,7 @@ Everything is computed in log space and float64.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from collections.abc import Sequence
@@ -161,11 +162,14 @@ class Policy:
         return int((top[:, 1] - top[:, 0] < 1e-6 * (1 + np.abs(top[:, 1]))).sum())
 
     def metadata(self) -> dict:
-        meta = asdict(self.spec)
-        if self.spec.model:
-            import hashlib
+        return self.metadata_of(self.spec)
 
-            meta["model_sha256"] = hashlib.sha256(Path(self.spec.model).read_bytes()).hexdigest()
+    @staticmethod
+    def metadata_of(spec: PolicySpec) -> dict:
+        """The spec's fields and, for a model, the sha256 of its file (so logs say what acted)."""
+        meta = asdict(spec)
+        if spec.model:
+            meta["model_sha256"] = hashlib.sha256(Path(spec.model).read_bytes()).hexdigest()
         return meta
 
 

@@ -105,8 +105,7 @@ def concentration_terms(e: Episodes, gamma: float, g_range: tuple[float, float],
     return terms
 
 
-def main(args: Args) -> list[dict]:
-    start = time.time()
+def check_args(args: Args) -> None:
     if args.clip is not None and args.clip <= 0:
         raise SystemExit(f"error: --clip must be > 0, not {args.clip}")
     if not 0 < args.hcope_split < 1:
@@ -115,19 +114,34 @@ def main(args: Args) -> list[dict]:
         raise SystemExit(f"error: --gamma must lie in (0, 1], not {args.gamma}")
     if not 0 < args.delta < 1:
         raise SystemExit(f"error: --delta must lie in (0, 1), not {args.delta}")
-    data, meta = load_data(args.data)
+
+
+def evaluation_policy(spec: PolicySpec, meta: dict, obs_shape: tuple) -> Policy:
+    """The policy to evaluate, made for the data's environment, which it must fit."""
     env = gym.make(meta["env_id"], **meta.get("env_kwargs", {}))
-    policy = Policy(args.eval, meta["env_id"], env, "--eval")
+    policy = Policy(spec, meta["env_id"], env, "--eval")
     if policy.stateful:
         raise SystemExit("error: --eval.kind expert keeps a state along its episode: it can only be a behaviour policy")
-    if data["obs"].shape[1:] != env.observation_space.shape:
-        raise SystemExit(f"error: the data's observations have shape {data['obs'].shape[1:]}, "
+    if obs_shape != env.observation_space.shape:
+        raise SystemExit(f"error: the data's observations have shape {obs_shape}, "
                          f"{meta['env_id']}'s {env.observation_space.shape}")
     env.close()
+    return policy
+
+
+def mean_return(data: dict[str, np.ndarray], gamma: float) -> tuple[float, float]:
+    """The mean discounted return of logged episodes and its standard error."""
+    rows, mask = by_episode(data["episode"], data["t"])
+    rewards = np.where(mask, data["reward"][np.where(mask, rows, 0)], 0.0)
+    values = rewards @ discounts(rewards.shape[1], gamma)
+    return float(values.mean()), float(values.std(ddof=1) / math.sqrt(len(values)))
+
+
+def estimate(data: dict[str, np.ndarray], meta: dict, policy: Policy, args: Args,
+             truth: tuple[float, float] = (math.nan, math.nan)) -> tuple[list[dict], Episodes]:
+    """One row per estimator (the CSV's columns) and the episodes' matrices."""
     eval_log_probs = policy.log_probs(data["obs"])
-    eval_logp = eval_log_probs[np.arange(len(data["action"])), data["action"]]
-    horizon = meta.get("max_episode_steps")
-    e = episodes(data, eval_logp, horizon)
+    e = episodes(data, eval_log_probs[np.arange(len(data["action"])), data["action"]], meta.get("max_episode_steps"))
     if args.clip is not None:
         # truncate each episode's cumulative weight, step by step, at the clip
         e.log_ratios = np.diff(np.minimum(np.cumsum(e.log_ratios, axis=1), math.log(args.clip)), axis=1, prepend=0.0)
@@ -145,45 +159,48 @@ def main(args: Args) -> list[dict]:
             dr_q, dr_v = values["q"][take], values["v"][take]
     estimates = point_estimates(e, args.gamma, dr_q, dr_v, seed=args.seed)
     diagnostics = weight_diagnostics(e)
-    truth = truth_se = math.nan
-    if args.truth:
-        truth_data, _ = load_data(args.truth)
-        rows_t, mask_t = by_episode(truth_data["episode"], truth_data["t"])
-        rewards_t = np.where(mask_t, truth_data["reward"][np.where(mask_t, rows_t, 0)], 0.0)
-        truth_returns = rewards_t @ discounts(rewards_t.shape[1], args.gamma)
-        truth, truth_se = truth_returns.mean(), truth_returns.std(ddof=1) / math.sqrt(len(truth_returns))
-    low, high = g_range
     rng = np.random.default_rng(args.seed)
+    total = discounts(e.rewards.shape[1], args.gamma).sum()
     bounds: dict[str, dict[str, float]] = {}
     for terms in concentration_terms(e, args.gamma, g_range, reward_range):
-        scale_low, scale = (low, high - low)
+        low, scale = g_range[0], g_range[1] - g_range[0]
         if terms.name == "PDIS":
-            total = discounts(e.rewards.shape[1], args.gamma).sum()
-            scale_low, scale = reward_range[0] * total, (reward_range[1] - reward_range[0]) * total
+            low, scale = reward_range[0] * total, (reward_range[1] - reward_range[0]) * total
         found = {}
         if "ch" in args.bounds:
             hc = ch_lower_bound(terms.x, args.delta, args.hcope_split, rng)
-            found["ch"] = scale_low + scale * max(hc.lower, 0.0)
+            found["ch"] = low + scale * max(hc.lower, 0.0)
             if args.threshold_return is not None:
-                confidence = ch_confidence(hc.post, hc.c, (args.threshold_return - scale_low) / scale)
+                confidence = ch_confidence(hc.post, hc.c, (args.threshold_return - low) / scale)
                 print(f"{terms.name}-CH: J(pi_e) >= {args.threshold_return:g} with confidence {confidence:.4f}")
         if "t" in args.bounds:
-            found["t"] = scale_low + scale * t_lower_bound(terms.x, args.delta)
+            found["t"] = low + scale * t_lower_bound(terms.x, args.delta)
         if "bca" in args.bounds:
-            found["bca"] = scale_low + scale * bca_lower_bound(terms.x, args.delta, args.seed)
+            found["bca"] = low + scale * bca_lower_bound(terms.x, args.delta, args.seed)
         bounds[terms.name] = found
     rows = []
-    for name, (estimate, se) in estimates.items():
+    for name, (value, se) in estimates.items():
         found = bounds.get(name, {})
-        rows.append({"estimator": name, "estimate": estimate, "se": se, "lower_bound_ch": found.get("ch", math.nan),
+        rows.append({"estimator": name, "estimate": value, "se": se, "lower_bound_ch": found.get("ch", math.nan),
                      "lower_bound_t": found.get("t", math.nan), "lower_bound_bca": found.get("bca", math.nan),
                      "delta": args.delta, "ess": diagnostics["ess"], "max_weight": diagnostics["max_weight"],
-                     "n": e.n, "truth": truth, "truth_se": truth_se,
+                     "n": e.n, "truth": truth[0], "truth_se": truth[1],
                      "clip": "" if args.clip is None else f"{args.clip:g} (truncated: biased)"})
+    return rows, e
+
+
+def main(args: Args) -> list[dict]:
+    start = time.time()
+    check_args(args)
+    data, meta = load_data(args.data)
+    policy = evaluation_policy(args.eval, meta, data["obs"].shape[1:])
+    truth = mean_return(load_data(args.truth)[0], args.gamma) if args.truth else (math.nan, math.nan)
+    rows, e = estimate(data, meta, policy, args, truth)
     folder = Path(args.out_dir) if args.out_dir else Path(args.data).resolve().parent
     folder.mkdir(parents=True, exist_ok=True)
     write_csv(folder / "ope_is.csv", CSV_COLUMNS, ([row[c] for c in CSV_COLUMNS] for row in rows))
-    agreement = float((eval_log_probs.argmax(1) == data["behaviour_probs"].argmax(1)).mean())
+    diagnostics = weight_diagnostics(e)
+    agreement = float((policy.log_probs(data["obs"]).argmax(1) == data["behaviour_probs"].argmax(1)).mean())
     print(f"{meta['env_id']}: {e.n} episodes of {meta['policy']['kind']}, evaluating {args.eval.describe()}; "
           f"ESS {diagnostics['ess']:.1f}, max weight {diagnostics['max_weight']:.3g}, top 1 % hold "
           f"{100 * diagnostics['top1_share']:.1f} % of the weight, most likely actions agree on {100 * agreement:.1f} % "
@@ -193,8 +210,8 @@ def main(args: Args) -> list[dict]:
                                if not math.isnan(row[f"lower_bound_{k}"]))
         print(f"  {row['estimator']:5s} {row['estimate']:10.3f} ± {row['se']:.3f}" + (f"   ({bound_text})" if bound_text else ""))
     if args.truth:
-        print(f"  truth {truth:10.3f} ± {truth_se:.3f} ({args.truth})")
-    plot(folder / "ope_is.png", e, rows, truth, args)
+        print(f"  truth {truth[0]:10.3f} ± {truth[1]:.3f} ({args.truth})")
+    plot(folder / "ope_is.png", e, rows, truth[0], args)
     print(f"wrote {folder / 'ope_is.csv'} and {folder / 'ope_is.png'} in {time.time() - start:.1f} s")
     return rows
 

@@ -284,3 +284,22 @@ def test_bad_inputs_stop_with_a_message(tmp_path, script, flags, message):
     ope_collect.save(tmp_path / "partial.npz", arrays, meta)
     result = run(script, *flags, cwd=tmp_path)
     assert result.returncode != 0 and message in result.stderr, result.stderr[-2000:]
+
+
+def test_coverage_benchmark_end_to_end(tmp_path, capsys):
+    ope_coverage = load_script("scripts/ope_coverage.py")
+    summary = ope_coverage.main(ope_coverage.Args(env_id="BlowOut-v0", trials=3, episodes_per_trial=40,
+                                                  truth_episodes=100, jobs=1, out_dir=str(tmp_path)))
+    assert [s["estimator"] for s in summary] == ["IS", "WIS", "PDIS", "WPDIS"]
+    header = (tmp_path / "ope_coverage_summary.csv").read_text().splitlines()[0]
+    assert header.split(",") == ope_coverage.SUMMARY_COLUMNS
+    assert (tmp_path / "ope_coverage.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "| IS | " in capsys.readouterr().out
+    # the truth is reused by a second behaviour policy in the same folder
+    truth_written = (tmp_path / "truth.npz").stat().st_mtime_ns
+    ope_coverage.main(ope_coverage.Args(env_id="BlowOut-v0", behaviour=THRESHOLD_005, trials=2, episodes_per_trial=20,
+                                        truth_episodes=100, jobs=1, bounds=("ch",), out_dir=str(tmp_path)))
+    assert (tmp_path / "truth.npz").stat().st_mtime_ns == truth_written
+    # all successes: the interval [0.9638, 1] of the exact binomial for 100 of 100
+    low, high = ope_coverage.clopper_pearson(100, 100)
+    assert low == pytest.approx(0.96378, abs=1e-5) and high == 1.0

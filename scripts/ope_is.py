@@ -227,10 +227,11 @@ def plot(path: Path, e: Episodes, rows: list[dict], truth: float, args: Args) ->
     for i, row in enumerate(rows):
         estimates_axis.errorbar(i, row["estimate"], yerr=row["se"] if math.isfinite(row["se"]) else None,
                                 fmt="o", color="black", capsize=3)
-        for kind, marker in (("ch", "v"), ("t", "1"), ("bca", "2")):
+        for kind, marker, color in (("ch", "v", "tab:blue"), ("t", "^", "tab:orange"), ("bca", "s", "tab:purple")):
             value = row[f"lower_bound_{kind}"]
             if math.isfinite(value):
-                estimates_axis.scatter(i, value, marker=marker, s=60, label=f"{kind} lower bound" if i == 0 else None)
+                estimates_axis.scatter(i, value, marker=marker, s=40, color=color,
+                                       label=f"{kind} lower bound" if i == 0 else None)
     if math.isfinite(truth):
         estimates_axis.axhline(truth, color="tab:green", label="truth (on-policy Monte Carlo)")
     estimates_axis.set_xticks(range(len(rows)), [row["estimator"] for row in rows])

@@ -41,7 +41,7 @@ import numpy as np
 
 from analysis_common import pyplot, run_cli, write_csv
 from ope_common import (Episodes, Policy, PolicySpec, bca_lower_bound, by_episode, ch_confidence, ch_lower_bound,
-                        discounts, episodes, load_data, point_estimates, return_bounds, returns, t_lower_bound,
+                        discounts, episodes, epsilon_mixture, load_data, point_estimates, return_bounds, returns, t_lower_bound,
                         weight_diagnostics)
 
 CSV_COLUMNS = ["estimator", "estimate", "se", "lower_bound_ch", "lower_bound_t", "lower_bound_bca", "delta", "ess",
@@ -120,8 +120,9 @@ def evaluation_policy(spec: PolicySpec, meta: dict, obs_shape: tuple) -> Policy:
     """The policy to evaluate, made for the data's environment, which it must fit."""
     env = gym.make(meta["env_id"], **meta.get("env_kwargs", {}))
     policy = Policy(spec, meta["env_id"], env, "--eval")
-    if policy.stateful:
-        raise SystemExit("error: --eval.kind expert keeps a state along its episode: it can only be a behaviour policy")
+    if policy.stateful and not (meta["policy"]["kind"] == "expert" and meta["policy"]["epsilon"] < 1):
+        raise SystemExit("error: --eval.kind expert acts on its whole history, which the log holds only where the "
+                         "expert itself logged the data (with epsilon < 1)")
     if obs_shape != env.observation_space.shape:
         raise SystemExit(f"error: the data's observations have shape {obs_shape}, "
                          f"{meta['env_id']}'s {env.observation_space.shape}")
@@ -137,10 +138,18 @@ def mean_return(data: dict[str, np.ndarray], gamma: float) -> tuple[float, float
     return float(values.mean()), float(values.std(ddof=1) / math.sqrt(len(values)))
 
 
+def evaluation_log_probs(policy: Policy, data: dict[str, np.ndarray]) -> np.ndarray:
+    """log pi_e(.|o) [N, A] of the logged steps. The expert's choice depends on its history, not
+    the observation; in data it logged itself, its choice is each step's most likely action."""
+    if policy.stateful:
+        return epsilon_mixture(data["behaviour_probs"].argmax(1), policy.n_actions, policy.spec.epsilon)
+    return policy.log_probs(data["obs"])
+
+
 def estimate(data: dict[str, np.ndarray], meta: dict, policy: Policy, args: Args,
              truth: tuple[float, float] = (math.nan, math.nan)) -> tuple[list[dict], Episodes]:
     """One row per estimator (the CSV's columns) and the episodes' matrices."""
-    eval_log_probs = policy.log_probs(data["obs"])
+    eval_log_probs = evaluation_log_probs(policy, data)
     e = episodes(data, eval_log_probs[np.arange(len(data["action"])), data["action"]], meta.get("max_episode_steps"))
     if args.clip is not None:
         # truncate each episode's cumulative weight, step by step, at the clip
@@ -200,7 +209,7 @@ def main(args: Args) -> list[dict]:
     folder.mkdir(parents=True, exist_ok=True)
     write_csv(folder / "ope_is.csv", CSV_COLUMNS, ([row[c] for c in CSV_COLUMNS] for row in rows))
     diagnostics = weight_diagnostics(e)
-    agreement = float((policy.log_probs(data["obs"]).argmax(1) == data["behaviour_probs"].argmax(1)).mean())
+    agreement = float((evaluation_log_probs(policy, data).argmax(1) == data["behaviour_probs"].argmax(1)).mean())
     print(f"{meta['env_id']}: {e.n} episodes of {meta['policy']['kind']}, evaluating {args.eval.describe()}; "
           f"ESS {diagnostics['ess']:.1f}, max weight {diagnostics['max_weight']:.3g}, top 1 % hold "
           f"{100 * diagnostics['top1_share']:.1f} % of the weight, most likely actions agree on {100 * agreement:.1f} % "

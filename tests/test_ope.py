@@ -207,6 +207,21 @@ def test_the_estimators_agree_with_the_truth(logged):
         assert abs(estimates[name][0] - j) <= 4 * estimates["PDIS"][1], name
 
 
+def test_the_expert_is_evaluated_on_its_own_log():
+    """The expert acts on its history; on its own log its choice is each step's most likely
+    action, so at the same epsilon every weight is 1 and at another each step's ratio is known."""
+    arrays, meta = ope_collect.collect("PumpStartUp-v0", ope.PolicySpec(kind="expert", epsilon=0.05), 4, seed=3,
+                                       log_outputs=False)
+    same = ope_is.evaluation_policy(ope.PolicySpec(kind="expert", epsilon=0.05), meta, arrays["obs"].shape[1:])
+    e = ope.episodes(arrays, ope_is.evaluation_log_probs(same, arrays)[np.arange(len(arrays["action"])), arrays["action"]])
+    assert np.abs(e.log_ratios).max() < 1e-6
+    other = ope_is.evaluation_policy(ope.PolicySpec(kind="expert", epsilon=0.01), meta, arrays["obs"].shape[1:])
+    log_probs = ope_is.evaluation_log_probs(other, arrays)[np.arange(len(arrays["action"])), arrays["action"]]
+    followed = arrays["action"] == arrays["behaviour_probs"].argmax(1)
+    expected = np.where(followed, math.log((0.99 + 0.01 / 24) / (0.95 + 0.05 / 24)), math.log(0.01 / 0.05))
+    np.testing.assert_allclose(log_probs - arrays["behaviour_logp"], expected, rtol=1e-6)
+
+
 # ---------------------------------------------------------------------------- the scripts (U5, I4)
 
 
@@ -266,7 +281,9 @@ def test_collect_and_estimate_from_the_command_line(tmp_path):
         pytest.param("ope_is.py", ["--data", "one.npz", "--eval.kind", "uniform"], "holds 1 episode(s)", id="one_episode"),
         pytest.param("ope_is.py", ["--data", "partial.npz"], "lacks behaviour_logp", id="missing_keys"),
         pytest.param("ope_is.py", ["--data", "two.npz", "--eval.kind", "expert"],
-                     "expert is the pump start-up's manual sequence", id="expert_eval"),
+                     "expert is the pump start-up's manual sequence", id="expert_env_eval"),
+        pytest.param("ope_is.py", ["--data", "pump_uniform.npz", "--eval.kind", "expert"],
+                     "the log holds only where the expert itself logged the data", id="expert_eval"),
         pytest.param("ope_is.py", ["--data", "two.npz", "--eval.kind", "uniform", "--return-min", "60"],
                      "outside the bounds", id="return_bounds"),
         pytest.param("ope_is.py", ["--data", "two.npz", "--eval.kind", "greedy", "--eval.model",
@@ -282,6 +299,9 @@ def test_bad_inputs_stop_with_a_message(tmp_path, script, flags, message):
     arrays, meta = ope_collect.collect("BlowOut-v0", THRESHOLD_01, 2, log_outputs=False)
     del arrays["behaviour_logp"]
     ope_collect.save(tmp_path / "partial.npz", arrays, meta)
+    if "pump_uniform.npz" in flags:
+        uniform = ope.PolicySpec(kind="uniform")
+        ope_collect.save(tmp_path / "pump_uniform.npz", *ope_collect.collect("PumpStartUp-v0", uniform, 2, log_outputs=False))
     result = run(script, *flags, cwd=tmp_path)
     assert result.returncode != 0 and message in result.stderr, result.stderr[-2000:]
 

@@ -173,7 +173,16 @@ def check_args(args: Args) -> None:
         )
     if not 0 < args.gamma <= 1:
         errors.append(f"--gamma ({args.gamma}) must lie in (0, 1].")
-    if min(args.num_envs, args.train_frequency, args.gradient_steps, args.target_network_frequency, args.distribution_log_interval) < 1:
+    if (
+        min(
+            args.num_envs,
+            args.train_frequency,
+            args.gradient_steps,
+            args.target_network_frequency,
+            args.distribution_log_interval,
+        )
+        < 1
+    ):
         errors.append(
             "--num-envs, --train-frequency, --gradient-steps, --target-network-frequency "
             "and --distribution-log-interval must be >= 1."
@@ -221,9 +230,7 @@ class QuantileNetwork(nn.Module):
 
     def __init__(self, obs_dim: int, n_actions: int, num_cosines: int):
         super().__init__()
-        self.state_embedding = nn.Sequential(
-            nn.Linear(obs_dim, 64), nn.ReLU(), nn.Linear(64, EMBEDDING_DIM), nn.ReLU()
-        )  # fmt: skip
+        self.state_embedding = nn.Sequential(nn.Linear(obs_dim, 64), nn.ReLU(), nn.Linear(64, EMBEDDING_DIM), nn.ReLU())
         self.tau_embedding = nn.Sequential(nn.Linear(num_cosines, EMBEDDING_DIM), nn.ReLU())
         self.head = nn.Sequential(nn.Linear(EMBEDDING_DIM, 64), nn.ReLU(), nn.Linear(64, n_actions))
         # cos(π i τ) for i = 1..n: the i = 0 term of eq. 25 is a constant, which the bias already is
@@ -272,7 +279,9 @@ def distorted_q(quantile_network: QuantileNetwork, embedding, taus, risk_measure
 class FQF(nn.Module):
     """The agent as --save-model stores it: ψ and ξ, acting on the distorted expected return."""
 
-    def __init__(self, quantile_network: QuantileNetwork, fraction_network: FractionProposalNetwork, risk_measure: str, risk_eta):
+    def __init__(
+        self, quantile_network: QuantileNetwork, fraction_network: FractionProposalNetwork, risk_measure: str, risk_eta
+    ):
         super().__init__()
         self.quantile_network, self.fraction_network = quantile_network, fraction_network
         self.risk_measure, self.risk_eta = risk_measure, risk_eta
@@ -389,6 +398,7 @@ class ReplayBuffer:
         self.pos, self.size = state["pos"], state["size"]
         self.pending = [deque(pending) for pending in state["pending"]]
 
+
 def add_demonstrations(rb: ReplayBuffer, env: gym.Env, policy, episodes: int, seed: int) -> list[float]:
     """Run the expert `policy` for `episodes` episodes (seeds seed, seed + 1, ...), every step into the buffer; their returns."""
     episodic_returns = []
@@ -399,10 +409,20 @@ def add_demonstrations(rb: ReplayBuffer, env: gym.Env, policy, episodes: int, se
         while not done:
             action = policy(obs)
             next_obs, reward, terminated, truncated, info = env.step(action)
-            rb.add(obs[None], np.array([action]), next_obs[None], np.array([reward]), [terminated], [truncated], ["fmu_error" in info], demo=True)
+            rb.add(
+                obs[None],
+                np.array([action]),
+                next_obs[None],
+                np.array([reward]),
+                [terminated],
+                [truncated],
+                ["fmu_error" in info],
+                demo=True,
+            )
             obs, episodic_return, done = next_obs, episodic_return + float(reward), terminated or truncated
         episodic_returns.append(episodic_return)
     return episodic_returns
+
 
 def margin_loss(q_values: torch.Tensor, actions: torch.Tensor, demos: torch.Tensor, margin: float) -> torch.Tensor:
     """DQfD's large-margin loss (Hester et al., 2018), max_a [Q(s, a) + margin 1{a != a_E}] - Q(s, a_E), averaged over
@@ -423,7 +443,10 @@ class StopSignal:
         if self.signum is not None:
             os._exit(128 + signum)
         self.signum = signum
-        print(f"{signal.Signals(signum).name}: saving the model and a checkpoint after this step (again: stop at once)", flush=True)
+        print(
+            f"{signal.Signals(signum).name}: saving the model and a checkpoint after this step (again: stop at once)",
+            flush=True,
+        )
 
     def restore(self) -> None:
         for signum, handler in self.previous.items():
@@ -573,13 +596,21 @@ def main(args: Args) -> None:
     # the FQF paper's optimizer for ξ: RMSprop, whose steps are about lr whatever the gradient's scale
     fraction_optimizer = torch.optim.RMSprop(fraction_network.parameters(), lr=args.fraction_lr, alpha=0.95, eps=1e-5)
     target_network = copy.deepcopy(q_network)
-    trained = {"q_network": q_network, "target_network": target_network, "optimizer": optimizer, "fraction_network": fraction_network, "fraction_optimizer": fraction_optimizer}  # what a checkpoint holds
+    trained = {
+        "q_network": q_network,
+        "target_network": target_network,
+        "optimizer": optimizer,
+        "fraction_network": fraction_network,
+        "fraction_optimizer": fraction_optimizer,
+    }  # what a checkpoint holds
     rb = ReplayBuffer(args.buffer_size, obs_dim, device, args.num_envs, args.n_step, args.gamma)
     eval_env = make_env(args.env_id, args.env_kwargs, args.action_repeat)()
     buffer_restored = checkpoint is not None and checkpoint["replay_buffer"] is not None
     if args.demo_episodes and not buffer_restored:
         demo_returns = add_demonstrations(rb, eval_env, expert_policy(), args.demo_episodes, seed=args.seed + 1_000_000)
-        print(f"{args.demo_episodes} expert episodes in the replay buffer ({rb.size} transitions), mean return {np.mean(demo_returns):.2f}")
+        print(
+            f"{args.demo_episodes} expert episodes in the replay buffer ({rb.size} transitions), mean return {np.mean(demo_returns):.2f}"
+        )
     batch_idx = torch.arange(args.batch_size, device=device)
 
     reward_term_sums = defaultdict(lambda: np.zeros(args.num_envs))
@@ -619,30 +650,43 @@ def main(args: Args) -> None:
         """Weights and flags, all that `load_model` needs."""
         torch.save(
             {
-                "args": dict(vars(args)), "obs_dim": obs_dim, "n_actions": n_actions,
-                "model_state_dict": q_network.state_dict(), "fraction_state_dict": fraction_network.state_dict(),
+                "args": dict(vars(args)),
+                "obs_dim": obs_dim,
+                "n_actions": n_actions,
+                "model_state_dict": q_network.state_dict(),
+                "fraction_state_dict": fraction_network.state_dict(),
             },
             path,
-        )  # fmt: skip
+        )
 
     def save_checkpoint(step: int) -> None:
         """Everything the run needs to go on from `step` exactly as if it had not stopped."""
         rng = {
-            "python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
+            "python": random.getstate(),
+            "numpy": np.random.get_state(),
+            "torch": torch.get_rng_state(),
             "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
             "action_space": envs.action_space.np_random.bit_generator.state,
-        }  # fmt: skip
+        }
         write_checkpoint(
             {
-                "script": os.path.basename(__file__), "args": dict(vars(args)), "step": step, "rng": rng,
+                "script": os.path.basename(__file__),
+                "args": dict(vars(args)),
+                "step": step,
+                "rng": rng,
                 **{name: part.state_dict() for name, part in trained.items()},
                 "replay_buffer": rb.state_dict() if args.checkpoint_buffer else None,
-                "obs": obs, "start_obs": start_obs, "episode_starts": episode_starts, "episode_actions": episode_actions,
-                "reward_term_sums": dict(reward_term_sums), "fmu_failures": fmu_failures,
-                "best_greedy_return": best_greedy_return, "last_evaluation": last_evaluation,
+                "obs": obs,
+                "start_obs": start_obs,
+                "episode_starts": episode_starts,
+                "episode_actions": episode_actions,
+                "reward_term_sums": dict(reward_term_sums),
+                "fmu_failures": fmu_failures,
+                "best_greedy_return": best_greedy_return,
+                "last_evaluation": last_evaluation,
             },
             checkpoint_path,
-        )  # fmt: skip
+        )
 
     no_fmu_errors = np.zeros(args.num_envs, dtype=bool)
     stop, steps_done = StopSignal(), start_step
@@ -710,9 +754,7 @@ def main(args: Args) -> None:
                     next_q = distorted_q(target_network, next_embedding, next_taus, args.risk_measure, args.risk_eta)
                     # the target distribution on the same τ̂ as the prediction, with their probabilities
                     next_quantiles = target_network(next_embedding, tau_hats)[batch_idx, :, next_q.argmax(1)]
-                    target_quantiles = (
-                        data.rewards[:, None] + data.discounts[:, None] * next_quantiles
-                    )
+                    target_quantiles = data.rewards[:, None] + data.discounts[:, None] * next_quantiles
                     quantiles_at_taus = q_network(embedding, taus[:, 1:-1])[batch_idx, :, data.actions]
                 loss = quantile_huber_loss(quantiles, tau_hats, target_quantiles, taus.diff(dim=1).detach(), args.kappa)
                 if args.demo_margin > 0:  # on the expected return, the fraction-weighted quantiles
@@ -770,7 +812,9 @@ def main(args: Args) -> None:
                 flush=True,
             )
             next_progress_line = time.time() + args.progress_interval
-        if stop.signum is not None or (args.checkpoint_interval and n_multiples(global_step + 1, args.num_envs, args.checkpoint_interval)):
+        if stop.signum is not None or (
+            args.checkpoint_interval and n_multiples(global_step + 1, args.num_envs, args.checkpoint_interval)
+        ):
             save_checkpoint(steps_done)
         if stop.signum is not None:
             break

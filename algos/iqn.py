@@ -165,7 +165,16 @@ def check_args(args: Args) -> None:
         )
     if not 0 < args.gamma <= 1:
         errors.append(f"--gamma ({args.gamma}) must lie in (0, 1].")
-    if min(args.num_envs, args.train_frequency, args.gradient_steps, args.target_network_frequency, args.distribution_log_interval) < 1:
+    if (
+        min(
+            args.num_envs,
+            args.train_frequency,
+            args.gradient_steps,
+            args.target_network_frequency,
+            args.distribution_log_interval,
+        )
+        < 1
+    ):
         errors.append(
             "--num-envs, --train-frequency, --gradient-steps, --target-network-frequency "
             "and --distribution-log-interval must be >= 1."
@@ -240,7 +249,9 @@ class QuantileNetwork(nn.Module):
         return values, torch.full_like(values, 1 / n)
 
 
-def quantile_huber_loss(quantiles: torch.Tensor, taus: torch.Tensor, target_quantiles: torch.Tensor, kappa: float) -> torch.Tensor:
+def quantile_huber_loss(
+    quantiles: torch.Tensor, taus: torch.Tensor, target_quantiles: torch.Tensor, kappa: float
+) -> torch.Tensor:
     """Quantile Huber loss (thesis eq. 24) of quantiles [batch, N] at the levels taus [batch, N] against
     target samples [batch, N']. With δ[b, i, j] = target_j - pred_i, ρ = |τ_i - 1{δ < 0}| L_κ(δ) / κ is
     summed over i and averaged over j and the batch."""
@@ -325,6 +336,7 @@ class ReplayBuffer:
         self.pos, self.size = state["pos"], state["size"]
         self.pending = [deque(pending) for pending in state["pending"]]
 
+
 def add_demonstrations(rb: ReplayBuffer, env: gym.Env, policy, episodes: int, seed: int) -> list[float]:
     """Run the expert `policy` for `episodes` episodes (seeds seed, seed + 1, ...), every step into the buffer; their returns."""
     episodic_returns = []
@@ -335,10 +347,20 @@ def add_demonstrations(rb: ReplayBuffer, env: gym.Env, policy, episodes: int, se
         while not done:
             action = policy(obs)
             next_obs, reward, terminated, truncated, info = env.step(action)
-            rb.add(obs[None], np.array([action]), next_obs[None], np.array([reward]), [terminated], [truncated], ["fmu_error" in info], demo=True)
+            rb.add(
+                obs[None],
+                np.array([action]),
+                next_obs[None],
+                np.array([reward]),
+                [terminated],
+                [truncated],
+                ["fmu_error" in info],
+                demo=True,
+            )
             obs, episodic_return, done = next_obs, episodic_return + float(reward), terminated or truncated
         episodic_returns.append(episodic_return)
     return episodic_returns
+
 
 def margin_loss(q_values: torch.Tensor, actions: torch.Tensor, demos: torch.Tensor, margin: float) -> torch.Tensor:
     """DQfD's large-margin loss (Hester et al., 2018), max_a [Q(s, a) + margin 1{a != a_E}] - Q(s, a_E), averaged over
@@ -359,7 +381,10 @@ class StopSignal:
         if self.signum is not None:
             os._exit(128 + signum)
         self.signum = signum
-        print(f"{signal.Signals(signum).name}: saving the model and a checkpoint after this step (again: stop at once)", flush=True)
+        print(
+            f"{signal.Signals(signum).name}: saving the model and a checkpoint after this step (again: stop at once)",
+            flush=True,
+        )
 
     def restore(self) -> None:
         for signum, handler in self.previous.items():
@@ -423,9 +448,14 @@ def load_model(path: str, device: str = "cpu") -> tuple[QuantileNetwork, dict]:
     saved = torch.load(path, map_location=device)
     args = saved["args"]
     model = QuantileNetwork(
-        saved["obs_dim"], saved["n_actions"], args["num_cosines"], args["num_tau_samples"],
-        args["num_quantile_samples"], args["risk_measure"], args["risk_eta"],
-    ).to(device)  # fmt: skip
+        saved["obs_dim"],
+        saved["n_actions"],
+        args["num_cosines"],
+        args["num_tau_samples"],
+        args["num_quantile_samples"],
+        args["risk_measure"],
+        args["risk_eta"],
+    ).to(device)
     model.load_state_dict(saved["model_state_dict"])
     return model.eval(), saved
 
@@ -502,9 +532,14 @@ def main(args: Args) -> None:
         )
 
     q_network = QuantileNetwork(
-        obs_dim, n_actions, args.num_cosines, args.num_tau_samples, args.num_quantile_samples,
-        args.risk_measure, args.risk_eta,
-    ).to(device)  # fmt: skip
+        obs_dim,
+        n_actions,
+        args.num_cosines,
+        args.num_tau_samples,
+        args.num_quantile_samples,
+        args.risk_measure,
+        args.risk_eta,
+    ).to(device)
     # fused: one kernel for all parameters, a third of an update's time on small networks
     optimizer = torch.optim.Adam(q_network.parameters(), lr=args.learning_rate, eps=0.01 / args.batch_size, fused=True)
     target_network = copy.deepcopy(q_network)
@@ -514,7 +549,9 @@ def main(args: Args) -> None:
     buffer_restored = checkpoint is not None and checkpoint["replay_buffer"] is not None
     if args.demo_episodes and not buffer_restored:
         demo_returns = add_demonstrations(rb, eval_env, expert_policy(), args.demo_episodes, seed=args.seed + 1_000_000)
-        print(f"{args.demo_episodes} expert episodes in the replay buffer ({rb.size} transitions), mean return {np.mean(demo_returns):.2f}")
+        print(
+            f"{args.demo_episodes} expert episodes in the replay buffer ({rb.size} transitions), mean return {np.mean(demo_returns):.2f}"
+        )
     batch_idx = torch.arange(args.batch_size, device=device)
     N, N_prime, K = args.num_tau_samples, args.num_tau_prime_samples, args.num_quantile_samples
 
@@ -561,21 +598,31 @@ def main(args: Args) -> None:
     def save_checkpoint(step: int) -> None:
         """Everything the run needs to go on from `step` exactly as if it had not stopped."""
         rng = {
-            "python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
+            "python": random.getstate(),
+            "numpy": np.random.get_state(),
+            "torch": torch.get_rng_state(),
             "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
             "action_space": envs.action_space.np_random.bit_generator.state,
-        }  # fmt: skip
+        }
         write_checkpoint(
             {
-                "script": os.path.basename(__file__), "args": dict(vars(args)), "step": step, "rng": rng,
+                "script": os.path.basename(__file__),
+                "args": dict(vars(args)),
+                "step": step,
+                "rng": rng,
                 **{name: part.state_dict() for name, part in trained.items()},
                 "replay_buffer": rb.state_dict() if args.checkpoint_buffer else None,
-                "obs": obs, "start_obs": start_obs, "episode_starts": episode_starts, "episode_actions": episode_actions,
-                "reward_term_sums": dict(reward_term_sums), "fmu_failures": fmu_failures,
-                "best_greedy_return": best_greedy_return, "last_evaluation": last_evaluation,
+                "obs": obs,
+                "start_obs": start_obs,
+                "episode_starts": episode_starts,
+                "episode_actions": episode_actions,
+                "reward_term_sums": dict(reward_term_sums),
+                "fmu_failures": fmu_failures,
+                "best_greedy_return": best_greedy_return,
+                "last_evaluation": last_evaluation,
             },
             checkpoint_path,
-        )  # fmt: skip
+        )
 
     no_fmu_errors = np.zeros(args.num_envs, dtype=bool)
     stop, steps_done = StopSignal(), start_step
@@ -636,8 +683,7 @@ def main(args: Args) -> None:
                     next_q = target_network.q_values(data.next_obs, torch.rand(args.batch_size, K, device=device))
                     next_quantiles = target_network(data.next_obs, torch.rand(args.batch_size, N_prime, device=device))
                     target_quantiles = (
-                        data.rewards[:, None]
-                        + data.discounts[:, None] * next_quantiles[batch_idx, :, next_q.argmax(1)]
+                        data.rewards[:, None] + data.discounts[:, None] * next_quantiles[batch_idx, :, next_q.argmax(1)]
                     )
                 # the loss weights each prediction with the very level it was embedded at
                 taus = torch.rand(args.batch_size, N, device=device)
@@ -689,7 +735,9 @@ def main(args: Args) -> None:
                 flush=True,
             )
             next_progress_line = time.time() + args.progress_interval
-        if stop.signum is not None or (args.checkpoint_interval and n_multiples(global_step + 1, args.num_envs, args.checkpoint_interval)):
+        if stop.signum is not None or (
+            args.checkpoint_interval and n_multiples(global_step + 1, args.num_envs, args.checkpoint_interval)
+        ):
             save_checkpoint(steps_done)
         if stop.signum is not None:
             break

@@ -15,23 +15,37 @@ import gymnasium as gym
 
 from envs.blow_out import NOISY_DISTURBANCES as _BLOW_OUT_NOISY
 from envs.blow_out import STOCHASTIC_PARAMETERS as _BLOW_OUT_STOCHASTIC
+from envs.fmu_env import BoxActions, DiscreteActions, FMUEnv, FMUEnvError, MultiDiscreteActions, Observation, Uniform
 from envs.pump_start_up import STOCHASTIC_PARAMETERS as _PUMP_START_UP_STOCHASTIC
-from envs.fmu_env import (BoxActions, DiscreteActions, FMUEnv, FMUEnvError,
-                          MultiDiscreteActions, Observation, Uniform)
 from envs.wrappers import ActionRepeat
 
-__all__ = ["ActionRepeat", "FMUEnv", "FMUEnvError", "Observation", "DiscreteActions", "MultiDiscreteActions",
-           "BoxActions", "Uniform"]
+__all__ = [
+    "ActionRepeat",
+    "FMUEnv",
+    "FMUEnvError",
+    "Observation",
+    "DiscreteActions",
+    "MultiDiscreteActions",
+    "BoxActions",
+    "Uniform",
+]
 
 gym.register("BlowOut-v0", entry_point="envs.blow_out:BlowOutEnv", max_episode_steps=120)
-gym.register("BlowOutStochastic-v0", entry_point="envs.blow_out:BlowOutEnv",
-             max_episode_steps=120,
-             kwargs={"parameters": _BLOW_OUT_STOCHASTIC})
-gym.register("BlowOutNoisy-v0", entry_point="envs.blow_out:BlowOutEnv", max_episode_steps=120,
-             kwargs={"disturbances": _BLOW_OUT_NOISY})
+gym.register(
+    "BlowOutStochastic-v0",
+    entry_point="envs.blow_out:BlowOutEnv",
+    max_episode_steps=120,
+    kwargs={"parameters": _BLOW_OUT_STOCHASTIC},
+)
+gym.register(
+    "BlowOutNoisy-v0", entry_point="envs.blow_out:BlowOutEnv", max_episode_steps=120, kwargs={"disturbances": _BLOW_OUT_NOISY}
+)
 gym.register("FMU-v0", entry_point="envs.description:DescribedFMUEnv")
 
 # no TimeLimit: the pump start-up ends at its max_time by itself, as a terminal state
 gym.register("PumpStartUp-v0", entry_point="envs.pump_start_up:PumpStartUpEnv")
-gym.register("PumpStartUpStochastic-v0", entry_point="envs.pump_start_up:PumpStartUpEnv",
-             kwargs={"parameters": _PUMP_START_UP_STOCHASTIC})
+gym.register(
+    "PumpStartUpStochastic-v0",
+    entry_point="envs.pump_start_up:PumpStartUpEnv",
+    kwargs={"parameters": _PUMP_START_UP_STOCHASTIC},
+)

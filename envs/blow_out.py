@@ -122,8 +122,10 @@ class BlowOutEnv(FMUEnv):
             return names.get(ours, ours)
 
         bounds = dict(observation_bounds or {})
-        observations = [Observation(fmu_name(n), *bounds.get(n, (None, None)))
-                        for n in ("water_level", "air_mass_total", "prev_air_valve_cmd")]
+        observations = [
+            Observation(fmu_name(n), *bounds.get(n, (None, None)))
+            for n in ("water_level", "air_mass_total", "prev_air_valve_cmd")
+        ]
         if fmu is None:
             # imported here, not at the top, so that `python -m envs.build` (which imports
             # this package first) does not find itself imported twice
@@ -171,7 +173,5 @@ class BlowOutEnv(FMUEnv):
             r_level = -level
         r_switch = -1.0 if action != self._previous_action else 0.0
         self._previous_action = action
-        terms = {"water_level": self.w1 * r_level, "air": self.w2 * -action,
-                 "switch": self.w3 * r_switch}
+        terms = {"water_level": self.w1 * r_level, "air": self.w2 * -action, "switch": self.w3 * r_switch}
         return terms["water_level"] + terms["air"] + terms["switch"], terms
-

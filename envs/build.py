@@ -81,15 +81,15 @@ def find_compiler() -> str:
 def _source_files(model: str, fmi_version: int) -> list[Path]:
     model_dir = MODELS_DIR / model
     other_layers = {name for version, name in FMI_LAYERS.items() if version != fmi_version}
-    return [path for path in sorted(model_dir.glob("*.[ch]")) + sorted(COMMON_DIR.glob("*.[ch]"))
-            if path.name not in other_layers]
+    return [
+        path for path in sorted(model_dir.glob("*.[ch]")) + sorted(COMMON_DIR.glob("*.[ch]")) if path.name not in other_layers
+    ]
 
 
 # ------------------------------------------------------------------ FMI 3.0 descriptions
 
 # FMI 2.0 attribute -> its FMI 3.0 name, or None where FMI 3.0 has no such attribute
-_FMI3_ROOT_ATTRIBUTES = {"fmiVersion": None, "guid": "instantiationToken",
-                         "numberOfEventIndicators": None}
+_FMI3_ROOT_ATTRIBUTES = {"fmiVersion": None, "guid": "instantiationToken", "numberOfEventIndicators": None}
 _FMI3_COSIMULATION_ATTRIBUTES = {
     "canGetAndSetFMUstate": "canGetAndSetFMUState",
     "canSerializeFMUstate": "canSerializeFMUState",
@@ -99,15 +99,13 @@ _FMI3_COSIMULATION_ATTRIBUTES = {
     "canRunAsynchronuously": None,
 }
 # ModelStructure: FMI 2.0 list -> FMI 3.0 element per unknown
-_FMI3_UNKNOWNS = {"Outputs": "Output", "Derivatives": "ContinuousStateDerivative",
-                  "InitialUnknowns": "InitialUnknown"}
+_FMI3_UNKNOWNS = {"Outputs": "Output", "Derivatives": "ContinuousStateDerivative", "InitialUnknowns": "InitialUnknown"}
 # elements that read the same in both versions
 _FMI3_UNCHANGED = {"UnitDefinitions", "LogCategories", "DefaultExperiment", "VendorAnnotations"}
 
 
 def _renamed(attributes: dict[str, str], names: dict[str, str | None]) -> dict[str, str]:
-    return {names.get(key, key): value for key, value in attributes.items()
-            if names.get(key, key) is not None}
+    return {names.get(key, key): value for key, value in attributes.items() if names.get(key, key) is not None}
 
 
 def fmi3_descriptions(fmi2_model_description: bytes) -> tuple[bytes, bytes]:
@@ -120,12 +118,10 @@ def fmi3_descriptions(fmi2_model_description: bytes) -> tuple[bytes, bytes]:
     # FMI 2.0 refers to variables by 1-based index, FMI 3.0 by value reference
     reference = {str(i): v.get("valueReference") for i, v in enumerate(variables, start=1)}
 
-    root = ET.Element("fmiModelDescription",
-                      {"fmiVersion": "3.0", **_renamed(fmi2.attrib, _FMI3_ROOT_ATTRIBUTES)})
+    root = ET.Element("fmiModelDescription", {"fmiVersion": "3.0", **_renamed(fmi2.attrib, _FMI3_ROOT_ATTRIBUTES)})
     for element in fmi2:
         if element.tag == "CoSimulation":
-            ET.SubElement(root, "CoSimulation",
-                          _renamed(element.attrib, _FMI3_COSIMULATION_ATTRIBUTES))
+            ET.SubElement(root, "CoSimulation", _renamed(element.attrib, _FMI3_COSIMULATION_ATTRIBUTES))
         elif element.tag in _FMI3_UNCHANGED:
             root.append(element)
         elif element.tag == "ModelVariables":
@@ -133,8 +129,7 @@ def fmi3_descriptions(fmi2_model_description: bytes) -> tuple[bytes, bytes]:
             for variable in variables:
                 real = variable.find("Real")
                 if real is None or len(variable) != 1:
-                    raise FMUBuildError(f"variable {variable.get('name')!r}: only Real variables "
-                                        "are converted to FMI 3.0")
+                    raise FMUBuildError(f"variable {variable.get('name')!r}: only Real variables are converted to FMI 3.0")
                 attributes = {**variable.attrib, **real.attrib}
                 if "derivative" in attributes:
                     attributes["derivative"] = reference[attributes["derivative"]]
@@ -145,8 +140,7 @@ def fmi3_descriptions(fmi2_model_description: bytes) -> tuple[bytes, bytes]:
                 for unknown in element.findall(f"{fmi2_list}/Unknown"):
                     attributes = {"valueReference": reference[unknown.get("index")]}
                     if "dependencies" in unknown.attrib:
-                        attributes["dependencies"] = " ".join(
-                            reference[i] for i in unknown.get("dependencies").split())
+                        attributes["dependencies"] = " ".join(reference[i] for i in unknown.get("dependencies").split())
                     if "dependenciesKind" in unknown.attrib:
                         attributes["dependenciesKind"] = unknown.get("dependenciesKind")
                     ET.SubElement(structure, fmi3_tag, attributes)
@@ -174,15 +168,13 @@ def _descriptions(model: str, fmi_version: int) -> dict[str, bytes]:
     if fmi_version == 2:
         return {"modelDescription.xml": fmi2_model_description}
     model_description, build_description = fmi3_descriptions(fmi2_model_description)
-    return {"modelDescription.xml": model_description,
-            "sources/buildDescription.xml": build_description}
+    return {"modelDescription.xml": model_description, "sources/buildDescription.xml": build_description}
 
 
 # ------------------------------------------------------------------ building
 
 
-def _digest(descriptions: dict[str, bytes], sources: list[Path], command: list[str],
-            platform: str) -> str:
+def _digest(descriptions: dict[str, bytes], sources: list[Path], command: list[str], platform: str) -> str:
     h = hashlib.sha256()
     files = [*descriptions.items(), *((path.name, path.read_bytes()) for path in sources)]
     for name, content in files:
@@ -209,8 +201,9 @@ def _exclusive(lock_path: Path):
             fcntl.flock(lock, fcntl.LOCK_UN)
 
 
-def _compile(model: str, platform: str, descriptions: dict[str, bytes],
-             source_files: list[Path], compiler: str, target: Path) -> None:
+def _compile(
+    model: str, platform: str, descriptions: dict[str, bytes], source_files: list[Path], compiler: str, target: Path
+) -> None:
     with tempfile.TemporaryDirectory(prefix=f"{model}-build-") as tmp:
         staging = Path(tmp) / model
         sources = staging / "sources"
@@ -222,13 +215,19 @@ def _compile(model: str, platform: str, descriptions: dict[str, bytes],
         binary_dir = staging / "binaries" / platform
         binary_dir.mkdir(parents=True)
         library = binary_dir / (model + fmpy.sharedLibraryExtension)
-        command = [compiler, *CFLAGS, f"-I{sources}", f"-I{FMI_HEADERS_DIR}",
-                   *map(str, sorted(sources.glob("*.c"))), "-o", str(library), "-lm"]
+        command = [
+            compiler,
+            *CFLAGS,
+            f"-I{sources}",
+            f"-I{FMI_HEADERS_DIR}",
+            *map(str, sorted(sources.glob("*.c"))),
+            "-o",
+            str(library),
+            "-lm",
+        ]
         result = subprocess.run(command, capture_output=True, text=True)
         if result.returncode != 0:
-            raise FMUBuildError(
-                f"Compiling the {model} FMU failed ({' '.join(command)}):\n{result.stderr}"
-            )
+            raise FMUBuildError(f"Compiling the {model} FMU failed ({' '.join(command)}):\n{result.stderr}")
         partial = target.with_suffix(f".fmu.{os.getpid()}.tmp")
         with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as archive:
             for path in sorted(staging.rglob("*")):
@@ -243,8 +242,7 @@ def fmu_path(model: str, force: bool = False, fmi_version: int = 2) -> Path:
     if model not in available_models():
         raise ValueError(f"No FMU source named {model!r}; available: {', '.join(available_models())}")
     if fmi_version not in FMI_LAYERS:
-        raise ValueError(f"fmi_version must be one of {', '.join(map(str, FMI_LAYERS))}, "
-                         f"got {fmi_version!r}")
+        raise ValueError(f"fmi_version must be one of {', '.join(map(str, FMI_LAYERS))}, got {fmi_version!r}")
     compiler = find_compiler()
     descriptions = _descriptions(model, fmi_version)
     source_files = _source_files(model, fmi_version)
@@ -264,8 +262,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m envs.build", description=__doc__.split("\n\n")[0])
     parser.add_argument("models", nargs="*", help=f"models to build (default: all of {', '.join(available_models())})")
     parser.add_argument("--force", action="store_true", help="rebuild even when up to date")
-    parser.add_argument("--fmi-version", type=int, choices=sorted(FMI_LAYERS), default=2,
-                        help="FMI version of the FMUs to build (default: 2)")
+    parser.add_argument(
+        "--fmi-version", type=int, choices=sorted(FMI_LAYERS), default=2, help="FMI version of the FMUs to build (default: 2)"
+    )
     args = parser.parse_args(argv)
     try:
         for model in args.models or available_models():

@@ -42,16 +42,34 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from envs.fmu_env import (BoxActions, DiscreteActions, FMUEnv, FMUEnvError,
-                          MultiDiscreteActions, Observation, Uniform, closest_matches)
+from envs.fmu_env import (
+    BoxActions,
+    DiscreteActions,
+    FMUEnv,
+    FMUEnvError,
+    MultiDiscreteActions,
+    Observation,
+    Uniform,
+    closest_matches,
+)
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-_KEYS = {"fmu", "step_size", "max_episode_steps", "normalize_obs", "start_time",
-         "observations", "actions", "parameters", "reward", "terminate"}
+_KEYS = {
+    "fmu",
+    "step_size",
+    "max_episode_steps",
+    "normalize_obs",
+    "start_time",
+    "observations",
+    "actions",
+    "parameters",
+    "reward",
+    "terminate",
+}
 
 
 def load_description(path: str | os.PathLike) -> dict[str, Any]:
@@ -63,8 +81,7 @@ def load_description(path: str | os.PathLike) -> dict[str, Any]:
         text = path.read_text()
         data = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
     except (ValueError, tomllib.TOMLDecodeError) as error:
-        raise FMUEnvError(f"{path}: not valid {'JSON' if path.suffix == '.json' else 'TOML'}: "
-                          f"{error}") from error
+        raise FMUEnvError(f"{path}: not valid {'JSON' if path.suffix == '.json' else 'TOML'}: {error}") from error
     for key in data:
         if key not in _KEYS:
             raise FMUEnvError(f"{path}: unknown key {key!r}{closest_matches(key, sorted(_KEYS))}")
@@ -88,8 +105,9 @@ def _actions(entry: Any, where: str):
         raise FMUEnvError(f"{where}: [actions] needs inputs and one of values, choices, low+high")
     kinds = [k for k in ("values", "choices", "low") if k in entry]
     if len(kinds) != 1:
-        raise FMUEnvError(f"{where}: [actions] needs exactly one of values (Discrete), "
-                          "choices (MultiDiscrete) or low + high (Box)")
+        raise FMUEnvError(
+            f"{where}: [actions] needs exactly one of values (Discrete), choices (MultiDiscrete) or low + high (Box)"
+        )
     if kinds[0] == "values":
         return DiscreteActions(entry["inputs"], entry["values"])
     if kinds[0] == "choices":
@@ -143,8 +161,12 @@ class DescribedFMUEnv(FMUEnv):
         for name in self.reward_weights:
             self._output(name, f"{where}: reward")
         for condition in self.conditions:
-            if not isinstance(condition, Mapping) or "variable" not in condition or not (
-                    {"above", "below"} & set(condition)) or set(condition) - {"variable", "above", "below"}:
+            if (
+                not isinstance(condition, Mapping)
+                or "variable" not in condition
+                or not ({"above", "below"} & set(condition))
+                or set(condition) - {"variable", "above", "below"}
+            ):
                 raise FMUEnvError(f"{where}: each [[terminate]] needs variable and above and/or below")
             self._output(condition["variable"], f"{where}: terminate")
         self.reward_range = self._reward_bounds()
@@ -152,8 +174,7 @@ class DescribedFMUEnv(FMUEnv):
     def _output(self, name: str, role: str) -> None:
         if name not in self.output_names:
             self._variable(name, role)  # an unknown name gets the closest real ones
-            raise FMUEnvError(f"{role} {name!r} is not an output of the FMU; outputs: "
-                              f"{', '.join(self.output_names)}")
+            raise FMUEnvError(f"{role} {name!r} is not an output of the FMU; outputs: {', '.join(self.output_names)}")
 
     def _reward_bounds(self) -> tuple[float, float] | None:
         """Per-step reward bounds from the outputs' ranges (as observed, else as declared),

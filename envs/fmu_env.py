@@ -46,8 +46,7 @@ from fmpy.model_description import ModelDescription, ScalarVariable
 
 logger = logging.getLogger(__name__)
 
-_STATUS_LEVELS = [logging.DEBUG, logging.WARNING, logging.WARNING, logging.ERROR,
-                  logging.CRITICAL, logging.INFO]
+_STATUS_LEVELS = [logging.DEBUG, logging.WARNING, logging.WARNING, logging.ERROR, logging.CRITICAL, logging.INFO]
 _STATUS_NAMES = ["ok", "warning", "discard", "error", "fatal", "pending"]
 
 
@@ -168,8 +167,9 @@ _FMI2_LOGGER = fmi2.fmi2CallbackLoggerTYPE(_dispatch_fmi2_log)
 class _Instance:
     """One FMU instance on its own extracted copy; released exactly once."""
 
-    def __init__(self, fmu_path: str, md: ModelDescription, name: str, debug_logging: bool,
-                 log_message: Callable[[int, str, str], None]):
+    def __init__(
+        self, fmu_path: str, md: ModelDescription, name: str, debug_logging: bool, log_message: Callable[[int, str, str], None]
+    ):
         self.directory = tempfile.mkdtemp(prefix=f"fmuenv-{md.modelName}-")
         self.fmu = None
         self.states: set[int] = set()  # FMU states handed out and not yet freed
@@ -183,12 +183,13 @@ class _Instance:
     def _instantiate(self, md, name, debug_logging, log_message):
         identifier = md.coSimulation.modelIdentifier
         if md.fmiVersion.startswith("3"):
-            def fmi3_logger(env, status, category, message):
-                log_message(status, (category or b"").decode(errors="replace"),
-                            (message or b"").decode(errors="replace"))
 
-            self.fmu = fmi3.FMU3Slave(guid=md.guid, unzipDirectory=self.directory,
-                                      modelIdentifier=identifier, instanceName=name)
+            def fmi3_logger(env, status, category, message):
+                log_message(status, (category or b"").decode(errors="replace"), (message or b"").decode(errors="replace"))
+
+            self.fmu = fmi3.FMU3Slave(
+                guid=md.guid, unzipDirectory=self.directory, modelIdentifier=identifier, instanceName=name
+            )
             self.fmu.instantiate(loggingOn=debug_logging, logMessage=fmi3_logger)
         else:
             self.callbacks = fmi2.fmi2CallbackFunctions()
@@ -200,8 +201,9 @@ class _Instance:
             # a native proxy formats printf-style messages, whose variadic arguments ctypes
             # cannot see; it keeps one logger for the process, hence the dispatch by key
             addLoggerProxy(ctypes.byref(self.callbacks))
-            self.fmu = fmi2.FMU2Slave(guid=md.guid, unzipDirectory=self.directory,
-                                      modelIdentifier=identifier, instanceName=name)
+            self.fmu = fmi2.FMU2Slave(
+                guid=md.guid, unzipDirectory=self.directory, modelIdentifier=identifier, instanceName=name
+            )
             self.fmu.instantiate(callbacks=self.callbacks, loggingOn=debug_logging)
 
     def save_state(self):
@@ -299,8 +301,7 @@ class FMUEnv(gym.Env):
         self.start_time = float(start_time)
         self.stop_time = None if stop_time is None else float(stop_time)
         if self.stop_time is not None and not self.start_time < self.stop_time < math.inf:
-            raise FMUEnvError(f"stop_time {stop_time} must be finite and after start_time "
-                              f"{self.start_time}")
+            raise FMUEnvError(f"stop_time {stop_time} must be finite and after start_time {self.start_time}")
         self.max_episode_steps = max_episode_steps
         self.normalize_obs = normalize_obs
         self.debug_logging = debug_logging
@@ -328,9 +329,9 @@ class FMUEnv(gym.Env):
             shape = (len(obs_specs),)
             self.observation_space = gym.spaces.Box(0.0, 1.0, shape, dtype=np.float32)
         else:
-            self.observation_space = gym.spaces.Box(self._obs_low.astype(np.float32),
-                                                    self._obs_high.astype(np.float32),
-                                                    dtype=np.float32)
+            self.observation_space = gym.spaces.Box(
+                self._obs_low.astype(np.float32), self._obs_high.astype(np.float32), dtype=np.float32
+            )
         self._si_factor, self._si_offset = self._si_conversion(read_names)
 
         self.action_spec = actions
@@ -340,8 +341,10 @@ class FMUEnv(gym.Env):
         for name in self.disturbances:
             variable = self._variable(name, "disturbance")
             if variable.causality != "input" or name in actions.inputs:
-                raise FMUEnvError(f"disturbance {name!r} must be an FMU input that the actions do not drive "
-                                  f"(its causality is {variable.causality!r})")
+                raise FMUEnvError(
+                    f"disturbance {name!r} must be an FMU input that the actions do not drive "
+                    f"(its causality is {variable.causality!r})"
+                )
 
         self._instance: _Instance | None = None
         self._finalizer = None
@@ -360,19 +363,16 @@ class FMUEnv(gym.Env):
                 f"variable{closest_matches(name, list(self._variables))}"
             )
         if variable.type not in ("Real", "Float64", "Float32"):
-            raise FMUEnvError(f"{role} {name!r} is of type {variable.type}; only real "
-                              "(Real, Float64) variables are supported")
+            raise FMUEnvError(f"{role} {name!r} is of type {variable.type}; only real (Real, Float64) variables are supported")
         return variable
 
     def _settable(self, name: str, role: str) -> ScalarVariable:
         variable = self._variable(name, role)
         if variable.causality in ("parameter", "input") or (
-            variable.causality == "local" and variable.initial in ("exact", "approx")
-            and variable.variability != "constant"
+            variable.causality == "local" and variable.initial in ("exact", "approx") and variable.variability != "constant"
         ):
             return variable
-        raise FMUEnvError(f"{role} {name!r} has causality {variable.causality!r} and cannot be "
-                          "set; parameters and inputs can")
+        raise FMUEnvError(f"{role} {name!r} has causality {variable.causality!r} and cannot be set; parameters and inputs can")
 
     def _check_step_size(self, step_size: float) -> float:
         if not (step_size > 0 and math.isfinite(step_size)):
@@ -381,8 +381,7 @@ class FMUEnv(gym.Env):
         if cs.canHandleVariableCommunicationStepSize:
             return step_size
         experiment = self.model_description.defaultExperiment
-        fixed = getattr(cs, "fixedInternalStepSize", None) or (
-            experiment.stepSize if experiment is not None else None)
+        fixed = getattr(cs, "fixedInternalStepSize", None) or (experiment.stepSize if experiment is not None else None)
         if fixed:
             fixed = float(fixed)
             multiple = step_size / fixed
@@ -442,8 +441,7 @@ class FMUEnv(gym.Env):
         for name in inputs:
             variable = self._variable(name, "action input")
             if variable.causality != "input":
-                raise FMUEnvError(f"action input {name!r} has causality {variable.causality!r}; "
-                                  "actions must drive inputs")
+                raise FMUEnvError(f"action input {name!r} has causality {variable.causality!r}; actions must drive inputs")
         if isinstance(spec, DiscreteActions):
             table = np.asarray(spec.values, dtype=float)
             if table.ndim != 2 or table.shape[1] != len(inputs) or len(table) < 1:
@@ -459,8 +457,7 @@ class FMUEnv(gym.Env):
             if low.shape != (len(inputs),) or high.shape != (len(inputs),) or np.any(low > high):
                 raise FMUEnvError("BoxActions: low and high need one value per input, low <= high")
             return gym.spaces.Box(low.astype(np.float32), high.astype(np.float32)), None
-        raise FMUEnvError(f"actions must be DiscreteActions, MultiDiscreteActions or BoxActions, "
-                          f"got {type(spec).__name__}")
+        raise FMUEnvError(f"actions must be DiscreteActions, MultiDiscreteActions or BoxActions, got {type(spec).__name__}")
 
     # ------------------------------------------------------------------ the task (override)
 
@@ -478,14 +475,12 @@ class FMUEnv(gym.Env):
         if status >= fmi2.fmi2Discard:
             self._last_message = message
         status = status if 0 <= status < len(_STATUS_LEVELS) else 3
-        logger.log(_STATUS_LEVELS[status], "%s [%s] %s", self.model_description.modelName,
-                   category, message)
+        logger.log(_STATUS_LEVELS[status], "%s [%s] %s", self.model_description.modelName, category, message)
 
     def _new_instance(self) -> None:
         self._release_instance()
         md = self.model_description
-        instance = _Instance(self.fmu_path, md, f"{md.modelName}-{id(self):x}",
-                             self.debug_logging, self._weak_log())
+        instance = _Instance(self.fmu_path, md, f"{md.modelName}-{id(self):x}", self.debug_logging, self._weak_log())
         self._instance = instance
         self._finalizer = weakref.finalize(self, instance.release)
         self._bind_fast_calls(instance.fmu)
@@ -500,6 +495,7 @@ class FMUEnv(gym.Env):
                 env._log(status, category, message)
             else:
                 logger.log(_STATUS_LEVELS[min(max(status, 0), 5)], "[%s] %s", category, message)
+
         return log
 
     def _bind_fast_calls(self, fmu) -> None:
@@ -511,8 +507,7 @@ class FMUEnv(gym.Env):
         in_vr = (vr_type * len(inputs))(*[self._variables[n].valueReference for n in inputs])
         self._in_buffer = (ctypes.c_double * len(inputs))()
         self._in_values = np.ctypeslib.as_array(self._in_buffer)
-        out_vr = (vr_type * len(self._read_names))(
-            *[self._variables[n].valueReference for n in self._read_names])
+        out_vr = (vr_type * len(self._read_names))(*[self._variables[n].valueReference for n in self._read_names])
         self._out_buffer = (ctypes.c_double * len(self._read_names))()
         self._out_values = np.ctypeslib.as_array(self._out_buffer)
         n_in, n_out = ctypes.c_size_t(len(inputs)), ctypes.c_size_t(len(self._read_names))
@@ -527,11 +522,22 @@ class FMUEnv(gym.Env):
         if self._fmi3:
             b = ctypes.c_bool
             self._terminate = b()
-            self._step_refs = (ctypes.byref(b()), ctypes.byref(self._terminate),
-                               ctypes.byref(b()), ctypes.byref(ctypes.c_double()))
-            self._do_step.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, b,
-                                      ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
-                                      ctypes.c_void_p]
+            self._step_refs = (
+                ctypes.byref(b()),
+                ctypes.byref(self._terminate),
+                ctypes.byref(b()),
+                ctypes.byref(ctypes.c_double()),
+            )
+            self._do_step.argtypes = [
+                ctypes.c_void_p,
+                ctypes.c_double,
+                ctypes.c_double,
+                b,
+                ctypes.c_void_p,
+                ctypes.c_void_p,
+                ctypes.c_void_p,
+                ctypes.c_void_p,
+            ]
         else:
             self._do_step.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
         for f in (self._set, self._get, self._do_step):
@@ -587,8 +593,7 @@ class FMUEnv(gym.Env):
                 self._initialize(values)
                 return
             except FMICallException:
-                logger.info("%s: reset failed (%s); instantiating anew",
-                            self.model_description.modelName, self._last_message)
+                logger.info("%s: reset failed (%s); instantiating anew", self.model_description.modelName, self._last_message)
         self._new_instance()
         self._initialize(values)
 
@@ -598,19 +603,20 @@ class FMUEnv(gym.Env):
         if self._last_obs is None:
             raise gym.error.ResetNeeded("call reset() before save_state()")
         if not self.model_description.coSimulation.canGetAndSetFMUstate:
-            raise FMUEnvError(f"{self.model_description.modelName} cannot save its state "
-                              "(canGetAndSetFMUstate is false)")
+            raise FMUEnvError(f"{self.model_description.modelName} cannot save its state (canGetAndSetFMUstate is false)")
         instance = self._instance
-        snapshot = Snapshot(instance.save_state(), self._time, self._elapsed_steps,
-                            self._last_obs.copy(), self.task_state(), instance)
+        snapshot = Snapshot(
+            instance.save_state(), self._time, self._elapsed_steps, self._last_obs.copy(), self.task_state(), instance
+        )
         weakref.finalize(snapshot, instance.free_state, snapshot.fmu_state)
         return snapshot
 
     def restore_state(self, snapshot: Snapshot) -> np.ndarray:
         """Go back to a saved moment; returns its observation."""
         if snapshot.instance is not self._instance or self._needs_fresh_instance:
-            raise FMUEnvError("this snapshot belongs to an FMU instance that is gone "
-                              "(a failure or close() replaced it); save a new one")
+            raise FMUEnvError(
+                "this snapshot belongs to an FMU instance that is gone (a failure or close() replaced it); save a new one"
+            )
         fmu = self._instance.fmu
         (fmu.setFMUState if self._fmi3 else fmu.setFMUstate)(snapshot.fmu_state)
         self._time, self._elapsed_steps = snapshot.time, snapshot.elapsed_steps
@@ -672,8 +678,7 @@ class FMUEnv(gym.Env):
         self._elapsed_steps = 0
         if self._read() > fmi2.fmi2Warning:
             self._needs_fresh_instance = True
-            raise FMUEnvError(f"{self.model_description.modelName}: reading the outputs failed: "
-                              f"{self._last_message}")
+            raise FMUEnvError(f"{self.model_description.modelName}: reading the outputs failed: {self._last_message}")
         values = self._outputs_si()
         self._last_obs = self._observe(values)
         return self._last_obs, {"outputs": self._outputs_dict(values)}
@@ -695,10 +700,10 @@ class FMUEnv(gym.Env):
     def step(self, action):
         if self._last_obs is None:
             raise gym.error.ResetNeeded("call reset() before step()")
-        self._in_values[:self._n_action_inputs] = self.action_values(action)
+        self._in_values[: self._n_action_inputs] = self.action_values(action)
         if self.disturbances:
             disturbances = self._draw(self.disturbances)
-            self._in_values[self._n_action_inputs:] = list(disturbances.values())
+            self._in_values[self._n_action_inputs :] = list(disturbances.values())
         h = self.step_size
         status = self._set_inputs()
         if status <= fmi2.fmi2Warning:
@@ -735,8 +740,9 @@ class FMUEnv(gym.Env):
         self._needs_fresh_instance = True
         name = _STATUS_NAMES[status] if 0 <= status < len(_STATUS_NAMES) else str(status)
         message = self._last_message or f"the FMU returned status {name} without a message"
-        logger.warning("%s: episode ended by an FMU %s at t = %g s: %s",
-                       self.model_description.modelName, name, self._time, message)
+        logger.warning(
+            "%s: episode ended by an FMU %s at t = %g s: %s", self.model_description.modelName, name, self._time, message
+        )
         obs = self._last_obs.copy()
         self._last_obs = None
         return obs, 0.0, False, True, {"fmu_error": message, "fmu_status": name}

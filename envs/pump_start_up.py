@@ -10,22 +10,33 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import numpy as np
 
-from envs.fmu_env import (DiscreteActions, FMUEnv, MultiDiscreteActions, Observation,
-                          ParameterValue, Uniform)
+from envs.fmu_env import DiscreteActions, FMUEnv, MultiDiscreteActions, Observation, ParameterValue, Uniform
 
 #: The 19 observed FMU outputs, in the order of the thesis's Table 6.1.
 OBSERVATIONS: tuple[str, ...] = (
-    "ball_valve_position", "rotational_speed", "torque", "synced", "flow_rate",
-    "flow_rate_target", "guide_vane_opening", "level_switch_max", "air_mass_flow",
-    "air_valve_position", "simulation_time", "level_switch_min", "air_mass_total",
-    "max_pressure", "air_valve_switch", "head", "episode_done", "ball_valve_switch",
+    "ball_valve_position",
+    "rotational_speed",
+    "torque",
+    "synced",
+    "flow_rate",
+    "flow_rate_target",
+    "guide_vane_opening",
+    "level_switch_max",
+    "air_mass_flow",
+    "air_valve_position",
+    "simulation_time",
+    "level_switch_min",
+    "air_mass_total",
+    "max_pressure",
+    "air_valve_switch",
+    "head",
+    "episode_done",
+    "ball_valve_switch",
     "guide_vane_action",
 )
 #: The FMU inputs the four action components drive, and the values each can take.
-ACTION_INPUTS: tuple[str, ...] = ("air_valve_cmd", "guide_vane_cmd", "speed_switch_cmd",
-                                  "ball_valve_cmd")
-ACTION_CHOICES: tuple[tuple[float, ...], ...] = ((0.0, 1.0), (-1.0, 0.0, 1.0), (0.0, 1.0),
-                                                 (0.0, 1.0))
+ACTION_INPUTS: tuple[str, ...] = ("air_valve_cmd", "guide_vane_cmd", "speed_switch_cmd", "ball_valve_cmd")
+ACTION_CHOICES: tuple[tuple[float, ...], ...] = ((0.0, 1.0), (-1.0, 0.0, 1.0), (0.0, 1.0), (0.0, 1.0))
 N_JOINT_ACTIONS = 24
 
 
@@ -34,11 +45,12 @@ def encode_action(air_valve: int, guide_vanes: int, speed_switch: int, ball_valv
 
     ``air_valve``, ``speed_switch``, ``ball_valve`` are 0 or 1, ``guide_vanes`` is -1
     (close a step), 0 (hold) or +1 (open a step)."""
-    if air_valve not in (0, 1) or guide_vanes not in (-1, 0, 1) or speed_switch not in (0, 1) \
-            or ball_valve not in (0, 1):
-        raise ValueError(f"not a pump start-up command: air_valve={air_valve}, "
-                         f"guide_vanes={guide_vanes}, speed_switch={speed_switch}, "
-                         f"ball_valve={ball_valve}")
+    if air_valve not in (0, 1) or guide_vanes not in (-1, 0, 1) or speed_switch not in (0, 1) or ball_valve not in (0, 1):
+        raise ValueError(
+            f"not a pump start-up command: air_valve={air_valve}, "
+            f"guide_vanes={guide_vanes}, speed_switch={speed_switch}, "
+            f"ball_valve={ball_valve}"
+        )
     return 12 * air_valve + 4 * (guide_vanes + 1) + 2 * speed_switch + ball_valve
 
 
@@ -52,7 +64,8 @@ def decode_action(action: int) -> tuple[int, int, int, int]:
 
 #: The FMU input values of each joint action, row k = decode_action(k).
 JOINT_ACTION_TABLE: tuple[tuple[float, ...], ...] = tuple(
-    tuple(float(v) for v in decode_action(k)) for k in range(N_JOINT_ACTIONS))
+    tuple(float(v) for v in decode_action(k)) for k in range(N_JOINT_ACTIONS)
+)
 
 # ---------------------------------------------------------------------------- reward weights
 #
@@ -82,18 +95,18 @@ P_RATED = 998.0 * 9.81 * 0.090 * 30.0 / 0.88
 #: compressor efficiency of 0.6, J/kg
 AIR_SPECIFIC_ENERGY = 287.05 * 293.15 * math.log(6.0e5 / 1.013e5) / 0.6
 
-W1_ENERGY = 1.0 / P_RATED                    # u/J: start-up energy at the price of production
-W2_OPPORTUNITY = 1.0                         # u/s: one second of lost production, by definition
-W3_AIR = AIR_SPECIFIC_ENERGY / P_RATED       # u/kg: compressor energy of the air blown in (8.3)
-W4_BALL_VALVE = 10.0                         # u per ball valve operation
-W5_AIR_VALVE = 1.0                           # u per air valve operation
-W6_GUIDE_VANES = 0.1                         # u per step the guide vanes move
-W7_FLOW_IN_BAND = -1.0 / 0.090               # u/s per m3/s: only the imbalance |dQ| / Q_r is paid
+W1_ENERGY = 1.0 / P_RATED  # u/J: start-up energy at the price of production
+W2_OPPORTUNITY = 1.0  # u/s: one second of lost production, by definition
+W3_AIR = AIR_SPECIFIC_ENERGY / P_RATED  # u/kg: compressor energy of the air blown in (8.3)
+W4_BALL_VALVE = 10.0  # u per ball valve operation
+W5_AIR_VALVE = 1.0  # u per air valve operation
+W6_GUIDE_VANES = 0.1  # u per step the guide vanes move
+W7_FLOW_IN_BAND = -1.0 / 0.090  # u/s per m3/s: only the imbalance |dQ| / Q_r is paid
 W8_FLOW_OFF_TARGET = 998.0 * 9.81 / (0.88 * P_RATED)  # u/s per (m3/s m): pumping power, unpaid
-W9_TIMEOUT = 1.0                             # u/s of the episode, lost again by an aborted start
-SHUTDOWN_PENALTY = 300.0                     # u: a trip
-AIR_VOLUME_MAX = 0.040                       # kg: the air one start may draw from the vessel
-AIR_VOLUME_PENALTY = 60.0                    # u: recharging the vessel before the next start
+W9_TIMEOUT = 1.0  # u/s of the episode, lost again by an aborted start
+SHUTDOWN_PENALTY = 300.0  # u: a trip
+AIR_VOLUME_MAX = 0.040  # kg: the air one start may draw from the vessel
+AIR_VOLUME_PENALTY = 60.0  # u: recharging the vessel before the next start
 #: half the span of the flow error observation (``observe_flow_error``), as a fraction of
 #: the target flow: +-10 % maps onto [0, 1], the done band of +-2 % onto a fifth of it
 FLOW_ERROR_SPAN = 0.10
@@ -111,9 +124,21 @@ STOCHASTIC_PARAMETERS: dict[str, ParameterValue] = {
     "H_st": Uniform(27.0, 28.0),
 }
 
-_OUTPUTS_USED = ("rotational_speed", "torque", "synced", "flow_rate", "head", "air_mass_flow",
-                 "air_mass_total", "level_switch_min", "max_pressure", "episode_done",
-                 "air_valve_switch", "ball_valve_switch", "guide_vane_action")
+_OUTPUTS_USED = (
+    "rotational_speed",
+    "torque",
+    "synced",
+    "flow_rate",
+    "head",
+    "air_mass_flow",
+    "air_mass_total",
+    "level_switch_min",
+    "max_pressure",
+    "episode_done",
+    "air_valve_switch",
+    "ball_valve_switch",
+    "guide_vane_action",
+)
 
 
 class PumpStartUpEnv(FMUEnv):
@@ -282,16 +307,14 @@ class PumpStartUpEnv(FMUEnv):
         bounds = dict(observation_bounds or {})
         # the observed time spans the whole episode, whatever max_time is
         bounds.setdefault("simulation_time", (0.0, max_time))
-        observations = [Observation(fmu_name(n), *bounds.get(n, (None, None)))
-                        for n in OBSERVATIONS]
+        observations = [Observation(fmu_name(n), *bounds.get(n, (None, None))) for n in OBSERVATIONS]
         inputs = [fmu_name(n) for n in ACTION_INPUTS]
         if action_space == "discrete":
             actions = DiscreteActions(inputs, JOINT_ACTION_TABLE)
         elif action_space == "multi_discrete":
             actions = MultiDiscreteActions(inputs, ACTION_CHOICES)
         else:
-            raise ValueError(f"action_space must be 'discrete' or 'multi_discrete', "
-                             f"got {action_space!r}")
+            raise ValueError(f"action_space must be 'discrete' or 'multi_discrete', got {action_space!r}")
         if fmu is None:
             # imported here: `python -m envs.build` imports this package first
             from envs.build import fmu_path
@@ -322,8 +345,7 @@ class PumpStartUpEnv(FMUEnv):
         if unknown:
             raise ValueError(f"output_factors: {sorted(unknown)} are not outputs the task reads")
         self._factor = {n: float(factors.get(n, 1.0)) for n in _OUTPUTS_USED}
-        self._unit_factors = ([self._factor[n] for n in _OUTPUTS_USED]
-                              if any(f != 1.0 for f in self._factor.values()) else None)
+        self._unit_factors = [self._factor[n] for n in _OUTPUTS_USED] if any(f != 1.0 for f in self._factor.values()) else None
         self._get_used = operator.itemgetter(*(self._name[n] for n in _OUTPUTS_USED))
         self._obs_factor = {n: float(factors.get(n, 1.0)) for n in OBSERVATIONS}
         for name in self._name.values():
@@ -339,7 +361,8 @@ class PumpStartUpEnv(FMUEnv):
             else:
                 self.observation_space = gym.spaces.Box(
                     np.append(space.low, -self._flow_error_span).astype(np.float32),
-                    np.append(space.high, self._flow_error_span).astype(np.float32))
+                    np.append(space.high, self._flow_error_span).astype(np.float32),
+                )
         self.reward_range = self._per_step_reward_bounds()
         self.return_range = self._episode_return_bounds()
 
@@ -363,8 +386,11 @@ class PumpStartUpEnv(FMUEnv):
     def task_outputs(self, outputs: Mapping[str, float]) -> dict[str, float]:
         """``info["outputs"]`` by the names of `OBSERVATIONS` and the outputs the reward
         reads, in SI units (``variable_names`` and ``output_factors`` applied)."""
-        return {ours: outputs[fmu] * self._obs_factor.get(ours, self._factor.get(ours, 1.0))
-                for ours, fmu in self._task_names.items() if fmu in outputs}
+        return {
+            ours: outputs[fmu] * self._obs_factor.get(ours, self._factor.get(ours, 1.0))
+            for ours, fmu in self._task_names.items()
+            if fmu in outputs
+        }
 
     def _per_step_reward_bounds(self) -> tuple[float, float]:
         """Bounds of one step's reward, term by term, over the observed ranges."""
@@ -378,8 +404,11 @@ class PumpStartUpEnv(FMUEnv):
             sorted((-dt * self.w1 * power, 0.0)),
             (-dt * self.w2, -dt * self.w2),
             sorted((-dt * self.w3 * self._range("air_mass_flow")[1], 0.0)),
-            sorted((-self.w4, 0.0)), sorted((-self.w5, 0.0)), sorted((-self.w6, 0.0)),
-            sorted((-self.air_volume_penalty, 0.0)), sorted((-self.shutdown_penalty, 0.0)),
+            sorted((-self.w4, 0.0)),
+            sorted((-self.w5, 0.0)),
+            sorted((-self.w6, 0.0)),
+            sorted((-self.air_volume_penalty, 0.0)),
+            sorted((-self.shutdown_penalty, 0.0)),
             sorted((-self.max_time * self.w9, 0.0)),
         ]
         return sum(t[0] for t in terms), sum(t[1] for t in terms)
@@ -432,8 +461,21 @@ class PumpStartUpEnv(FMUEnv):
         values = self._get_used(outputs)  # the outputs of _OUTPUTS_USED, in its order
         if self._unit_factors is not None:
             values = [v * f for v, f in zip(values, self._unit_factors)]
-        (speed, torque, synced, q, head, air_flow, air_total, level_min, max_pressure, _done,
-         air_switch, ball_switch, gv_action) = values
+        (
+            speed,
+            torque,
+            synced,
+            q,
+            head,
+            air_flow,
+            air_total,
+            level_min,
+            max_pressure,
+            _done,
+            air_switch,
+            ball_switch,
+            gv_action,
+        ) = values
         dt = self.step_size
         deviation = abs(self.target_flow_rate - q)
         if deviation <= self.flow_band:
@@ -461,13 +503,11 @@ class PumpStartUpEnv(FMUEnv):
 
     def is_terminated(self, outputs):
         n = self._name
-        return (outputs[n["episode_done"]] >= 0.5 or outputs[n["level_switch_min"]] >= 0.5
-                or outputs[n["max_pressure"]] >= 0.5)
+        return outputs[n["episode_done"]] >= 0.5 or outputs[n["level_switch_min"]] >= 0.5 or outputs[n["max_pressure"]] >= 0.5
 
     def step(self, action):
         obs, reward, terminated, truncated, info = super().step(action)
-        if (not terminated and self._elapsed_steps >= self.episode_steps
-                and "reward_terms" in info):  # not after an FMU error
+        if not terminated and self._elapsed_steps >= self.episode_steps and "reward_terms" in info:  # not after an FMU error
             timeout = -self.max_time * self.w9
             info["reward_terms"]["timeout"] = timeout
             info["timeout"] = True
@@ -527,5 +567,4 @@ class ExpertPolicy:
                 guide_vanes = 1
             elif o["flow_rate"] > target + self.flow_margin:
                 guide_vanes = -1
-        return self.env.command(int(self.air_open), guide_vanes, int(self.speed_on),
-                                int(self.ball_open))
+        return self.env.command(int(self.air_open), guide_vanes, int(self.speed_on), int(self.ball_open))

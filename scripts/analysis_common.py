@@ -50,8 +50,9 @@ def pyplot():
     try:
         import matplotlib
     except ImportError:
-        raise SystemExit('error: the plots need matplotlib, an optional extra of this project: '
-                         'pip install -e ".[analysis]"') from None
+        raise SystemExit(
+            'error: the plots need matplotlib, an optional extra of this project: pip install -e ".[analysis]"'
+        ) from None
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -86,27 +87,39 @@ def load_saved_model(model_path: str | Path, algo_script: str | Path | None = No
     try:
         saved = torch.load(path, map_location="cpu", weights_only=True)
     except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError) as error:
-        raise SystemExit(f"error: {str(path)!r} is not a model saved by one of the algos/ scripts "
-                         f"(--save-model): torch cannot read it ({error})") from None
-    if not isinstance(saved, dict) or not isinstance(saved.get("args"), dict) \
-            or not {"exp_name", "env_id", "gamma"} <= set(saved["args"]) or "model_state_dict" not in saved:
-        raise SystemExit(f"error: {str(path)!r} is not a model saved by one of the algos/ scripts "
-                         "(--save-model): it lacks their 'args' (exp_name, env_id, gamma) and weights")
+        raise SystemExit(
+            f"error: {str(path)!r} is not a model saved by one of the algos/ scripts "
+            f"(--save-model): torch cannot read it ({error})"
+        ) from None
+    if (
+        not isinstance(saved, dict)
+        or not isinstance(saved.get("args"), dict)
+        or not {"exp_name", "env_id", "gamma"} <= set(saved["args"])
+        or "model_state_dict" not in saved
+    ):
+        raise SystemExit(
+            f"error: {str(path)!r} is not a model saved by one of the algos/ scripts "
+            "(--save-model): it lacks their 'args' (exp_name, env_id, gamma) and weights"
+        )
     exp_name = saved["args"]["exp_name"]
     script = Path(algo_script) if algo_script else ALGOS_DIR / f"{exp_name}.py"
     if not script.is_file():
         known = ", ".join(sorted(p.stem for p in ALGOS_DIR.glob("*.py")))
-        raise SystemExit(f"error: the model was saved with exp_name {exp_name!r}, but there is no script "
-                         f"{str(script)!r}; name the script that trained it with --algo-script "
-                         f"(the project's: {known})")
+        raise SystemExit(
+            f"error: the model was saved with exp_name {exp_name!r}, but there is no script "
+            f"{str(script)!r}; name the script that trained it with --algo-script "
+            f"(the project's: {known})"
+        )
     module = import_script(str(script.resolve()))
     if not hasattr(module, "load_model"):
         raise SystemExit(f"error: {str(script)!r} has no load_model(path, device); is it one of the algos/ scripts?")
     try:
         model, saved = module.load_model(str(path), device="cpu")
     except (KeyError, RuntimeError) as error:
-        raise SystemExit(f"error: {str(path)!r} does not fit {str(script)!r} ({type(error).__name__}: {error}); "
-                         "name the script that trained it with --algo-script") from None
+        raise SystemExit(
+            f"error: {str(path)!r} does not fit {str(script)!r} ({type(error).__name__}: {error}); "
+            "name the script that trained it with --algo-script"
+        ) from None
     return model, saved
 
 
@@ -115,8 +128,7 @@ def make_env(env_id: str, saved: dict, **overrides) -> gym.Env:
     of them), holding each action for the model's ``--action-repeat`` steps, or a message
     naming the closest registered ids."""
     if env_id not in gym.registry:
-        raise SystemExit(f"error: unknown environment id {env_id!r}"
-                         f"{closest_matches(env_id, list(gym.registry))}")
+        raise SystemExit(f"error: unknown environment id {env_id!r}{closest_matches(env_id, list(gym.registry))}")
     env_kwargs = {**saved["args"].get("env_kwargs", {}), **overrides}
     try:
         env = gym.make(env_id, **env_kwargs)
@@ -130,9 +142,11 @@ def check_fits(env: gym.Env, saved: dict, env_id: str) -> None:
     """The model's network must take this environment's observations and give its actions."""
     shape, n = env.observation_space.shape, getattr(env.action_space, "n", None)
     if shape != (saved["obs_dim"],) or n != saved["n_actions"]:
-        raise SystemExit(f"error: the model takes {saved['obs_dim']} observations and gives {saved['n_actions']} "
-                         f"actions, but {env_id} has observation space {env.observation_space} and action "
-                         f"space {env.action_space}; it was trained on {saved['args']['env_id']}")
+        raise SystemExit(
+            f"error: the model takes {saved['obs_dim']} observations and gives {saved['n_actions']} "
+            f"actions, but {env_id} has observation space {env.observation_space} and action "
+            f"space {env.action_space}; it was trained on {saved['args']['env_id']}"
+        )
 
 
 def fmu_env(env: gym.Env, env_id: str) -> FMUEnv:
@@ -147,8 +161,10 @@ def fmu_parameter_default(env: FMUEnv, name: str) -> float:
     """The start value that the FMU's model description gives a parameter."""
     variables = {v.name: v for v in env.model_description.modelVariables}
     if name not in variables:
-        raise SystemExit(f"error: model {env.model_description.modelName!r} has no parameter {name!r}"
-                         f"{closest_matches(name, list(variables))}")
+        raise SystemExit(
+            f"error: model {env.model_description.modelName!r} has no parameter {name!r}"
+            f"{closest_matches(name, list(variables))}"
+        )
     return float(variables[name].start)
 
 
@@ -176,8 +192,9 @@ def return_distributions(model, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return values.double().numpy(), weights.double().numpy()
 
 
-def wasserstein_1(values_u: Sequence[float], weights_u: Sequence[float] | None,
-                  values_v: Sequence[float], weights_v: Sequence[float] | None) -> float:
+def wasserstein_1(
+    values_u: Sequence[float], weights_u: Sequence[float] | None, values_v: Sequence[float], weights_v: Sequence[float] | None
+) -> float:
     """W1 between two discrete distributions (``None`` weights: all equal)."""
     return float(scipy.stats.wasserstein_distance(values_u, values_v, weights_u, weights_v))
 
@@ -209,4 +226,3 @@ def write_csv(path: Path, columns: Sequence[str], rows: Iterable[Sequence]) -> P
         writer.writerow(columns)
         writer.writerows(rows)
     return path
-

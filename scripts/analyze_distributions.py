@@ -37,9 +37,23 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis_common import (check_fits, fmu_env, fmu_parameter_default, greedy_actions, label, load_saved_model,
-                             make_env, mean_and_variance, out_dir, pyplot, return_distributions, run_cli,
-                             start_observation, wasserstein_1, write_csv)
+from analysis_common import (
+    check_fits,
+    fmu_env,
+    fmu_parameter_default,
+    greedy_actions,
+    label,
+    load_saved_model,
+    make_env,
+    mean_and_variance,
+    out_dir,
+    pyplot,
+    return_distributions,
+    run_cli,
+    start_observation,
+    wasserstein_1,
+    write_csv,
+)
 
 
 @dataclass
@@ -95,8 +109,10 @@ def main(args: Args) -> dict[str, Path]:
     if not 0 <= args.action < n_actions:
         raise SystemExit(f"error: --action {args.action} is not an action of {env_id} (0 .. {n_actions - 1})")
     if args.previous_action is not None and not 0 <= args.previous_action_index < saved["obs_dim"]:
-        raise SystemExit(f"error: --previous-action-index {args.previous_action_index} is not an observation "
-                         f"index of {env_id} (0 .. {saved['obs_dim'] - 1})")
+        raise SystemExit(
+            f"error: --previous-action-index {args.previous_action_index} is not an observation "
+            f"index of {env_id} (0 .. {saved['obs_dim'] - 1})"
+        )
     if args.grid_points < 2 or not args.grid_min < args.grid_max:
         raise SystemExit("error: the grid needs --grid-points >= 2 and --grid-min < --grid-max")
 
@@ -111,27 +127,35 @@ def main(args: Args) -> dict[str, Path]:
     start = None if callable(setting) else float(setting) / scale
     folder = out_dir(args.out_dir, args.model)
     name = f"{label(run_args['exp_name'])} (seed {run_args['seed']}) on {env_id}"
-    state = (f"{args.parameter} = level x {scale:g}, previous action "
-             f"{'as reset' if args.previous_action is None else args.previous_action}, air blown in 0")
+    state = (
+        f"{args.parameter} = level x {scale:g}, previous action "
+        f"{'as reset' if args.previous_action is None else args.previous_action}, air blown in 0"
+    )
     axis = f"{args.parameter} / w_max" if args.scale is None else f"{args.parameter} / {scale:g}"
-    print(f"{name}; initial states: {state}; training start level "
-          f"{'drawn at every reset' if start is None else f'{start:g}'}")
+    print(f"{name}; initial states: {state}; training start level {'drawn at every reset' if start is None else f'{start:g}'}")
     paths: dict[str, Path] = {}
 
     # --- the distributions at chosen levels, and the pair
     chosen = np.array(sorted(set(args.levels) | set(args.pair)), dtype=float)
     values, weights, greedy = distributions(chosen)
     paths["distributions.csv"] = write_csv(
-        folder / "distributions.csv", ["level", "action", "atom", "value", "weight"],
-        ((level, a, k, values[i, a, k], weights[i, a, k]) for i, level in enumerate(chosen)
-         for a in range(n_actions) for k in range(values.shape[2])))
+        folder / "distributions.csv",
+        ["level", "action", "atom", "value", "weight"],
+        (
+            (level, a, k, values[i, a, k], weights[i, a, k])
+            for i, level in enumerate(chosen)
+            for a in range(n_actions)
+            for k in range(values.shape[2])
+        ),
+    )
     index = {level: i for i, level in enumerate(chosen)}
     fig, axes = plt.subplots(1, len(args.levels), figsize=(5 * len(args.levels), 4), squeeze=False, sharey=True)
     for ax, level in zip(axes[0], args.levels):
         i = index[level]
         for a in range(n_actions):
-            ax.step(*cdf(values[i, a], weights[i, a]), where="post",
-                    label=f"action {a}" + (" (greedy)" if a == greedy[i] else ""))
+            ax.step(
+                *cdf(values[i, a], weights[i, a]), where="post", label=f"action {a}" + (" (greedy)" if a == greedy[i] else "")
+            )
         ax.set_title(f"{axis} = {level:g}")
         ax.set_xlabel("return")
         ax.grid(alpha=0.3)
@@ -173,8 +197,11 @@ def main(args: Args) -> dict[str, Path]:
     for p in range(len(grid)):
         for q in range(p + 1, len(grid)):
             w1[p, q] = w1[q, p] = wasserstein_1(values[p], weights[p], values[q], weights[q])
-    paths["w1_heatmap.csv"] = write_csv(folder / "w1_heatmap.csv", ["level_a", "level_b", "w1"],
-                                        ((grid[p], grid[q], w1[p, q]) for p in range(len(grid)) for q in range(len(grid))))
+    paths["w1_heatmap.csv"] = write_csv(
+        folder / "w1_heatmap.csv",
+        ["level_a", "level_b", "w1"],
+        ((grid[p], grid[q], w1[p, q]) for p in range(len(grid)) for q in range(len(grid))),
+    )
     step = grid[1] - grid[0]
     extent = (grid[0] - step / 2, grid[-1] + step / 2, grid[0] - step / 2, grid[-1] + step / 2)
     fig, ax = plt.subplots(figsize=(6.5, 5.5))
@@ -194,15 +221,21 @@ def main(args: Args) -> dict[str, Path]:
     print(f"largest W1 over the grid: {w1[p, q]:.6g} between initial levels {grid[p]:g} and {grid[q]:g}")
 
     mean, variance = mean_and_variance(values, weights)
-    paths["variance.csv"] = write_csv(folder / "variance.csv", ["level", "mean", "variance", "std"],
-                                      zip(grid, mean, variance, np.sqrt(variance)))
+    paths["variance.csv"] = write_csv(
+        folder / "variance.csv", ["level", "mean", "variance", "std"], zip(grid, mean, variance, np.sqrt(variance))
+    )
     fig, ax = plt.subplots(figsize=(8, 4.5))
     ax.plot(grid, variance, marker="o", markersize=3)
     if start is not None:
         ax.axvline(start, color="red", linestyle="--", linewidth=1, label=f"training start ({start:g})")
     if hasattr(inner, "level_min") and args.parameter == "w_start" and args.scale is None:
-        ax.axvspan(inner.level_min, inner.level_max, color="tab:green", alpha=0.12,
-                   label=f"band [{inner.level_min:g}, {inner.level_max:g}]")
+        ax.axvspan(
+            inner.level_min,
+            inner.level_max,
+            color="tab:green",
+            alpha=0.12,
+            label=f"band [{inner.level_min:g}, {inner.level_max:g}]",
+        )
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize="small")
     ax.set_xlabel(axis)

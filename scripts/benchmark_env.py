@@ -87,8 +87,9 @@ class BareFMU:
     def __init__(self, env: envs.FMUEnv, directory: str):
         md = read_model_description(env.fmu_path)
         extract(env.fmu_path, unzipdir=directory)
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=directory,
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bare")
+        self.fmu = FMU2Slave(
+            guid=md.guid, unzipDirectory=directory, modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bare"
+        )
         self.fmu.instantiate()
         by_name = {v.name: v.valueReference for v in md.modelVariables}
         self.inputs = [by_name[n] for n in env.action_spec.inputs]
@@ -162,9 +163,20 @@ def fmugym_python() -> Path:
 
 
 def time_fmugym(fmu_path: str, episodes: int, seed: int) -> tuple[float, float]:
-    result = subprocess.run([str(fmugym_python()), str(ROOT / "scripts" / "fmugym_driver.py"),
-                             fmu_path, "--episodes", str(episodes), "--seed", str(seed)],
-                            check=True, capture_output=True, text=True)
+    result = subprocess.run(
+        [
+            str(fmugym_python()),
+            str(ROOT / "scripts" / "fmugym_driver.py"),
+            fmu_path,
+            "--episodes",
+            str(episodes),
+            "--seed",
+            str(seed),
+        ],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
     numbers = json.loads(result.stdout.strip().splitlines()[-1])
     return numbers["step_us"], numbers["reset_us"]
 
@@ -190,8 +202,7 @@ def throughput(env_id: str, processes: int, seconds: float, seed: int) -> float:
     context = multiprocessing.get_context("spawn")
     start = context.Barrier(processes + 1)
     counts = context.Array("q", processes)
-    workers = [context.Process(target=_count_steps, args=(env_id, seconds, seed, start, counts, i))
-               for i in range(processes)]
+    workers = [context.Process(target=_count_steps, args=(env_id, seconds, seed, start, counts, i)) for i in range(processes)]
     for w in workers:
         w.start()
     start.wait()
@@ -201,8 +212,10 @@ def throughput(env_id: str, processes: int, seconds: float, seed: int) -> float:
 
 
 def main(args: Args) -> None:
-    print(f"median over {args.episodes} episodes of random actions; one core; "
-          "x ctypes = cost relative to the preallocated ctypes loop")
+    print(
+        f"median over {args.episodes} episodes of random actions; one core; "
+        "x ctypes = cost relative to the preallocated ctypes loop"
+    )
     for env_id in args.env_ids:
         env = gym.make(env_id)
         length = env.spec.max_episode_steps

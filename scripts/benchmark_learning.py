@@ -34,9 +34,10 @@ from typing import Literal
 
 import numpy as np
 import tyro
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
 from reproduce_thesis import THESIS_TIMESTEPS, Job, as_flags, settings
 from reproduce_thesis import run as run_logged
-from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 ROOT = Path(__file__).resolve().parents[1]
 ALGOS = ["c51", "os_c51", "qrdqn", "iqn", "fqf"]
@@ -44,10 +45,27 @@ TABLE_FLAGS = {algo: as_flags(settings(algo, THESIS_TIMESTEPS, fqf_table_setting
 #: shared by all five: a smaller batch trained every 4 steps from step 1000, a shorter horizon
 #: (gamma 0.99: about 100 steps, the scale of the task's 40 s blow), a faster target
 FAST_COMMON = [
-    "--total-timesteps", "60000", "--learning-starts", "1000", "--batch-size", "128", "--train-frequency", "4",
-    "--target-network-frequency", "1000", "--gamma", "0.99", "--start-e", "1", "--end-e", "0.0",
-    "--exploration-fraction", "0.3", "--learning-rate", "1e-3",
-]  # fmt: skip
+    "--total-timesteps",
+    "60000",
+    "--learning-starts",
+    "1000",
+    "--batch-size",
+    "128",
+    "--train-frequency",
+    "4",
+    "--target-network-frequency",
+    "1000",
+    "--gamma",
+    "0.99",
+    "--start-e",
+    "1",
+    "--end-e",
+    "0.0",
+    "--exploration-fraction",
+    "0.3",
+    "--learning-rate",
+    "1e-3",
+]
 FAST_FLAGS = {
     "c51": FAST_COMMON + ["--n-atoms", "101"],
     "os_c51": FAST_COMMON + ["--n-atoms", "101"],
@@ -57,21 +75,52 @@ FAST_FLAGS = {
 }
 #: CartPole-v1 for a fixed budget of 50,000 steps, after RL Zoo's CartPole settings (the learning tests' flags)
 CARTPOLE_COMMON = [
-    "--total-timesteps", "50000", "--learning-starts", "1000", "--buffer-size", "50000", "--gamma", "0.99",
-    "--start-e", "1", "--end-e", "0.04", "--exploration-fraction", "0.16",
-]  # fmt: skip
-CARTPOLE_DQN = ["--batch-size", "64", "--train-frequency", "2", "--target-network-frequency", "250", "--learning-rate", "2.3e-3"]
+    "--total-timesteps",
+    "50000",
+    "--learning-starts",
+    "1000",
+    "--buffer-size",
+    "50000",
+    "--gamma",
+    "0.99",
+    "--start-e",
+    "1",
+    "--end-e",
+    "0.04",
+    "--exploration-fraction",
+    "0.16",
+]
+CARTPOLE_DQN = [
+    "--batch-size",
+    "64",
+    "--train-frequency",
+    "2",
+    "--target-network-frequency",
+    "250",
+    "--learning-rate",
+    "2.3e-3",
+]
 CARTPOLE_IMPLICIT = ["--train-frequency", "256", "--target-network-frequency", "256", "--learning-rate", "1e-3"]
 CARTPOLE_FLAGS = {
     "c51": CARTPOLE_COMMON + CARTPOLE_DQN + ["--n-atoms", "51"],
     "os_c51": CARTPOLE_COMMON + CARTPOLE_DQN + ["--n-atoms", "51"],
     "qrdqn": CARTPOLE_COMMON + CARTPOLE_DQN + ["--n-quantiles", "10"],
-    "iqn": CARTPOLE_COMMON + CARTPOLE_IMPLICIT + [
-        "--batch-size", "64", "--gradient-steps", "128",
-        "--num-tau-samples", "8", "--num-tau-prime-samples", "8", "--num-quantile-samples", "8",
+    "iqn": CARTPOLE_COMMON
+    + CARTPOLE_IMPLICIT
+    + [
+        "--batch-size",
+        "64",
+        "--gradient-steps",
+        "128",
+        "--num-tau-samples",
+        "8",
+        "--num-tau-prime-samples",
+        "8",
+        "--num-quantile-samples",
+        "8",
     ],
     "fqf": CARTPOLE_COMMON + CARTPOLE_IMPLICIT + ["--batch-size", "128", "--gradient-steps", "64", "--num-fractions", "8"],
-}  # fmt: skip
+}
 SETTINGS = {"table": TABLE_FLAGS, "fast": FAST_FLAGS, "cartpole": CARTPOLE_FLAGS}
 #: the best return known for each environment: BlowOut-v0's best schedule, CartPole-v1's maximum
 REFERENCES = {"BlowOut-v0": 97.3848, "CartPole-v1": 500.0}
@@ -108,10 +157,20 @@ def train(algo: str, seed: int, args: Args, out: Path) -> Path | None:
     folder = out / f"{args.env_id}__{args.settings}" / f"{algo}__{seed}"
     folder.mkdir(parents=True, exist_ok=True)
     command = [
-        sys.executable, str(ROOT / "algos" / f"{algo}.py"), "--env-id", args.env_id, "--seed", str(seed),
-        *SETTINGS[args.settings].get(algo, []), *shlex.split(args.extra_flags),
-        "--eval-interval", str(args.eval_interval), "--eval-episodes", str(args.eval_episodes), "--save-model",
-    ]  # fmt: skip
+        sys.executable,
+        str(ROOT / "algos" / f"{algo}.py"),
+        "--env-id",
+        args.env_id,
+        "--seed",
+        str(seed),
+        *SETTINGS[args.settings].get(algo, []),
+        *shlex.split(args.extra_flags),
+        "--eval-interval",
+        str(args.eval_interval),
+        "--eval-episodes",
+        str(args.eval_episodes),
+        "--save-model",
+    ]
     code, _ = run_logged(Job(algo, seed, command, folder / "stdout.txt"), {**os.environ, "OMP_NUM_THREADS": "1"}, folder)
     if code != 0:
         print(f"run failed (exit status {code}): {' '.join(command)}; see {folder / 'stdout.txt'}", flush=True)
@@ -127,8 +186,12 @@ def summarize(run: Path, args: Args) -> dict:
     reached = next((e.step for e in greedy if e.value >= target), None)
     final = float(np.mean([e.value for e in events.Scalars("eval/episodic_return")]))
     sps = events.Scalars("charts/SPS")[-1].value
-    return {"steps_to_target": reached, "final_greedy_return": final, "best_greedy_return": max(e.value for e in greedy),
-            "sps": sps}
+    return {
+        "steps_to_target": reached,
+        "final_greedy_return": final,
+        "best_greedy_return": max(e.value for e in greedy),
+        "sps": sps,
+    }
 
 
 def main(args: Args) -> None:
@@ -145,8 +208,11 @@ def main(args: Args) -> None:
         args.eval_episodes = 1 if args.env_id == "BlowOut-v0" else 10
     out = Path(args.out_dir)
     runs = [(algo, seed) for algo in args.algos for seed in args.seeds]
-    print(f"{len(runs)} runs of {args.env_id} with the {args.settings} settings, {args.jobs} at a time; "
-          f"target {args.fraction:g} x {args.reference:g} = {args.fraction * args.reference:.2f}", flush=True)
+    print(
+        f"{len(runs)} runs of {args.env_id} with the {args.settings} settings, {args.jobs} at a time; "
+        f"target {args.fraction:g} x {args.reference:g} = {args.fraction * args.reference:.2f}",
+        flush=True,
+    )
     start = time.time()
     with ThreadPoolExecutor(args.jobs) as pool:
         folders = dict(zip(runs, pool.map(lambda run: train(*run, args, out), runs)))
@@ -163,8 +229,10 @@ def main(args: Args) -> None:
     print(f"\n{'script':<10}{'seed':>6}{'steps to target':>17}{'final greedy':>14}{'best greedy':>13}{'SPS':>7}")
     for row in rows:
         reached = "not reached" if row["steps_to_target"] is None else f"{row['steps_to_target']:d}"
-        print(f"{row['algo']:<10}{row['seed']:>6}{reached:>17}{row['final_greedy_return']:14.2f}"
-              f"{row['best_greedy_return']:13.2f}{row['sps']:7.0f}")
+        print(
+            f"{row['algo']:<10}{row['seed']:>6}{reached:>17}{row['final_greedy_return']:14.2f}"
+            f"{row['best_greedy_return']:13.2f}{row['sps']:7.0f}"
+        )
     print(f"\n{'script':<10}{'reached':>9}{'median steps':>14}{'final mean ± std':>20}")
     for algo in args.algos:
         mine = [row for row in rows if row["algo"] == algo]

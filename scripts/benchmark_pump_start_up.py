@@ -47,12 +47,26 @@ ROOT = Path(__file__).resolve().parents[1]
 ENV_ID = "PumpStartUpStochastic-v0"
 ACTION_REPEAT = 3
 RECIPE = {
-    "--env-id": ENV_ID, "--env-kwargs": ["observe_flow_error", "True"], "--action-repeat": ACTION_REPEAT, "--gamma": 0.995, "--n-step": 10,
-    "--demo-episodes": 50, "--demo-margin": 1.0, "--learning-rate": 5e-4, "--batch-size": 128,
-    "--train-frequency": 4, "--buffer-size": 300_000, "--learning-starts": 1000,
-    "--target-network-frequency": 250, "--start-e": 0.1, "--end-e": 0.01, "--exploration-fraction": 0.5,
-    "--total-timesteps": 200_000, "--eval-interval": 10_000, "--eval-episodes": 10,
-}  # fmt: skip
+    "--env-id": ENV_ID,
+    "--env-kwargs": ["observe_flow_error", "True"],
+    "--action-repeat": ACTION_REPEAT,
+    "--gamma": 0.995,
+    "--n-step": 10,
+    "--demo-episodes": 50,
+    "--demo-margin": 1.0,
+    "--learning-rate": 5e-4,
+    "--batch-size": 128,
+    "--train-frequency": 4,
+    "--buffer-size": 300_000,
+    "--learning-starts": 1000,
+    "--target-network-frequency": 250,
+    "--start-e": 0.1,
+    "--end-e": 0.01,
+    "--exploration-fraction": 0.5,
+    "--total-timesteps": 200_000,
+    "--eval-interval": 10_000,
+    "--eval-episodes": 10,
+}
 #: each script's own sizes (C51's support: the returns of start-ups that do not trip lie in it)
 SIZES = {
     "c51": {"--n-atoms": 101, "--v-min": -400.0, "--v-max": 0.0},
@@ -64,15 +78,25 @@ SIZES = {
 #: one lever undone at a time (None: the flag left out)
 ABLATIONS = {
     "no-flow-error": {"--env-kwargs": None},
-    "no-demos": {"--demo-episodes": 0, "--demo-margin": 0.0, "--start-e": 1.0, "--end-e": 0.01,
-                 "--exploration-fraction": 0.3, "--learning-starts": 5000},
+    "no-demos": {
+        "--demo-episodes": 0,
+        "--demo-margin": 0.0,
+        "--start-e": 1.0,
+        "--end-e": 0.01,
+        "--exploration-fraction": 0.3,
+        "--learning-starts": 5000,
+    },
     "no-margin": {"--demo-margin": 0.0},
     "one-step": {"--n-step": 1},
     "no-repeat": {"--action-repeat": 1, "--gamma": 0.999, "--n-step": 30, "--total-timesteps": 600_000},
 }
 EVALUATED = ["done", "trips", "time_mean", "time_p95", "air_max_g", "return_mean", "return_p05"]
-COLUMNS = (["algo", "seed", "ablation"] + EVALUATED + [f"final_{c}" for c in EVALUATED]
-           + ["steps_to_beat_expert", "minutes_to_beat_expert", "minutes", "env_steps", "model"])
+COLUMNS = (
+    ["algo", "seed", "ablation"]
+    + EVALUATED
+    + [f"final_{c}" for c in EVALUATED]
+    + ["steps_to_beat_expert", "minutes_to_beat_expert", "minutes", "env_steps", "model"]
+)
 
 
 @dataclass
@@ -144,10 +168,28 @@ def run_one(algo: str, seed: int, args: Args, out_dir: Path) -> dict:
     row = {"algo": algo, "seed": seed, "ablation": args.ablate or ""}
     for prefix, path in (("", model.parent / "best.pt"), ("final_", model)):
         json_path = run_dir / f"{prefix}evaluation.json"
-        subprocess.run([sys.executable, str(ROOT / "scripts" / "evaluate_policy.py"), "--model", str(path),
-                        "--algo-script", str(ROOT / "algos" / f"{algo}.py"), "--env-id", ENV_ID, "--episodes",
-                        str(args.eval_episodes), "--seed", str(args.eval_seed), "--quiet", "--json", str(json_path)],
-                       env=env, check=True, stdout=subprocess.DEVNULL)
+        subprocess.run(
+            [
+                sys.executable,
+                str(ROOT / "scripts" / "evaluate_policy.py"),
+                "--model",
+                str(path),
+                "--algo-script",
+                str(ROOT / "algos" / f"{algo}.py"),
+                "--env-id",
+                ENV_ID,
+                "--episodes",
+                str(args.eval_episodes),
+                "--seed",
+                str(args.eval_seed),
+                "--quiet",
+                "--json",
+                str(json_path),
+            ],
+            env=env,
+            check=True,
+            stdout=subprocess.DEVNULL,
+        )
         result = json.loads(json_path.read_text())
         result["air_max_g"] = None if result["air_max"] is None else 1000 * result["air_max"]
         row.update({prefix + c: result[c] for c in EVALUATED})
@@ -156,7 +198,9 @@ def run_one(algo: str, seed: int, args: Args, out_dir: Path) -> dict:
         **row,
         "steps_to_beat_expert": beat.step * repeat if beat else None,
         "minutes_to_beat_expert": (beat.wall_time - first_wall) / 60 if beat else None,
-        "minutes": minutes, "env_steps": decisions * repeat, "model": str(model.parent / "best.pt"),
+        "minutes": minutes,
+        "env_steps": decisions * repeat,
+        "model": str(model.parent / "best.pt"),
     }
 
 

@@ -26,9 +26,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import tyro
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
 from benchmark_env import bench_python
 from reproduce_thesis import THESIS_TIMESTEPS, as_flags, settings
-from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 ROOT = Path(__file__).resolve().parents[1]
 ALGOS = ["c51", "os_c51", "qrdqn", "iqn", "fqf"]
@@ -57,11 +58,20 @@ def script_sps(algo: str, env_id: str, args: Args) -> float:
     flags = {**settings(algo, THESIS_TIMESTEPS, fqf_table_settings=True), "learning-starts": args.learning_starts}
     with tempfile.TemporaryDirectory() as directory:
         command = [
-            sys.executable, str(ROOT / "algos" / f"{algo}.py"), "--env-id", env_id, "--seed", str(args.seed),
-            "--total-timesteps", str(args.total_timesteps), "--eval-interval", "0",
-            "--distribution-log-interval", str(args.total_timesteps),
+            sys.executable,
+            str(ROOT / "algos" / f"{algo}.py"),
+            "--env-id",
+            env_id,
+            "--seed",
+            str(args.seed),
+            "--total-timesteps",
+            str(args.total_timesteps),
+            "--eval-interval",
+            "0",
+            "--distribution-log-interval",
+            str(args.total_timesteps),
             *as_flags(flags),
-        ]  # fmt: skip
+        ]
         result = subprocess.run(command, cwd=directory, env=one_thread(), capture_output=True, text=True)
         if result.returncode != 0:
             raise SystemExit(f"error: {' '.join(command)} failed:\n{result.stderr[-2000:]}")
@@ -73,14 +83,26 @@ def script_sps(algo: str, env_id: str, args: Args) -> float:
 
 def sb3_python() -> Path:
     """SB3-contrib with the same torch and this project, in .bench/sb3."""
-    return bench_python("sb3", [["torch==2.13.0"], ["sb3-contrib==2.7.0", "-e", str(ROOT)]],
-                        "sb3-contrib 2.7.0 beside torch 2.13.0 and this project")
+    return bench_python(
+        "sb3",
+        [["torch==2.13.0"], ["sb3-contrib==2.7.0", "-e", str(ROOT)]],
+        "sb3-contrib 2.7.0 beside torch 2.13.0 and this project",
+    )
 
 
 def sb3_sps(env_id: str, args: Args) -> float:
-    command = [str(sb3_python()), str(ROOT / "scripts" / "sb3_qrdqn_driver.py"), "--env-id", env_id,
-               "--total-timesteps", str(args.total_timesteps), "--learning-starts", str(args.learning_starts),
-               "--seed", str(args.seed)]  # fmt: skip
+    command = [
+        str(sb3_python()),
+        str(ROOT / "scripts" / "sb3_qrdqn_driver.py"),
+        "--env-id",
+        env_id,
+        "--total-timesteps",
+        str(args.total_timesteps),
+        "--learning-starts",
+        str(args.learning_starts),
+        "--seed",
+        str(args.seed),
+    ]
     result = subprocess.run(command, env=one_thread(), capture_output=True, text=True)
     if result.returncode != 0:
         raise SystemExit(f"error: {' '.join(command)} failed:\n{result.stderr[-2000:]}")

@@ -92,8 +92,7 @@ def search(env: envs.FMUEnv, horizon: int, max_switches: int) -> Result:
     sys.setrecursionlimit(max(1000, 4 * horizon))
     start = time.perf_counter()
     explore(0, 0, 0, 0.0)
-    return Result(best["return"], best["schedule"], count_schedules(horizon, max_switches),
-                  steps, time.perf_counter() - start)
+    return Result(best["return"], best["schedule"], count_schedules(horizon, max_switches), steps, time.perf_counter() - start)
 
 
 def intervals(schedule: list[int]) -> list[tuple[int, int]]:
@@ -117,14 +116,24 @@ def main(args: Args) -> Result:
         raise SystemExit("--max-switches must be 0 or more")
     result = search(env.unwrapped, horizon, args.max_switches)
     env.close()
-    print(f"{args.env_id}: best return {result.best_return:.4f} over all "
-          f"{result.schedules_covered:,} schedules with <= {args.max_switches} switches "
-          f"({result.steps_simulated:,} steps simulated, {result.seconds:.1f} s)")
+    print(
+        f"{args.env_id}: best return {result.best_return:.4f} over all "
+        f"{result.schedules_covered:,} schedules with <= {args.max_switches} switches "
+        f"({result.steps_simulated:,} steps simulated, {result.seconds:.1f} s)"
+    )
     print("valve open during [s): " + ", ".join(f"[{a}, {b})" for a, b in intervals(result.schedule)))
     if args.json_out:
         with open(args.json_out, "w") as f:
-            json.dump({"env_id": args.env_id, "max_switches": args.max_switches,
-                       **result.__dict__, "open_intervals": intervals(result.schedule)}, f, indent=1)
+            json.dump(
+                {
+                    "env_id": args.env_id,
+                    "max_switches": args.max_switches,
+                    **result.__dict__,
+                    "open_intervals": intervals(result.schedule),
+                },
+                f,
+                indent=1,
+            )
     return result
 
 

@@ -60,11 +60,11 @@ class Args:
 @dataclass
 class Result:
     episode_return: float
-    time: float           # s of simulation at the end
+    time: float  # s of simulation at the end
     done: bool
     trip: bool
-    air: float            # kg blown in (pump start-up), nan elsewhere
-    steps_in_band: int    # blow-out: steps with the level in the band, else 0
+    air: float  # kg blown in (pump start-up), nan elsewhere
+    steps_in_band: int  # blow-out: steps with the level in the band, else 0
     end: str
 
 
@@ -121,9 +121,11 @@ def describe(summary: dict, blow_out: bool) -> str:
     def seconds(x):
         return "-" if x is None else f"{x:.1f} s"
 
-    line = (f"{summary['episodes']} episodes: done {summary['done']}, trips {summary['trips']}, "
-            f"time to done mean {seconds(summary['time_mean'])} (p95 {seconds(summary['time_p95'])}), "
-            f"return mean {summary['return_mean']:.2f} (p05 {summary['return_p05']:.2f})")
+    line = (
+        f"{summary['episodes']} episodes: done {summary['done']}, trips {summary['trips']}, "
+        f"time to done mean {seconds(summary['time_mean'])} (p95 {seconds(summary['time_p95'])}), "
+        f"return mean {summary['return_mean']:.2f} (p05 {summary['return_p05']:.2f})"
+    )
     if summary["air_max"] is not None:
         line += f", air max {1000 * summary['air_max']:.1f} g"
     if blow_out:
@@ -142,8 +144,9 @@ def policy_and_env(args: Args):
         env = gym.make(env_id)
         if not hasattr(env.unwrapped, "expert_policy"):
             env.close()
-            raise SystemExit(f"error: --expert needs an environment with an expert policy (the pump start-up "
-                             f"ids); {env_id} has none")
+            raise SystemExit(
+                f"error: --expert needs an environment with an expert policy (the pump start-up ids); {env_id} has none"
+            )
         expert = env.unwrapped.expert_policy()
         return expert, expert.reset, env, f"the expert on {env_id}"
     model, saved = load_saved_model(args.model, args.algo_script)
@@ -173,8 +176,9 @@ def main(args: Args) -> dict:
         if not args.quiet:
             air = "" if math.isnan(r.air) else f", air {1000 * r.air:.1f} g"
             band = f", {r.steps_in_band} steps in the band" if blow_out else ""
-            print(f"episode {i} (seed {args.seed + i}): return {r.episode_return:.2f}, {r.end} at "
-                  f"t = {r.time:.1f} s{air}{band}")
+            print(
+                f"episode {i} (seed {args.seed + i}): return {r.episode_return:.2f}, {r.end} at t = {r.time:.1f} s{air}{band}"
+            )
     env.close()
     summary = summarize(results, blow_out)
     print(describe(summary, blow_out))

@@ -72,15 +72,14 @@ class Episode:
     steps: int
     time: float
     done: bool
-    trip: str | None          # "max_pressure", "level_switch_min" or None
+    trip: str | None  # "max_pressure", "level_switch_min" or None
     truncated: bool
-    air_used: float           # kg
-    final: dict[str, float]   # the last step's observed outputs (SI, by our names)
+    air_used: float  # kg
+    final: dict[str, float]  # the last step's observed outputs (SI, by our names)
     rows: list[dict[str, float]]
 
 
-def run_episode(env: gym.Env, policy: ExpertPolicy, seed: int | None = None,
-                record: bool = True) -> Episode:
+def run_episode(env: gym.Env, policy: ExpertPolicy, seed: int | None = None, record: bool = True) -> Episode:
     task = env.unwrapped
     obs, info = env.reset(seed=seed)
     policy.reset()
@@ -103,11 +102,25 @@ def run_episode(env: gym.Env, policy: ExpertPolicy, seed: int | None = None,
             row.update({f"reward_{k}": v for k, v in info["reward_terms"].items()})
             rows.append(row)
     out = task.task_outputs(info.get("outputs", {}))
-    trip = ("max_pressure" if out.get("max_pressure", 0) >= 0.5 else
-            "level_switch_min" if out.get("level_switch_min", 0) >= 0.5 else None)
-    return Episode(total, terms, steps, out.get("simulation_time", math.nan),
-                   out.get("episode_done", 0) >= 0.5, trip, truncated,
-                   out.get("air_mass_total", math.nan), out, rows)
+    trip = (
+        "max_pressure"
+        if out.get("max_pressure", 0) >= 0.5
+        else "level_switch_min"
+        if out.get("level_switch_min", 0) >= 0.5
+        else None
+    )
+    return Episode(
+        total,
+        terms,
+        steps,
+        out.get("simulation_time", math.nan),
+        out.get("episode_done", 0) >= 0.5,
+        trip,
+        truncated,
+        out.get("air_mass_total", math.nan),
+        out,
+        rows,
+    )
 
 
 def write_csv(path: str | Path, rows: list[dict[str, float]]) -> None:
@@ -118,8 +131,7 @@ def write_csv(path: str | Path, rows: list[dict[str, float]]) -> None:
 
 
 def describe(e: Episode) -> str:
-    end = ("done" if e.done else f"TRIP ({e.trip})" if e.trip else
-           "timeout" if e.truncated else "ended")
+    end = "done" if e.done else f"TRIP ({e.trip})" if e.trip else "timeout" if e.truncated else "ended"
     f = e.final
     lines = [
         f"return {e.episode_return:.2f}   end: {end} at t = {e.time:.1f} s ({e.steps} steps)",
@@ -155,8 +167,10 @@ def main(args: Args) -> list[Episode]:
     policy = ExpertPolicy(env.unwrapped, args.air_budget, args.rewater_wait, args.flow_margin)
     if args.benchmark:
         us = benchmark(env, policy, args.benchmark_episodes)
-        print(f"{args.env_id}: median {us:.1f} us per env.step "
-              f"(expert episodes, {args.benchmark_episodes} of them, policy not timed)")
+        print(
+            f"{args.env_id}: median {us:.1f} us per env.step "
+            f"(expert episodes, {args.benchmark_episodes} of them, policy not timed)"
+        )
         env.close()
         return []
     results = []
@@ -171,11 +185,13 @@ def main(args: Args) -> list[Episode]:
     if len(results) > 1:
         returns = [e.episode_return for e in results]
         done = [e.time for e in results if e.done]
-        print(f"=== {len(results)} episodes: mean return {np.mean(returns):.2f} "
-              f"(min {min(returns):.2f}, max {max(returns):.2f}); done {len(done)}, trips "
-              f"{sum(e.trip is not None for e in results)}; mean time to done "
-              f"{np.mean(done) if done else math.nan:.1f} s; mean air "
-              f"{1000 * np.mean([e.air_used for e in results]):.1f} g")
+        print(
+            f"=== {len(results)} episodes: mean return {np.mean(returns):.2f} "
+            f"(min {min(returns):.2f}, max {max(returns):.2f}); done {len(done)}, trips "
+            f"{sum(e.trip is not None for e in results)}; mean time to done "
+            f"{np.mean(done) if done else math.nan:.1f} s; mean air "
+            f"{1000 * np.mean([e.air_used for e in results]):.1f} g"
+        )
     env.close()
     return results
 

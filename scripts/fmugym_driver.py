@@ -61,10 +61,19 @@ def main():
     outputs = VarSpace("outputs")
     for name, (low, high) in OBSERVED.items():
         outputs.add_var_box(name, low, high)
-    config = FMUGymConfig(fmu_path=args.fmu, start_time=0.0, stop_time=float(args.steps) + 1.0,
-                          sim_step_size=1.0, action_step_size=1.0, inputs=inputs, outputs=outputs,
-                          input_noise=VarSpace("input_noise"), output_noise=VarSpace("output_noise"),
-                          random_vars=VarSpace("random_vars"), terminations=VarSpace("terminations"))
+    config = FMUGymConfig(
+        fmu_path=args.fmu,
+        start_time=0.0,
+        stop_time=float(args.steps) + 1.0,
+        sim_step_size=1.0,
+        action_step_size=1.0,
+        inputs=inputs,
+        outputs=outputs,
+        input_noise=VarSpace("input_noise"),
+        output_noise=VarSpace("output_noise"),
+        random_vars=VarSpace("random_vars"),
+        terminations=VarSpace("terminations"),
+    )
     env = BlowOutFMUGym(config)
     rng = np.random.default_rng(args.seed)
     step_us, reset_us = [], []

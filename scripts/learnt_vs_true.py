@@ -62,12 +62,40 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from analysis_common import (check_fits, fmu_env, fmu_parameter_default, greedy_actions, label,
-                             load_saved_model, make_env, mean_and_variance, out_dir, pyplot, return_distributions,
-                             run_cli, wasserstein_1, write_csv)
+from analysis_common import (
+    check_fits,
+    fmu_env,
+    fmu_parameter_default,
+    greedy_actions,
+    label,
+    load_saved_model,
+    make_env,
+    mean_and_variance,
+    out_dir,
+    pyplot,
+    return_distributions,
+    run_cli,
+    wasserstein_1,
+    write_csv,
+)
 
-SUMMARY_COLUMNS = ["env_id", "initial_observation", "fixed", "drawn", "action", "gamma", "episodes", "left_out",
-                   "w1", "return_range", "w1_relative", "mean_true", "std_true", "mean_learnt", "std_learnt"]
+SUMMARY_COLUMNS = [
+    "env_id",
+    "initial_observation",
+    "fixed",
+    "drawn",
+    "action",
+    "gamma",
+    "episodes",
+    "left_out",
+    "w1",
+    "return_range",
+    "w1_relative",
+    "mean_true",
+    "std_true",
+    "mean_learnt",
+    "std_learnt",
+]
 
 
 @dataclass
@@ -105,8 +133,10 @@ def stochastic_variant(env_id: str) -> str:
         return env_id
     variant = f"{name}Stochastic-v{version}"
     if not name or variant not in gym.registry:
-        raise SystemExit(f"error: {env_id} has no registered stochastic variant {variant}; "
-                         "name the environment of the true returns with --env-id")
+        raise SystemExit(
+            f"error: {env_id} has no registered stochastic variant {variant}; "
+            "name the environment of the true returns with --env-id"
+        )
     return variant
 
 
@@ -163,9 +193,11 @@ def main(args: Args) -> dict:
         if before:
             episode_env.unwrapped.np_random = np.random.default_rng(args.seed + i)
         if observations and not np.allclose(obs, observations[0], atol=1e-6):
-            raise SystemExit(f"error: episode {i} starts from {obs}, not {observations[0]}: the reset of {env_id} "
-                             "draws more of the initial observation than --parameter fixes"
-                             + (" (or the policy's first steps differ)" if before else ""))
+            raise SystemExit(
+                f"error: episode {i} starts from {obs}, not {observations[0]}: the reset of {env_id} "
+                "draws more of the initial observation than --parameter fixes"
+                + (" (or the policy's first steps differ)" if before else "")
+            )
         observations.append(np.asarray(obs, dtype=np.float32))
     start_obs, observations = observations[0], np.stack(observations)
     rewards = np.zeros((args.episodes, steps))
@@ -179,8 +211,10 @@ def main(args: Args) -> dict:
             if terminated or truncated:
                 running[i], failed[i] = False, "fmu_error" in info
                 if failed[i]:
-                    print(f"warning: episode {i} (seed {args.seed + i}) was cut short by an FMU error and is left "
-                          f"out: {info['fmu_error']}")
+                    print(
+                        f"warning: episode {i} (seed {args.seed + i}) was cut short by an FMU error and is left "
+                        f"out: {info['fmu_error']}"
+                    )
         if not running.any():
             break
     for episode_env in episode_envs:
@@ -206,10 +240,28 @@ def main(args: Args) -> dict:
     w1 = wasserstein_1(values, weights, returns, None)
     spread = float(returns.max() - returns.min())
     relative = w1 / spread if spread > 0 else float("nan")
-    summary = dict(zip(SUMMARY_COLUMNS, [
-        env_id, " ".join(f"{x:.6g}" for x in start_obs), " ".join(f"{k}={v:g}" for k, v in fixed.items()),
-        " ".join(drawn), action, gamma, len(returns), left_out, w1, spread, relative,
-        float(returns.mean()), float(returns.std()), float(mean_learnt), float(np.sqrt(var_learnt))]))
+    summary = dict(
+        zip(
+            SUMMARY_COLUMNS,
+            [
+                env_id,
+                " ".join(f"{x:.6g}" for x in start_obs),
+                " ".join(f"{k}={v:g}" for k, v in fixed.items()),
+                " ".join(drawn),
+                action,
+                gamma,
+                len(returns),
+                left_out,
+                w1,
+                spread,
+                relative,
+                float(returns.mean()),
+                float(returns.std()),
+                float(mean_learnt),
+                float(np.sqrt(var_learnt)),
+            ],
+        )
+    )
 
     name = f"{label(run_args['exp_name'])} (seed {run_args['seed']}, trained on {run_args['env_id']})"
     print(f"{name}, greedy action {action} at the initial observation {summary['initial_observation']}")
@@ -218,20 +270,28 @@ def main(args: Args) -> dict:
         where, reset_seeds = f"state after {before * decision_seconds:g} s of the greedy policy", f"seed {args.seed}"
     else:
         where, reset_seeds = "initial state", seeds_text
-    print(f"the same {where}: {summary['fixed']} fixed at every reset of {env_id}; drawn anew at every reset "
-          f"({reset_seeds}): {', '.join(drawn) or 'nothing'}; drawn at every step ({seeds_text}"
-          + (f" from {before * decision_seconds:g} s" if before else "") + f"): {', '.join(noise) or 'nothing'}")
-    print(f"true (Monte Carlo, {len(returns)} episodes of {steps} steps, gamma {gamma:g}; the return after them is "
-          f"at most {tail:.3g} in size, with |r| <= {reward_bound:.3g} {bound_source}): mean {returns.mean():.4f}, "
-          f"std {returns.std():.4f}, range [{returns.min():.4f}, {returns.max():.4f}]")
+    print(
+        f"the same {where}: {summary['fixed']} fixed at every reset of {env_id}; drawn anew at every reset "
+        f"({reset_seeds}): {', '.join(drawn) or 'nothing'}; drawn at every step ({seeds_text}"
+        + (f" from {before * decision_seconds:g} s" if before else "")
+        + f"): {', '.join(noise) or 'nothing'}"
+    )
+    print(
+        f"true (Monte Carlo, {len(returns)} episodes of {steps} steps, gamma {gamma:g}; the return after them is "
+        f"at most {tail:.3g} in size, with |r| <= {reward_bound:.3g} {bound_source}): mean {returns.mean():.4f}, "
+        f"std {returns.std():.4f}, range [{returns.min():.4f}, {returns.max():.4f}]"
+    )
     print(f"learnt ({len(values)} atoms): mean {mean_learnt:.4f}, std {np.sqrt(var_learnt):.4f}")
-    print(f"W1(learnt, true) = {w1:.6g}; relative to the range of the true returns ({spread:.6g}): "
-          + (f"{relative:.4g}" if spread > 0 else "n/a (the true returns are all equal)"))
+    print(
+        f"W1(learnt, true) = {w1:.6g}; relative to the range of the true returns ({spread:.6g}): "
+        + (f"{relative:.4g}" if spread > 0 else "n/a (the true returns are all equal)")
+    )
 
     fig, (ax_hist, ax_cdf) = plt.subplots(1, 2, figsize=(12, 4.5))
     edges = np.histogram_bin_edges(np.concatenate([returns, values]), bins=40)
-    ax_hist.hist(returns, bins=edges, weights=np.full(len(returns), 1 / len(returns)), alpha=0.6,
-                 label=f"true, {len(returns)} episodes")
+    ax_hist.hist(
+        returns, bins=edges, weights=np.full(len(returns), 1 / len(returns)), alpha=0.6, label=f"true, {len(returns)} episodes"
+    )
     ax_hist.hist(values, bins=edges, weights=weights / weights.sum(), alpha=0.6, label=f"learnt, {len(values)} atoms")
     ax_hist.set_ylabel("probability")
     for source, v, w in (("true", returns, np.full(len(returns), 1 / len(returns))), ("learnt", values, weights)):
@@ -243,8 +303,9 @@ def main(args: Args) -> dict:
         ax.grid(alpha=0.3)
         ax.legend(fontsize="small")
     relative_text = f"{relative:.3g} of the true range" if spread > 0 else "true returns all equal"
-    fig.suptitle(f"{name} on {env_id}, action {action}, {summary['fixed']}: "
-                 f"W1 = {w1:.4g} ({relative_text})", fontsize="medium")
+    fig.suptitle(
+        f"{name} on {env_id}, action {action}, {summary['fixed']}: W1 = {w1:.4g} ({relative_text})", fontsize="medium"
+    )
     fig.tight_layout()
     folder = out_dir(args.out_dir, args.model)
     png = folder / "learnt_vs_true.png"
@@ -252,19 +313,29 @@ def main(args: Args) -> dict:
     plt.close(fig)
     rows = [("true", i, s, g, 1 / len(returns), u) for i, (s, g, u) in enumerate(zip(seeds, returns, undiscounted))]
     rows += [("learnt", k, "", v, w, "") for k, (v, w) in enumerate(zip(values, weights))]
-    csv_path = write_csv(folder / "learnt_vs_true.csv",
-                         ["source", "index", "seed", "value", "weight", "undiscounted_return"], rows)
+    csv_path = write_csv(
+        folder / "learnt_vs_true.csv", ["source", "index", "seed", "value", "weight", "undiscounted_return"], rows
+    )
     summary_path = write_csv(folder / "learnt_vs_true_summary.csv", SUMMARY_COLUMNS, [summary.values()])
     print(f"wrote {png}, {csv_path} and {summary_path}")
     if args.json:
         levels = [0.05, 0.25, 0.5, 0.75, 0.95]
         numbers = {
-            "w1": w1, "w1_over_range": relative, "range": spread, "state_after": before * decision_seconds,
-            "true": {"mean": float(returns.mean()), "std": float(returns.std()),
-                     "quantiles": dict(zip(map(str, levels), np.quantile(returns, levels).tolist()))},
-            "learnt": {"mean": float(mean_learnt), "std": float(np.sqrt(var_learnt)),
-                       "quantiles": dict(zip(map(str, levels), weighted_quantiles(values, weights, levels)))},
-        }  # fmt: skip
+            "w1": w1,
+            "w1_over_range": relative,
+            "range": spread,
+            "state_after": before * decision_seconds,
+            "true": {
+                "mean": float(returns.mean()),
+                "std": float(returns.std()),
+                "quantiles": dict(zip(map(str, levels), np.quantile(returns, levels).tolist())),
+            },
+            "learnt": {
+                "mean": float(mean_learnt),
+                "std": float(np.sqrt(var_learnt)),
+                "quantiles": dict(zip(map(str, levels), weighted_quantiles(values, weights, levels))),
+            },
+        }
         Path(args.json).write_text(json.dumps(numbers, indent=2))
         print(f"wrote {args.json}")
     return summary

@@ -57,8 +57,9 @@ class Args:
 
 def git_commit() -> str | None:
     try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True,
-                              check=True).stdout.strip()
+        return subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True, check=True
+        ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return None
 
@@ -74,8 +75,15 @@ def resolve_env(spec: PolicySpec, env_id: str | None, env_kwargs: dict | None) -
     return env_id, dict(env_kwargs if env_kwargs else saved_args.get("env_kwargs", {}))
 
 
-def collect(env_id: str | None, spec: PolicySpec, episodes: int, seed: int = 0, num_envs: int = 16,
-            env_kwargs: dict | None = None, log_outputs: bool = True) -> tuple[dict[str, np.ndarray], dict]:
+def collect(
+    env_id: str | None,
+    spec: PolicySpec,
+    episodes: int,
+    seed: int = 0,
+    num_envs: int = 16,
+    env_kwargs: dict | None = None,
+    log_outputs: bool = True,
+) -> tuple[dict[str, np.ndarray], dict]:
     """``(arrays, meta)`` of ``episodes`` logged episodes (the file format of this script)."""
     if episodes < 1 or num_envs < 1:
         raise SystemExit(f"error: --episodes and --num-envs must be >= 1, got {episodes} and {num_envs}")
@@ -86,11 +94,27 @@ def collect(env_id: str | None, spec: PolicySpec, episodes: int, seed: int = 0, 
     except TypeError as error:
         raise SystemExit(f"error: cannot make {env_id} with --env-kwargs {env_kwargs}: {error}") from None
     if not isinstance(envs[0].action_space, gym.spaces.Discrete):
-        raise SystemExit(f"error: {env_id} has action space {envs[0].action_space}; off-policy evaluation here needs discrete actions")
+        raise SystemExit(
+            f"error: {env_id} has action space {envs[0].action_space}; off-policy evaluation here needs discrete actions"
+        )
     policy = Policy(spec, env_id, envs[0])
-    steps: dict[str, list] = {key: [] for key in ("obs", "next_obs", "action", "reward", "terminated", "truncated",
-                                                  "episode", "t", "behaviour_logp", "behaviour_probs",
-                                                  "outputs", "next_outputs")}
+    steps: dict[str, list] = {
+        key: []
+        for key in (
+            "obs",
+            "next_obs",
+            "action",
+            "reward",
+            "terminated",
+            "truncated",
+            "episode",
+            "t",
+            "behaviour_logp",
+            "behaviour_probs",
+            "outputs",
+            "next_outputs",
+        )
+    }
     output_names: list[str] = []
     finished: dict[int, tuple[float, int]] = {}
     failures = 0
@@ -105,8 +129,15 @@ def collect(env_id: str | None, spec: PolicySpec, episodes: int, seed: int = 0, 
         index, next_episode = next_episode, next_episode + 1
         obs, info = envs[slot].reset(seed=seed + index)
         policy.reset(slot, envs[slot])
-        return {"episode": index, "rng": np.random.default_rng((seed, index)), "t": 0, "obs": obs,
-                "outputs": info.get("outputs", {}), "return": 0.0, "steps": {key: [] for key in steps}}
+        return {
+            "episode": index,
+            "rng": np.random.default_rng((seed, index)),
+            "t": 0,
+            "obs": obs,
+            "outputs": info.get("outputs", {}),
+            "return": 0.0,
+            "steps": {key: [] for key in steps},
+        }
 
     def outputs_row(outputs: dict) -> list[float]:
         if not output_names:
@@ -127,11 +158,18 @@ def collect(env_id: str | None, spec: PolicySpec, episodes: int, seed: int = 0, 
                 slots[i] = start(i)
                 continue
             record = s["steps"]
-            for key, value in (("obs", obs[row]), ("next_obs", np.asarray(next_obs, dtype=np.float32)),
-                               ("action", action), ("reward", float(reward)), ("terminated", terminated),
-                               ("truncated", truncated), ("episode", s["episode"]), ("t", s["t"]),
-                               ("behaviour_logp", log_probs[row, action]),
-                               ("behaviour_probs", np.exp(log_probs[row]).astype(np.float32))):
+            for key, value in (
+                ("obs", obs[row]),
+                ("next_obs", np.asarray(next_obs, dtype=np.float32)),
+                ("action", action),
+                ("reward", float(reward)),
+                ("terminated", terminated),
+                ("truncated", truncated),
+                ("episode", s["episode"]),
+                ("t", s["t"]),
+                ("behaviour_logp", log_probs[row, action]),
+                ("behaviour_probs", np.exp(log_probs[row]).astype(np.float32)),
+            ):
                 record[key].append(value)
             if log_outputs:
                 record["outputs"].append(outputs_row(s["outputs"]))
@@ -147,13 +185,19 @@ def collect(env_id: str | None, spec: PolicySpec, episodes: int, seed: int = 0, 
     for env in envs:
         env.close()
     if failures > 0.01 * (failures + len(finished)):
-        raise SystemExit(f"error: {failures} of {failures + len(finished)} episodes ended in an FMU error; dropping more "
-                         "than 1 % would bias every estimator (it keeps only the episodes that survived)")
+        raise SystemExit(
+            f"error: {failures} of {failures + len(finished)} episodes ended in an FMU error; dropping more "
+            "than 1 % would bias every estimator (it keeps only the episodes that survived)"
+        )
     arrays = {
-        "obs": np.array(steps["obs"], dtype=np.float32), "next_obs": np.array(steps["next_obs"], dtype=np.float32),
-        "action": np.array(steps["action"], dtype=np.int64), "reward": np.array(steps["reward"], dtype=np.float64),
-        "terminated": np.array(steps["terminated"], dtype=bool), "truncated": np.array(steps["truncated"], dtype=bool),
-        "episode": np.array(steps["episode"], dtype=np.int32), "t": np.array(steps["t"], dtype=np.int32),
+        "obs": np.array(steps["obs"], dtype=np.float32),
+        "next_obs": np.array(steps["next_obs"], dtype=np.float32),
+        "action": np.array(steps["action"], dtype=np.int64),
+        "reward": np.array(steps["reward"], dtype=np.float64),
+        "terminated": np.array(steps["terminated"], dtype=bool),
+        "truncated": np.array(steps["truncated"], dtype=bool),
+        "episode": np.array(steps["episode"], dtype=np.int32),
+        "t": np.array(steps["t"], dtype=np.int32),
         "behaviour_logp": np.array(steps["behaviour_logp"], dtype=np.float64),
         "behaviour_probs": np.array(steps["behaviour_probs"], dtype=np.float32),
     }
@@ -169,11 +213,16 @@ def collect(env_id: str | None, spec: PolicySpec, episodes: int, seed: int = 0, 
     reward_range = getattr(unwrapped, "reward_range", None)
     return_range = getattr(unwrapped, "return_range", None)
     meta = {
-        "env_id": env_id, "env_kwargs": env_kwargs, "policy": policy.metadata(), "seed": seed,
+        "env_id": env_id,
+        "env_kwargs": env_kwargs,
+        "policy": policy.metadata(),
+        "seed": seed,
         "reward_range": [float(v) for v in reward_range] if reward_range is not None else None,
         "return_range": [float(v) for v in return_range] if return_range is not None else None,
         "max_episode_steps": envs[0].spec.max_episode_steps if envs[0].spec else None,
-        "n_actions": policy.n_actions, "fmu_failures": failures, "git_commit": git_commit(),
+        "n_actions": policy.n_actions,
+        "fmu_failures": failures,
+        "git_commit": git_commit(),
     }
     return arrays, meta
 
@@ -192,15 +241,21 @@ def default_out(env_id: str, spec: PolicySpec, seed: int) -> Path:
 
 def main(args: Args) -> Path:
     start = time.time()
-    arrays, meta = collect(args.env_id, args.policy, args.episodes, args.seed, args.num_envs, args.env_kwargs,
-                           args.log_outputs)
+    arrays, meta = collect(
+        args.env_id, args.policy, args.episodes, args.seed, args.num_envs, args.env_kwargs, args.log_outputs
+    )
     path = save(args.out or default_out(meta["env_id"], args.policy, args.seed), arrays, meta)
     returns = arrays["episode_return"]
-    write_csv(path.with_name(path.stem + "_returns.csv"), ["episode", "seed", "return", "length"],
-              zip(range(len(returns)), arrays["episode_seed"], returns, arrays["episode_length"]))
-    print(f"{meta['env_id']}, {args.policy.describe()}: {len(returns)} episodes ({meta['fmu_failures']} FMU failures "
-          f"dropped), return {returns.mean():.3f} ± {returns.std(ddof=1) / np.sqrt(len(returns)):.3f} "
-          f"(std {returns.std(ddof=1):.3f}), {len(arrays['reward'])} steps in {time.time() - start:.1f} s")
+    write_csv(
+        path.with_name(path.stem + "_returns.csv"),
+        ["episode", "seed", "return", "length"],
+        zip(range(len(returns)), arrays["episode_seed"], returns, arrays["episode_length"]),
+    )
+    print(
+        f"{meta['env_id']}, {args.policy.describe()}: {len(returns)} episodes ({meta['fmu_failures']} FMU failures "
+        f"dropped), return {returns.mean():.3f} ± {returns.std(ddof=1) / np.sqrt(len(returns)):.3f} "
+        f"(std {returns.std(ddof=1):.3f}), {len(arrays['reward'])} steps in {time.time() - start:.1f} s"
+    )
     print(f"wrote {path}")
     return path
 

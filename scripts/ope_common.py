@@ -26,8 +26,18 @@ import torch
 from analysis_common import check_fits, load_saved_model
 
 #: what every logged-data file holds (``ope_collect.py`` writes them): per step, then per episode
-STEP_KEYS = ("obs", "next_obs", "action", "reward", "terminated", "truncated", "episode", "t",
-             "behaviour_logp", "behaviour_probs")
+STEP_KEYS = (
+    "obs",
+    "next_obs",
+    "action",
+    "reward",
+    "terminated",
+    "truncated",
+    "episode",
+    "t",
+    "behaviour_logp",
+    "behaviour_probs",
+)
 EPISODE_KEYS = ("episode_seed", "episode_return", "episode_length")
 
 #: the policy kinds that read a saved model's expected returns
@@ -59,8 +69,7 @@ class PolicySpec:
         if self.kind in MODEL_KINDS and not self.model:
             raise SystemExit(f"error: {flag}.kind {self.kind} reads a saved model: give {flag}.model")
         if self.kind not in MODEL_KINDS and self.model:
-            raise SystemExit(f"error: {flag}.kind {self.kind} reads no model; {flag}.model is for "
-                             f"{', '.join(MODEL_KINDS)}")
+            raise SystemExit(f"error: {flag}.kind {self.kind} reads no model; {flag}.model is for {', '.join(MODEL_KINDS)}")
         if not 0.0 <= self.epsilon <= 1.0:
             raise SystemExit(f"error: {flag}.epsilon must lie in [0, 1], not {self.epsilon}")
         if self.temperature <= 0:
@@ -110,8 +119,9 @@ class Policy:
             from envs.pump_start_up import PumpStartUpEnv
 
             if not isinstance(env.unwrapped, PumpStartUpEnv):
-                raise SystemExit(f"error: {flag}.kind expert is the pump start-up's manual sequence; "
-                                 f"{env_id} is not a pump start-up")
+                raise SystemExit(
+                    f"error: {flag}.kind expert is the pump start-up's manual sequence; {env_id} is not a pump start-up"
+                )
 
     @property
     def stateful(self) -> bool:
@@ -120,12 +130,11 @@ class Policy:
     def reset(self, slot: int, env: gym.Env) -> None:
         """A new episode starts in ``slot`` (only the expert keeps a state)."""
         if self.stateful:
-            from expert_baseline import Args as ExpertArgs
             from envs.pump_start_up import ExpertPolicy
+            from expert_baseline import Args as ExpertArgs
 
             defaults = ExpertArgs()
-            self.experts[slot] = ExpertPolicy(env.unwrapped, defaults.air_budget, defaults.rewater_wait,
-                                              defaults.flow_margin)
+            self.experts[slot] = ExpertPolicy(env.unwrapped, defaults.air_budget, defaults.rewater_wait, defaults.flow_margin)
             self.experts[slot].reset()
 
     def q_values(self, obs: np.ndarray) -> np.ndarray:
@@ -133,7 +142,7 @@ class Policy:
         chunks = []
         with torch.inference_mode():
             for start in range(0, len(obs), CHUNK):
-                batch = torch.as_tensor(np.asarray(obs[start:start + CHUNK], dtype=np.float32))
+                batch = torch.as_tensor(np.asarray(obs[start : start + CHUNK], dtype=np.float32))
                 chunks.append(self.model.q_values(batch).double().numpy())
         return np.concatenate(chunks) if chunks else np.zeros((0, self.n_actions))
 
@@ -197,10 +206,13 @@ def load_data(path: str | Path) -> tuple[dict[str, np.ndarray], dict]:
     if missing:
         raise SystemExit(f"error: {str(path)!r} lacks {', '.join(missing)}: not a data file of scripts/ope_collect.py")
     if not np.all(np.isfinite(data["behaviour_logp"])) or np.isnan(data["reward"]).any():
-        raise SystemExit(f"error: {str(path)!r} logs an action its behaviour policy could not take "
-                         "(log-probability -inf) or a NaN reward")
+        raise SystemExit(
+            f"error: {str(path)!r} logs an action its behaviour policy could not take (log-probability -inf) or a NaN reward"
+        )
     if len(data["episode_return"]) < 2:
-        raise SystemExit(f"error: {str(path)!r} holds {len(data['episode_return'])} episode(s); the estimators need at least 2")
+        raise SystemExit(
+            f"error: {str(path)!r} holds {len(data['episode_return'])} episode(s); the estimators need at least 2"
+        )
     return data, json.loads(str(data["meta"]))
 
 
@@ -265,8 +277,14 @@ def scaled_mean_and_se(log_w: np.ndarray, values: np.ndarray) -> tuple[float, fl
     return float(scale * terms.mean()), float(scale * terms.std(ddof=1) / math.sqrt(len(terms)))
 
 
-def point_estimates(e: Episodes, gamma: float, dr_q: np.ndarray | None = None, dr_v: np.ndarray | None = None,
-                    bootstrap: int = 200, seed: int = 0) -> dict[str, tuple[float, float]]:
+def point_estimates(
+    e: Episodes,
+    gamma: float,
+    dr_q: np.ndarray | None = None,
+    dr_v: np.ndarray | None = None,
+    bootstrap: int = 200,
+    seed: int = 0,
+) -> dict[str, tuple[float, float]]:
     """``{estimator: (estimate, standard error)}`` for IS, WIS, PDIS, WPDIS and, given the
     fitted values Q^_t(x_t, a_t) and V^_t(x_t) on the logged steps ([n, horizon]), DR, WDR and DM.
     The weighted estimators' errors come from an episode bootstrap."""
@@ -317,9 +335,13 @@ def weight_diagnostics(e: Episodes) -> dict[str, float]:
     weight that the top 1 % of the episodes hold."""
     log_w = cumulative_log_weights(e)[:, -1]
     w = np.exp(log_w - log_w.max())
-    top = np.sort(w)[::-1][:max(1, e.n // 100)]
-    return {"ess": float(w.sum() ** 2 / (w ** 2).sum()), "max_weight": float(np.exp(log_w.max())),
-            "top1_share": float(top.sum() / w.sum()), "mean_weight": float(np.exp(log_w.max()) * w.mean())}
+    top = np.sort(w)[::-1][: max(1, e.n // 100)]
+    return {
+        "ess": float(w.sum() ** 2 / (w**2).sum()),
+        "max_weight": float(np.exp(log_w.max())),
+        "top1_share": float(top.sum() / w.sum()),
+        "mean_weight": float(np.exp(log_w.max()) * w.mean()),
+    }
 
 
 # ---------------------------------------------------------------------------- lower bounds
@@ -343,8 +365,11 @@ def thomas_bound(x: np.ndarray, c: np.ndarray, delta: float) -> float:
     s_inverse = 1.0 / (1.0 / c).sum()
     scaled = y / c
     pairwise = ((scaled[:, None] - scaled[None, :]) ** 2).sum()
-    return float(s_inverse * scaled.sum() - s_inverse * 7 * n * log_term / (3 * (n - 1))
-                 - s_inverse * math.sqrt(log_term / (n - 1) * pairwise))
+    return float(
+        s_inverse * scaled.sum()
+        - s_inverse * 7 * n * log_term / (3 * (n - 1))
+        - s_inverse * math.sqrt(log_term / (n - 1) * pairwise)
+    )
 
 
 def ch_bound(x: np.ndarray, c: float, delta: float, m: int | None = None) -> float:
@@ -393,13 +418,13 @@ def ch_confidence(post: np.ndarray, c: float, mu: float) -> float:
     the thesis prints k3 wrongly, here k3 = mu sum 1/c - sum Y/c)."""
     m, y = len(post), np.minimum(post, c) / c
     k1 = 7 * m / (3 * (m - 1))
-    k2 = math.sqrt(max(2 * (m * (y ** 2).sum() - y.sum() ** 2) / (m - 1), 0.0))
+    k2 = math.sqrt(max(2 * (m * (y**2).sum() - y.sum() ** 2) / (m - 1), 0.0))
     k3 = mu * m / c - y.sum()
-    discriminant = k2 ** 2 - 4 * k1 * k3
+    discriminant = k2**2 - 4 * k1 * k3
     if discriminant < 0:
         return 0.0
     zeta = (-k2 + math.sqrt(discriminant)) / (2 * k1)
-    return 1.0 - min(1.0, 2 * math.exp(-zeta ** 2)) if zeta > 0 else 0.0
+    return 1.0 - min(1.0, 2 * math.exp(-(zeta**2))) if zeta > 0 else 0.0
 
 
 def t_lower_bound(x: np.ndarray, delta: float) -> float:
@@ -413,13 +438,15 @@ def bca_lower_bound(x: np.ndarray, delta: float, seed: int) -> float:
     x = np.asarray(x, float)
     if np.ptp(x) == 0:
         return float(x[0])
-    result = scipy.stats.bootstrap((x,), np.mean, method="BCa", confidence_level=1 - 2 * delta, n_resamples=2000,
-                                   random_state=np.random.default_rng(seed))
+    result = scipy.stats.bootstrap(
+        (x,), np.mean, method="BCa", confidence_level=1 - 2 * delta, n_resamples=2000, random_state=np.random.default_rng(seed)
+    )
     return float(result.confidence_interval.low)
 
 
-def return_bounds(meta: dict, horizon: int, gamma: float, return_min: float | None,
-                  return_max: float | None) -> tuple[tuple[float, float], tuple[float, float] | None]:
+def return_bounds(
+    meta: dict, horizon: int, gamma: float, return_min: float | None, return_max: float | None
+) -> tuple[tuple[float, float], tuple[float, float] | None]:
     """``((G_min, G_max), (r_min, r_max) or None)``: the bounds on an episode's return that make
     IS-CH's X lie in [0, 1], from --return-min/--return-max, the env's return_range or its
     reward_range times the discounted horizon; and the per-step reward bounds that PDIS-CH needs."""
@@ -432,8 +459,9 @@ def return_bounds(meta: dict, horizon: int, gamma: float, return_min: float | No
     low = return_min if return_min is not None else (declared[0] if declared else None)
     high = return_max if return_max is not None else (declared[1] if declared else None)
     if low is None or high is None or not (math.isfinite(low) and math.isfinite(high)):
-        raise SystemExit(f"error: {meta['env_id']} declares no finite reward_range or return_range: "
-                         "give --return-min and --return-max")
+        raise SystemExit(
+            f"error: {meta['env_id']} declares no finite reward_range or return_range: give --return-min and --return-max"
+        )
     if not low < high:
         raise SystemExit(f"error: needs --return-min < --return-max, got {low} and {high}")
     return (float(low), float(high)), per_step

@@ -35,10 +35,11 @@ from ope_is import check_args, estimate, evaluation_policy, mean_return
 TRUTH_SEED = 1_000_000
 TRIAL_SEED = 10_000_000
 BOUNDS = ("ch", "t", "bca")
-SUMMARY_COLUMNS = ["estimator", "trials", "mean_estimate", "truth", "truth_se", "bias", "bias_se", "rmse",
-                   "mean_ess"] + [f"{column}_{bound}" for bound in BOUNDS
-                                  for column in ("failures", "failures_vs_truth_plus_2se", "coverage",
-                                                 "coverage_low", "coverage_high", "mean_gap")]
+SUMMARY_COLUMNS = ["estimator", "trials", "mean_estimate", "truth", "truth_se", "bias", "bias_se", "rmse", "mean_ess"] + [
+    f"{column}_{bound}"
+    for bound in BOUNDS
+    for column in ("failures", "failures_vs_truth_plus_2se", "coverage", "coverage_low", "coverage_high", "mean_gap")
+]
 
 
 @dataclass
@@ -72,10 +73,18 @@ class Args:
 def run_trial(job: tuple[int, Args, str]) -> list[dict]:
     trial, args, env_id = job
     torch.set_num_threads(1)
-    arrays, meta = collect(env_id, args.behaviour, args.episodes_per_trial, TRIAL_SEED + trial * args.episodes_per_trial,
-                           log_outputs=False)
-    settings = EstimateArgs(data="", eval=args.eval, gamma=args.gamma, delta=args.delta, bounds=args.bounds,
-                            hcope_split=args.hcope_split, seed=trial)
+    arrays, meta = collect(
+        env_id, args.behaviour, args.episodes_per_trial, TRIAL_SEED + trial * args.episodes_per_trial, log_outputs=False
+    )
+    settings = EstimateArgs(
+        data="",
+        eval=args.eval,
+        gamma=args.gamma,
+        delta=args.delta,
+        bounds=args.bounds,
+        hcope_split=args.hcope_split,
+        seed=trial,
+    )
     rows, _ = estimate(arrays, meta, evaluation_policy(args.eval, meta, arrays["obs"].shape[1:]), settings)
     return [dict(row, trial=trial) for row in rows]
 
@@ -86,7 +95,10 @@ def cached_truth(path: Path, env_id: str, args: Args) -> dict[str, np.ndarray]:
     if path.is_file():
         arrays, meta = load_data(path)
         if (meta["env_id"], meta["policy"], len(arrays["episode_return"])) == (
-                env_id, Policy.metadata_of(args.eval), args.truth_episodes):
+            env_id,
+            Policy.metadata_of(args.eval),
+            args.truth_episodes,
+        ):
             return arrays
     arrays, meta = collect(env_id, args.eval, args.truth_episodes, TRUTH_SEED, log_outputs=False)
     save(path, arrays, meta)
@@ -105,38 +117,72 @@ def summarise(rows: list[dict], truth: float, truth_se: float, bounds: tuple[str
     for name in dict.fromkeys(row["estimator"] for row in rows):
         mine = [row for row in rows if row["estimator"] == name]
         values = np.array([row["estimate"] for row in mine])
-        entry = {"estimator": name, "trials": len(mine), "mean_estimate": values.mean(), "truth": truth,
-                 "truth_se": truth_se, "bias": values.mean() - truth, "bias_se": values.std(ddof=1) / math.sqrt(len(mine)),
-                 "rmse": math.sqrt(((values - truth) ** 2).mean()), "mean_ess": np.mean([row["ess"] for row in mine])}
+        entry = {
+            "estimator": name,
+            "trials": len(mine),
+            "mean_estimate": values.mean(),
+            "truth": truth,
+            "truth_se": truth_se,
+            "bias": values.mean() - truth,
+            "bias_se": values.std(ddof=1) / math.sqrt(len(mine)),
+            "rmse": math.sqrt(((values - truth) ** 2).mean()),
+            "mean_ess": np.mean([row["ess"] for row in mine]),
+        }
         for bound in BOUNDS:
             lower = np.array([row[f"lower_bound_{bound}"] for row in mine])
             if bound not in bounds or np.isnan(lower).all():
-                entry.update({f"{c}_{bound}": math.nan for c in ("failures", "failures_vs_truth_plus_2se", "coverage",
-                                                                 "coverage_low", "coverage_high", "mean_gap")})
+                entry.update(
+                    {
+                        f"{c}_{bound}": math.nan
+                        for c in (
+                            "failures",
+                            "failures_vs_truth_plus_2se",
+                            "coverage",
+                            "coverage_low",
+                            "coverage_high",
+                            "mean_gap",
+                        )
+                    }
+                )
                 continue
             failures = int((lower > truth).sum())
             low, high = clopper_pearson(len(mine) - failures, len(mine))
-            entry.update({f"failures_{bound}": failures,
-                          f"failures_vs_truth_plus_2se_{bound}": int((lower > truth + 2 * truth_se).sum()),
-                          f"coverage_{bound}": 1 - failures / len(mine), f"coverage_low_{bound}": low,
-                          f"coverage_high_{bound}": high, f"mean_gap_{bound}": float((truth - lower).mean())})
+            entry.update(
+                {
+                    f"failures_{bound}": failures,
+                    f"failures_vs_truth_plus_2se_{bound}": int((lower > truth + 2 * truth_se).sum()),
+                    f"coverage_{bound}": 1 - failures / len(mine),
+                    f"coverage_low_{bound}": low,
+                    f"coverage_high_{bound}": high,
+                    f"mean_gap_{bound}": float((truth - lower).mean()),
+                }
+            )
         summary.append(entry)
     return summary
 
 
 def markdown_table(summary: list[dict], bounds: tuple[str, ...]) -> str:
-    header = "| estimator | mean ± SE over trials | bias / SE | RMSE | " + " | ".join(
-        f"{b} failures (vs J+2SE) / coverage [95 % CI] / gap" for b in bounds) + " |"
+    header = (
+        "| estimator | mean ± SE over trials | bias / SE | RMSE | "
+        + " | ".join(f"{b} failures (vs J+2SE) / coverage [95 % CI] / gap" for b in bounds)
+        + " |"
+    )
     lines = [header, "|" + "---|" * (4 + len(bounds))]
     for s in summary:
-        cells = [s["estimator"], f"{s['mean_estimate']:.2f} ± {s['bias_se']:.2f}",
-                 f"{s['bias'] / s['bias_se']:+.1f}" if s["bias_se"] > 0 else "0", f"{s['rmse']:.2f}"]
+        cells = [
+            s["estimator"],
+            f"{s['mean_estimate']:.2f} ± {s['bias_se']:.2f}",
+            f"{s['bias'] / s['bias_se']:+.1f}" if s["bias_se"] > 0 else "0",
+            f"{s['rmse']:.2f}",
+        ]
         for b in bounds:
             if math.isnan(s[f"coverage_{b}"]):
                 cells.append("")
             else:
-                cells.append(f"{s[f'failures_{b}']} ({s[f'failures_vs_truth_plus_2se_{b}']}) / {s[f'coverage_{b}']:.2f} "
-                             f"[{s[f'coverage_low_{b}']:.2f}, {s[f'coverage_high_{b}']:.2f}] / {s[f'mean_gap_{b}']:.1f}")
+                cells.append(
+                    f"{s[f'failures_{b}']} ({s[f'failures_vs_truth_plus_2se_{b}']}) / {s[f'coverage_{b}']:.2f} "
+                    f"[{s[f'coverage_low_{b}']:.2f}, {s[f'coverage_high_{b}']:.2f}] / {s[f'mean_gap_{b}']:.1f}"
+                )
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -152,8 +198,11 @@ def main(args: Args) -> list[dict]:
     folder.mkdir(parents=True, exist_ok=True)
     truth_arrays = cached_truth(folder / "truth.npz", env_id, args)
     truth, truth_se = mean_return(truth_arrays, args.gamma)
-    print(f"truth: {args.eval.describe()} on {env_id}, {args.truth_episodes} episodes: {truth:.3f} ± {truth_se:.3f} "
-          f"({time.time() - start:.0f} s)", flush=True)
+    print(
+        f"truth: {args.eval.describe()} on {env_id}, {args.truth_episodes} episodes: {truth:.3f} ± {truth_se:.3f} "
+        f"({time.time() - start:.0f} s)",
+        flush=True,
+    )
     jobs = [(k, replace(args), env_id) for k in range(args.trials)]
     if args.jobs == 1:
         per_trial = [run_trial(job) for job in jobs]
@@ -161,14 +210,26 @@ def main(args: Args) -> list[dict]:
         with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
             per_trial = pool.map(run_trial, jobs)
     rows = [row for trial_rows in per_trial for row in trial_rows]
-    columns = ["trial", "estimator", "estimate", "se", "lower_bound_ch", "lower_bound_t", "lower_bound_bca", "ess",
-               "max_weight", "n"]
+    columns = [
+        "trial",
+        "estimator",
+        "estimate",
+        "se",
+        "lower_bound_ch",
+        "lower_bound_t",
+        "lower_bound_bca",
+        "ess",
+        "max_weight",
+        "n",
+    ]
     write_csv(folder / "ope_coverage.csv", columns, ([row[c] for c in columns] for row in rows))
     summary = summarise(rows, truth, truth_se, args.bounds)
     write_csv(folder / "ope_coverage_summary.csv", SUMMARY_COLUMNS, ([s[c] for c in SUMMARY_COLUMNS] for s in summary))
     plot(folder / "ope_coverage.png", rows, summary, truth, args)
-    print(f"{env_id}: behaviour {args.behaviour.describe()}, evaluation {args.eval.describe()}, {args.trials} trials of "
-          f"{args.episodes_per_trial} episodes, delta {args.delta:g}, truth {truth:.3f} ± {truth_se:.3f}")
+    print(
+        f"{env_id}: behaviour {args.behaviour.describe()}, evaluation {args.eval.describe()}, {args.trials} trials of "
+        f"{args.episodes_per_trial} episodes, delta {args.delta:g}, truth {truth:.3f} ± {truth_se:.3f}"
+    )
     print(markdown_table(summary, args.bounds))
     print(f"wrote {folder / 'ope_coverage_summary.csv'} and {folder / 'ope_coverage.png'} in {time.time() - start:.0f} s")
     return summary
@@ -185,9 +246,16 @@ def plot(path: Path, rows: list[dict], summary: list[dict], truth: float, args: 
                 continue
             jitter = np.random.default_rng(position).uniform(-0.2, 0.2, len(lower))
             strips.scatter(position + jitter, lower - truth, s=6, alpha=0.6)
-            bars.bar(position, s[f"coverage_{bound}"], yerr=[[s[f"coverage_{bound}"] - s[f"coverage_low_{bound}"]],
-                                                            [s[f"coverage_high_{bound}"] - s[f"coverage_{bound}"]]],
-                     capsize=3, color="tab:blue" if bound == "ch" else "tab:gray")
+            bars.bar(
+                position,
+                s[f"coverage_{bound}"],
+                yerr=[
+                    [s[f"coverage_{bound}"] - s[f"coverage_low_{bound}"]],
+                    [s[f"coverage_high_{bound}"] - s[f"coverage_{bound}"]],
+                ],
+                capsize=3,
+                color="tab:blue" if bound == "ch" else "tab:gray",
+            )
             labels.append(f"{s['estimator']}-{bound}")
             position += 1
     strips.axhline(0, color="tab:green")

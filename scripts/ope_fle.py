@@ -134,8 +134,7 @@ class GaussianMixture:
 
     def nll(self, out: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         mu, log_sigma, logits = self._parts(out)
-        log_normal = (-0.5 * ((target[:, None] - mu) / log_sigma.exp()) ** 2 - log_sigma
-                      - 0.5 * math.log(2 * math.pi))
+        log_normal = -0.5 * ((target[:, None] - mu) / log_sigma.exp()) ** 2 - log_sigma - 0.5 * math.log(2 * math.pi)
         return -torch.logsumexp(torch.log_softmax(logits, -1) + log_normal, -1)
 
     def sample(self, h: int, out: torch.Tensor, generator: torch.Generator) -> np.ndarray:
@@ -209,13 +208,24 @@ def standardise(features: np.ndarray, next_features: np.ndarray) -> tuple[torch.
     """Both feature arrays shifted and scaled by the logged features' mean and std (constant ones by 1)."""
     mean, std = features.mean(0), features.std(0)
     std = np.where(std > 1e-8, std, 1.0)
-    return (torch.as_tensor((features - mean) / std, dtype=torch.float32),
-            torch.as_tensor((next_features - mean) / std, dtype=torch.float32))
+    return (
+        torch.as_tensor((features - mean) / std, dtype=torch.float32),
+        torch.as_tensor((next_features - mean) / std, dtype=torch.float32),
+    )
 
 
-def maximise_likelihood(network: nn.Module, optimizer: torch.optim.Optimizer, density: GaussianMixture | Histogram,
-                        x: torch.Tensor, a: torch.Tensor, targets: torch.Tensor, epochs: int, batch_size: int,
-                        lr: float, generator: torch.Generator) -> float:
+def maximise_likelihood(
+    network: nn.Module,
+    optimizer: torch.optim.Optimizer,
+    density: GaussianMixture | Histogram,
+    x: torch.Tensor,
+    a: torch.Tensor,
+    targets: torch.Tensor,
+    epochs: int,
+    batch_size: int,
+    lr: float,
+    generator: torch.Generator,
+) -> float:
     """Adam on the mean negative log-likelihood of one step's targets, continuing from the network's
     parameters; the learning rate falls linearly to LR_END_SHARE of lr, so that the fit ends on an
     average over the noise of the sampled targets rather than on the last few batches. Returns the
@@ -234,10 +244,24 @@ def maximise_likelihood(network: nn.Module, optimizer: torch.optim.Optimizer, de
     return total / len(x)
 
 
-def fit(data: dict[str, np.ndarray], eval_log_probs: Callable[[np.ndarray], np.ndarray], *, gamma: float = 1.0,
-        model: str = "gmm", components: int = 8, bins: int = 101, hidden: int = 64, epochs: int = 10,
-        samples_per_transition: int = 4, batch_size: int = 256, lr: float = 1e-3, fle_state: str = "obs",
-        samples: int = 20000, seed: int = 0, on_step_fitted: Callable[[int, float], None] | None = None) -> FleFit:
+def fit(
+    data: dict[str, np.ndarray],
+    eval_log_probs: Callable[[np.ndarray], np.ndarray],
+    *,
+    gamma: float = 1.0,
+    model: str = "gmm",
+    components: int = 8,
+    bins: int = 101,
+    hidden: int = 64,
+    epochs: int = 10,
+    samples_per_transition: int = 4,
+    batch_size: int = 256,
+    lr: float = 1e-3,
+    fle_state: str = "obs",
+    samples: int = 20000,
+    seed: int = 0,
+    on_step_fitted: Callable[[int, float], None] | None = None,
+) -> FleFit:
     """FLE on the flat step arrays of a logged-data file. ``eval_log_probs(obs)`` gives pi_e's
     [B, A] log-probabilities; ``on_step_fitted(h, nll)`` is told each step's fit as it ends."""
     start_time = time.perf_counter()
@@ -248,9 +272,14 @@ def fit(data: dict[str, np.ndarray], eval_log_probs: Callable[[np.ndarray], np.n
     features, next_features = standardise(data[fle_state], data[f"next_{fle_state}"])
     n_actions = data["behaviour_probs"].shape[1]
     density = GaussianMixture(components) if model == "gmm" else Histogram(bins)
-    network = nn.Sequential(nn.Linear(features.shape[1], hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
-                            nn.Linear(hidden, n_actions * density.outputs_per_action),
-                            nn.Unflatten(1, (n_actions, density.outputs_per_action)))
+    network = nn.Sequential(
+        nn.Linear(features.shape[1], hidden),
+        nn.ReLU(),
+        nn.Linear(hidden, hidden),
+        nn.ReLU(),
+        nn.Linear(hidden, n_actions * density.outputs_per_action),
+        nn.Unflatten(1, (n_actions, density.outputs_per_action)),
+    )
     optimizer = torch.optim.Adam(network.parameters(), lr=lr)
     eval_logp = eval_log_probs(data["obs"])
     next_eval_logp = eval_log_probs(data["next_obs"])
@@ -272,8 +301,18 @@ def fit(data: dict[str, np.ndarray], eval_log_probs: Callable[[np.ndarray], np.n
                 out = network(next_features[later])[torch.arange(len(later)), torch.as_tensor(next_action)]
                 future[going_on] = density.sample(h + 1, out, generator)
         targets = density.targets(h, reward[copies] + gamma * future)
-        nll[h] = maximise_likelihood(network, optimizer, density, features[copies], torch.as_tensor(action[copies]),
-                                     targets, epochs, batch_size, lr, generator)
+        nll[h] = maximise_likelihood(
+            network,
+            optimizer,
+            density,
+            features[copies],
+            torch.as_tensor(action[copies]),
+            targets,
+            epochs,
+            batch_size,
+            lr,
+            generator,
+        )
         if on_step_fitted is not None:
             on_step_fitted(h, nll[h])
         with torch.no_grad():
@@ -295,12 +334,20 @@ def fit(data: dict[str, np.ndarray], eval_log_probs: Callable[[np.ndarray], np.n
 
 def check_args(args: Args) -> None:
     if args.eval.kind == "expert":
-        raise SystemExit("error: --eval.kind expert is stateful (it follows the start-up sequence it has run so far); "
-                         "FLE's evaluation policy must depend on the observation only")
-    for name, value, least in (("components", args.components, 1), ("bins", args.bins, 2),
-                               ("epochs", args.epochs, 1), ("samples-per-transition", args.samples_per_transition, 1),
-                               ("hidden", args.hidden, 1), ("batch-size", args.batch_size, 1),
-                               ("samples", args.samples, 1), ("bootstrap", args.bootstrap, 0)):
+        raise SystemExit(
+            "error: --eval.kind expert is stateful (it follows the start-up sequence it has run so far); "
+            "FLE's evaluation policy must depend on the observation only"
+        )
+    for name, value, least in (
+        ("components", args.components, 1),
+        ("bins", args.bins, 2),
+        ("epochs", args.epochs, 1),
+        ("samples-per-transition", args.samples_per_transition, 1),
+        ("hidden", args.hidden, 1),
+        ("batch-size", args.batch_size, 1),
+        ("samples", args.samples, 1),
+        ("bootstrap", args.bootstrap, 0),
+    ):
         if value < least:
             raise SystemExit(f"error: --{name} must be at least {least}, not {value}")
     if not 0 < args.gamma <= 1:
@@ -311,16 +358,21 @@ def check_args(args: Args) -> None:
 
 def check_data(data: dict[str, np.ndarray], path: str, fle_state: str, env: gym.Env, policy: Policy) -> None:
     if fle_state == "outputs" and not {"outputs", "next_outputs"} <= data.keys():
-        raise SystemExit(f"error: --fle-state outputs needs the FMU outputs, and {path!r} has none "
-                         "(collect it with scripts/ope_collect.py --log-outputs)")
+        raise SystemExit(
+            f"error: --fle-state outputs needs the FMU outputs, and {path!r} has none "
+            "(collect it with scripts/ope_collect.py --log-outputs)"
+        )
     if not (np.isfinite(data[fle_state]).all() and np.isfinite(data[f"next_{fle_state}"]).all()):
         raise SystemExit(f"error: {path!r} logs non-finite {fle_state}: FLE cannot condition on them")
     if data["obs"].shape[1:] != env.observation_space.shape:
-        raise SystemExit(f"error: {path!r} logs observations of shape {data['obs'].shape[1:]}, "
-                         f"its environment has {env.observation_space.shape}")
+        raise SystemExit(
+            f"error: {path!r} logs observations of shape {data['obs'].shape[1:]}, "
+            f"its environment has {env.observation_space.shape}"
+        )
     if data["behaviour_probs"].shape[1] != policy.n_actions:
-        raise SystemExit(f"error: {path!r} logs {data['behaviour_probs'].shape[1]} actions, "
-                         f"the evaluation policy has {policy.n_actions}")
+        raise SystemExit(
+            f"error: {path!r} logs {data['behaviour_probs'].shape[1]} actions, the evaluation policy has {policy.n_actions}"
+        )
 
 
 def episode_returns(data: dict[str, np.ndarray], gamma: float) -> np.ndarray:
@@ -335,9 +387,13 @@ def episode_returns(data: dict[str, np.ndarray], gamma: float) -> np.ndarray:
 def statistics(values: np.ndarray) -> dict[str, float]:
     """Mean, std, the 5 % quantile and CVaR at 10 % (the mean of the lowest tenth)."""
     ordered = np.sort(values)
-    tail = ordered[:max(1, int(math.ceil(0.1 * len(ordered))))]
-    return {"mean": float(values.mean()), "std": float(values.std()), "q05": float(np.quantile(values, 0.05)),
-            "cvar_0.1": float(tail.mean())}
+    tail = ordered[: max(1, int(math.ceil(0.1 * len(ordered))))]
+    return {
+        "mean": float(values.mean()),
+        "std": float(values.std()),
+        "q05": float(np.quantile(values, 0.05)),
+        "cvar_0.1": float(tail.mean()),
+    }
 
 
 def comparison(values: np.ndarray, truth: np.ndarray | None) -> dict[str, float]:
@@ -346,8 +402,11 @@ def comparison(values: np.ndarray, truth: np.ndarray | None) -> dict[str, float]
         return {"w1": math.nan, "w1_rel": math.nan, "ks": math.nan}
     w1 = wasserstein_1(values, None, truth, None)
     spread = float(np.ptp(truth))
-    return {"w1": w1, "w1_rel": w1 / spread if spread > 0 else math.nan,
-            "ks": float(scipy.stats.ks_2samp(values, truth).statistic)}
+    return {
+        "w1": w1,
+        "w1_rel": w1 / spread if spread > 0 else math.nan,
+        "ks": float(scipy.stats.ks_2samp(values, truth).statistic),
+    }
 
 
 def plot(path: Path, estimate: np.ndarray, truth: np.ndarray | None, gamma: float, title: str) -> None:
@@ -356,8 +415,9 @@ def plot(path: Path, estimate: np.ndarray, truth: np.ndarray | None, gamma: floa
     sources = [("FLE", estimate, "samples")] + ([("true", truth, "episodes")] if truth is not None else [])
     edges = np.histogram_bin_edges(np.concatenate([values for _, values, _ in sources]), bins=50)
     for name, values, unit in sources:
-        ax_hist.hist(values, bins=edges, weights=np.full(len(values), 1 / len(values)), alpha=0.6,
-                     label=f"{name}, {len(values)} {unit}")
+        ax_hist.hist(
+            values, bins=edges, weights=np.full(len(values), 1 / len(values)), alpha=0.6, label=f"{name}, {len(values)} {unit}"
+        )
         ax_cdf.step(np.sort(values), np.arange(1, len(values) + 1) / len(values), where="post", label=name)
     ax_hist.set_ylabel("probability")
     ax_cdf.set_ylabel("cumulative probability")
@@ -371,8 +431,14 @@ def plot(path: Path, estimate: np.ndarray, truth: np.ndarray | None, gamma: floa
     plt.close(fig)
 
 
-def bootstrap_spread(data: dict[str, np.ndarray], eval_log_probs: Callable[[np.ndarray], np.ndarray], settings: dict,
-                     truth: np.ndarray | None, count: int, seed: int) -> dict[str, float]:
+def bootstrap_spread(
+    data: dict[str, np.ndarray],
+    eval_log_probs: Callable[[np.ndarray], np.ndarray],
+    settings: dict,
+    truth: np.ndarray | None,
+    count: int,
+    seed: int,
+) -> dict[str, float]:
     """The standard deviation of each statistic over ``count`` refits, each on the episodes drawn
     with replacement (NaN for a single refit)."""
     rng = np.random.default_rng((seed, 1))
@@ -384,8 +450,7 @@ def bootstrap_spread(data: dict[str, np.ndarray], eval_log_probs: Callable[[np.n
         resample = {key: data[key][chosen] for key in (*STEP_KEYS, "outputs", "next_outputs") if key in data}
         samples = fit(resample, eval_log_probs, seed=seed + 1 + b, **settings).samples
         refits.append({**statistics(samples), **comparison(samples, truth)})
-    return {key: float(np.std([refit[key] for refit in refits], ddof=1)) if count > 1 else math.nan
-            for key in refits[0]}
+    return {key: float(np.std([refit[key] for refit in refits], ddof=1)) if count > 1 else math.nan for key in refits[0]}
 
 
 def main(args: Args) -> dict[str, float]:
@@ -411,44 +476,93 @@ def main(args: Args) -> dict[str, float]:
         from torch.utils.tensorboard import SummaryWriter
 
         writer = SummaryWriter(str(folder / "tensorboard"))
-    settings = dict(gamma=args.gamma, model=args.model, components=args.components, bins=args.bins,
-                    hidden=args.hidden, epochs=args.epochs, samples_per_transition=args.samples_per_transition,
-                    batch_size=args.batch_size, lr=args.lr, fle_state=args.fle_state, samples=args.samples)
-    result = fit(data, policy.log_probs, seed=args.seed, **settings,
-                 on_step_fitted=(lambda h, nll: writer.add_scalar("fle/nll", nll, h)) if writer else None)
+    settings = dict(
+        gamma=args.gamma,
+        model=args.model,
+        components=args.components,
+        bins=args.bins,
+        hidden=args.hidden,
+        epochs=args.epochs,
+        samples_per_transition=args.samples_per_transition,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        fle_state=args.fle_state,
+        samples=args.samples,
+    )
+    result = fit(
+        data,
+        policy.log_probs,
+        seed=args.seed,
+        **settings,
+        on_step_fitted=(lambda h, nll: writer.add_scalar("fle/nll", nll, h)) if writer else None,
+    )
     if writer:
         writer.close()
     estimate = result.samples
-    summary = {"source": "fle", "n": len(estimate), **statistics(estimate), **comparison(estimate, truth),
-               "fit_seconds": result.seconds}
+    summary = {
+        "source": "fle",
+        "n": len(estimate),
+        **statistics(estimate),
+        **comparison(estimate, truth),
+        "fit_seconds": result.seconds,
+    }
     rows = [summary]
     if truth is not None:
-        rows.append({"source": "true", "n": len(truth), **statistics(truth), "w1": 0.0, "w1_rel": 0.0, "ks": 0.0,
-                     "fit_seconds": math.nan})
+        rows.append(
+            {
+                "source": "true",
+                "n": len(truth),
+                **statistics(truth),
+                "w1": 0.0,
+                "w1_rel": 0.0,
+                "ks": 0.0,
+                "fit_seconds": math.nan,
+            }
+        )
     if args.bootstrap:
-        rows.append({"source": "bootstrap_std", "n": args.bootstrap, "fit_seconds": math.nan,
-                     **bootstrap_spread(data, policy.log_probs, settings, truth, args.bootstrap, args.seed)})
+        rows.append(
+            {
+                "source": "bootstrap_std",
+                "n": args.bootstrap,
+                "fit_seconds": math.nan,
+                **bootstrap_spread(data, policy.log_probs, settings, truth, args.bootstrap, args.seed),
+            }
+        )
 
     csv_rows = [("fle", i, value, 1 / len(estimate)) for i, value in enumerate(estimate)]
     if truth is not None:
         csv_rows += [("true", i, value, 1 / len(truth)) for i, value in enumerate(truth)]
     csv_path = write_csv(folder / "ope_fle.csv", ["source", "index", "value", "weight"], csv_rows)
-    summary_path = write_csv(folder / "ope_fle_summary.csv", SUMMARY_COLUMNS,
-                             [[row[column] for column in SUMMARY_COLUMNS] for row in rows])
+    summary_path = write_csv(
+        folder / "ope_fle_summary.csv", SUMMARY_COLUMNS, [[row[column] for column in SUMMARY_COLUMNS] for row in rows]
+    )
     values_path = folder / "fle_values.npz"
     np.savez_compressed(values_path, q=result.q, v=result.v, episode=data["episode"], t=data["t"])
     png = folder / "ope_fle.png"
-    versus = (f": W1 = {summary['w1']:.4g} ({summary['w1_rel']:.3g} of the true range), KS = {summary['ks']:.3g}"
-              if truth is not None else "")
-    plot(png, estimate, truth, args.gamma, f"FLE ({args.model}, {args.fle_state}) of {args.eval.describe()} on "
-                                           f"{meta['env_id']} from {len(data['episode_return'])} episodes{versus}")
+    versus = (
+        f": W1 = {summary['w1']:.4g} ({summary['w1_rel']:.3g} of the true range), KS = {summary['ks']:.3g}"
+        if truth is not None
+        else ""
+    )
+    plot(
+        png,
+        estimate,
+        truth,
+        args.gamma,
+        f"FLE ({args.model}, {args.fle_state}) of {args.eval.describe()} on "
+        f"{meta['env_id']} from {len(data['episode_return'])} episodes{versus}",
+    )
 
-    print(f"FLE of {args.eval.describe()} on {meta['env_id']} from {len(data['episode_return'])} episodes "
-          f"({result.seconds:.1f} s): mean {summary['mean']:.4f}, std {summary['std']:.4f}, q05 {summary['q05']:.4f}, "
-          f"CVaR_0.1 {summary['cvar_0.1']:.4f}")
+    print(
+        f"FLE of {args.eval.describe()} on {meta['env_id']} from {len(data['episode_return'])} episodes "
+        f"({result.seconds:.1f} s): mean {summary['mean']:.4f}, std {summary['std']:.4f}, q05 {summary['q05']:.4f}, "
+        f"CVaR_0.1 {summary['cvar_0.1']:.4f}"
+    )
     if truth is not None:
-        print(f"true ({len(truth)} episodes): mean {truth.mean():.4f}, std {truth.std():.4f}; W1 {summary['w1']:.4g} "
-              f"(relative {summary['w1_rel']:.3g}), KS {summary['ks']:.3g}")
+        print(
+            f"true ({len(truth)} episodes): mean {truth.mean():.4f}, std {truth.std():.4f}; W1 {summary['w1']:.4g} "
+            f"(relative {summary['w1_rel']:.3g}), KS {summary['ks']:.3g}"
+        )
     print(f"wrote {csv_path}, {summary_path}, {png} and {values_path}")
     return summary
 

@@ -40,12 +40,40 @@ import gymnasium as gym
 import numpy as np
 
 from analysis_common import pyplot, run_cli, write_csv
-from ope_common import (Episodes, Policy, PolicySpec, bca_lower_bound, by_episode, ch_confidence, ch_lower_bound,
-                        discounts, episodes, epsilon_mixture, load_data, point_estimates, return_bounds, returns, t_lower_bound,
-                        weight_diagnostics)
+from ope_common import (
+    Episodes,
+    Policy,
+    PolicySpec,
+    bca_lower_bound,
+    by_episode,
+    ch_confidence,
+    ch_lower_bound,
+    discounts,
+    episodes,
+    epsilon_mixture,
+    load_data,
+    point_estimates,
+    return_bounds,
+    returns,
+    t_lower_bound,
+    weight_diagnostics,
+)
 
-CSV_COLUMNS = ["estimator", "estimate", "se", "lower_bound_ch", "lower_bound_t", "lower_bound_bca", "delta", "ess",
-               "max_weight", "n", "truth", "truth_se", "clip"]
+CSV_COLUMNS = [
+    "estimator",
+    "estimate",
+    "se",
+    "lower_bound_ch",
+    "lower_bound_t",
+    "lower_bound_bca",
+    "delta",
+    "ess",
+    "max_weight",
+    "n",
+    "truth",
+    "truth_se",
+    "clip",
+]
 
 
 @dataclass
@@ -88,8 +116,9 @@ class Bounded:
     x: np.ndarray
 
 
-def concentration_terms(e: Episodes, gamma: float, g_range: tuple[float, float],
-                        reward_range: tuple[float, float] | None) -> list[Bounded]:
+def concentration_terms(
+    e: Episodes, gamma: float, g_range: tuple[float, float], reward_range: tuple[float, float] | None
+) -> list[Bounded]:
     """IS's X = rho (G - G_min)/(G_max - G_min) and, given per-step reward bounds, PDIS's
     X = sum_t gamma^t rho_{0:t} (r_t - r_min)/(G_max - G_min), with G_min = r_min sum_t gamma^t."""
     low, high = g_range
@@ -121,11 +150,14 @@ def evaluation_policy(spec: PolicySpec, meta: dict, obs_shape: tuple) -> Policy:
     env = gym.make(meta["env_id"], **meta.get("env_kwargs", {}))
     policy = Policy(spec, meta["env_id"], env, "--eval")
     if policy.stateful and not (meta["policy"]["kind"] == "expert" and meta["policy"]["epsilon"] < 1):
-        raise SystemExit("error: --eval.kind expert acts on its whole history, which the log holds only where the "
-                         "expert itself logged the data (with epsilon < 1)")
+        raise SystemExit(
+            "error: --eval.kind expert acts on its whole history, which the log holds only where the "
+            "expert itself logged the data (with epsilon < 1)"
+        )
     if obs_shape != env.observation_space.shape:
-        raise SystemExit(f"error: the data's observations have shape {obs_shape}, "
-                         f"{meta['env_id']}'s {env.observation_space.shape}")
+        raise SystemExit(
+            f"error: the data's observations have shape {obs_shape}, {meta['env_id']}'s {env.observation_space.shape}"
+        )
     env.close()
     return policy
 
@@ -146,8 +178,9 @@ def evaluation_log_probs(policy: Policy, data: dict[str, np.ndarray]) -> np.ndar
     return policy.log_probs(data["obs"])
 
 
-def estimate(data: dict[str, np.ndarray], meta: dict, policy: Policy, args: Args,
-             truth: tuple[float, float] = (math.nan, math.nan)) -> tuple[list[dict], Episodes]:
+def estimate(
+    data: dict[str, np.ndarray], meta: dict, policy: Policy, args: Args, truth: tuple[float, float] = (math.nan, math.nan)
+) -> tuple[list[dict], Episodes]:
     """One row per estimator (the CSV's columns) and the episodes' matrices."""
     eval_log_probs = evaluation_log_probs(policy, data)
     e = episodes(data, eval_log_probs[np.arange(len(data["action"])), data["action"]], meta.get("max_episode_steps"))
@@ -157,8 +190,10 @@ def estimate(data: dict[str, np.ndarray], meta: dict, policy: Policy, args: Args
     g_range, reward_range = return_bounds(meta, e.rewards.shape[1], args.gamma, args.return_min, args.return_max)
     g = returns(e, args.gamma)
     if g.min() < g_range[0] - 1e-9 or g.max() > g_range[1] + 1e-9:
-        raise SystemExit(f"error: logged returns lie in [{g.min():.3f}, {g.max():.3f}], outside the bounds "
-                         f"[{g_range[0]:.3f}, {g_range[1]:.3f}]: give --return-min/--return-max that hold")
+        raise SystemExit(
+            f"error: logged returns lie in [{g.min():.3f}, {g.max():.3f}], outside the bounds "
+            f"[{g_range[0]:.3f}, {g_range[1]:.3f}]: give --return-min/--return-max that hold"
+        )
     dr_q = dr_v = None
     if args.dr_values:
         with np.load(args.dr_values) as values:
@@ -190,11 +225,23 @@ def estimate(data: dict[str, np.ndarray], meta: dict, policy: Policy, args: Args
     rows = []
     for name, (value, se) in estimates.items():
         found = bounds.get(name, {})
-        rows.append({"estimator": name, "estimate": value, "se": se, "lower_bound_ch": found.get("ch", math.nan),
-                     "lower_bound_t": found.get("t", math.nan), "lower_bound_bca": found.get("bca", math.nan),
-                     "delta": args.delta, "ess": diagnostics["ess"], "max_weight": diagnostics["max_weight"],
-                     "n": e.n, "truth": truth[0], "truth_se": truth[1],
-                     "clip": "" if args.clip is None else f"{args.clip:g} (truncated: biased)"})
+        rows.append(
+            {
+                "estimator": name,
+                "estimate": value,
+                "se": se,
+                "lower_bound_ch": found.get("ch", math.nan),
+                "lower_bound_t": found.get("t", math.nan),
+                "lower_bound_bca": found.get("bca", math.nan),
+                "delta": args.delta,
+                "ess": diagnostics["ess"],
+                "max_weight": diagnostics["max_weight"],
+                "n": e.n,
+                "truth": truth[0],
+                "truth_se": truth[1],
+                "clip": "" if args.clip is None else f"{args.clip:g} (truncated: biased)",
+            }
+        )
     return rows, e
 
 
@@ -210,14 +257,19 @@ def main(args: Args) -> list[dict]:
     write_csv(folder / "ope_is.csv", CSV_COLUMNS, ([row[c] for c in CSV_COLUMNS] for row in rows))
     diagnostics = weight_diagnostics(e)
     agreement = float((evaluation_log_probs(policy, data).argmax(1) == data["behaviour_probs"].argmax(1)).mean())
-    print(f"{meta['env_id']}: {e.n} episodes of {meta['policy']['kind']}, evaluating {args.eval.describe()}; "
-          f"ESS {diagnostics['ess']:.1f}, max weight {diagnostics['max_weight']:.3g}, top 1 % hold "
-          f"{100 * diagnostics['top1_share']:.1f} % of the weight, most likely actions agree on {100 * agreement:.1f} % "
-          f"of the steps, {policy.near_ties(data['obs'])} near ties")
+    print(
+        f"{meta['env_id']}: {e.n} episodes of {meta['policy']['kind']}, evaluating {args.eval.describe()}; "
+        f"ESS {diagnostics['ess']:.1f}, max weight {diagnostics['max_weight']:.3g}, top 1 % hold "
+        f"{100 * diagnostics['top1_share']:.1f} % of the weight, most likely actions agree on {100 * agreement:.1f} % "
+        f"of the steps, {policy.near_ties(data['obs'])} near ties"
+    )
     for row in rows:
-        bound_text = ", ".join(f"{k} LB {row[f'lower_bound_{k}']:.3f}" for k in args.bounds
-                               if not math.isnan(row[f"lower_bound_{k}"]))
-        print(f"  {row['estimator']:5s} {row['estimate']:10.3f} ± {row['se']:.3f}" + (f"   ({bound_text})" if bound_text else ""))
+        bound_text = ", ".join(
+            f"{k} LB {row[f'lower_bound_{k}']:.3f}" for k in args.bounds if not math.isnan(row[f"lower_bound_{k}"])
+        )
+        print(
+            f"  {row['estimator']:5s} {row['estimate']:10.3f} ± {row['se']:.3f}" + (f"   ({bound_text})" if bound_text else "")
+        )
     if args.truth:
         print(f"  truth {truth[0]:10.3f} ± {truth[1]:.3f} ({args.truth})")
     plot(folder / "ope_is.png", e, rows, truth[0], args)
@@ -234,13 +286,15 @@ def plot(path: Path, e: Episodes, rows: list[dict], truth: float, args: Args) ->
     weights_axis.set_ylabel("episodes")
     weights_axis.set_title(f"ESS {weight_diagnostics(e)['ess']:.1f} of {e.n}")
     for i, row in enumerate(rows):
-        estimates_axis.errorbar(i, row["estimate"], yerr=row["se"] if math.isfinite(row["se"]) else None,
-                                fmt="o", color="black", capsize=3)
+        estimates_axis.errorbar(
+            i, row["estimate"], yerr=row["se"] if math.isfinite(row["se"]) else None, fmt="o", color="black", capsize=3
+        )
         for kind, marker, color in (("ch", "v", "tab:blue"), ("t", "^", "tab:orange"), ("bca", "s", "tab:purple")):
             value = row[f"lower_bound_{kind}"]
             if math.isfinite(value):
-                estimates_axis.scatter(i, value, marker=marker, s=40, color=color,
-                                       label=f"{kind} lower bound" if i == 0 else None)
+                estimates_axis.scatter(
+                    i, value, marker=marker, s=40, color=color, label=f"{kind} lower bound" if i == 0 else None
+                )
     if math.isfinite(truth):
         estimates_axis.axhline(truth, color="tab:green", label="truth (on-policy Monte Carlo)")
     estimates_axis.set_xticks(range(len(rows)), [row["estimator"] for row in rows])

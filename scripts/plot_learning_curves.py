@@ -85,9 +85,11 @@ def find_runs(patterns: tuple[str, ...], match: str | None) -> list[Run]:
     if match is not None:
         folders = {f for f in folders if re.search(match, f.name)}
     if not folders:
-        raise SystemExit(f"error: no TensorBoard runs match --runs {' '.join(patterns)}"
-                         + (f" and --match {match!r}" if match is not None else "")
-                         + " (a run is a folder with events.out.tfevents.* files, e.g. runs/BlowOut-v0__qrdqn__1__...)")
+        raise SystemExit(
+            f"error: no TensorBoard runs match --runs {' '.join(patterns)}"
+            + (f" and --match {match!r}" if match is not None else "")
+            + " (a run is a folder with events.out.tfevents.* files, e.g. runs/BlowOut-v0__qrdqn__1__...)"
+        )
     return [parse_run(f) for f in sorted(folders)]
 
 
@@ -101,8 +103,7 @@ def read_scalars(folder: Path, tag: str) -> tuple[np.ndarray, np.ndarray, list[s
     if tag not in tags:
         return np.zeros(0), np.zeros(0), tags
     scalars = events.Scalars(tag)
-    return (np.array([s.step for s in scalars], dtype=float), np.array([s.value for s in scalars], dtype=float),
-            tags)
+    return (np.array([s.step for s in scalars], dtype=float), np.array([s.value for s in scalars], dtype=float), tags)
 
 
 def moving_average(values: np.ndarray, window: int) -> np.ndarray:
@@ -146,19 +147,22 @@ def main(args: Args) -> tuple[Path, Path]:
     for name, members in sorted(groups.items()):
         lengths = {len(values) for _, _, values in members}
         if args.x == "episode" and len(lengths) > 1:
-            print(f"note: the {name} runs have {min(lengths)} to {max(lengths)} values; "
-                  f"the curve stops at the shortest, {min(lengths)}")
+            print(
+                f"note: the {name} runs have {min(lengths)} to {max(lengths)} values; "
+                f"the curve stops at the shortest, {min(lengths)}"
+            )
         xs, ys = align([(steps, values) for _, steps, values in members], args.x)
         if len(xs) == 0:
             raise SystemExit(f"error: the {name} runs share no step range: {[str(p) for p, _, _ in members]}")
         mean, std = ys.mean(0), ys.std(0)
         keep = slice(None, None, args.every)
-        line, = ax.plot(xs[keep], mean[keep], label=f"{name} ({len(members)} run{'s' * (len(members) > 1)})")
+        (line,) = ax.plot(xs[keep], mean[keep], label=f"{name} ({len(members)} run{'s' * (len(members) > 1)})")
         ax.fill_between(xs[keep], (mean - std)[keep], (mean + std)[keep], color=line.get_color(), alpha=0.25)
         rows += [(name, int(x), m, s, len(members)) for x, m, s in zip(xs[keep], mean[keep], std[keep])]
     if args.reference is not None:
-        ax.axhline(args.reference, color="black", linestyle="--", linewidth=1,
-                   label=f"{args.reference_label} ({args.reference:g})")
+        ax.axhline(
+            args.reference, color="black", linestyle="--", linewidth=1, label=f"{args.reference_label} ({args.reference:g})"
+        )
     ax.set_xlabel("training episode" if args.x == "episode" else "environment step")
     smoothing = f" (moving average of {args.moving_average})" if args.moving_average > 1 else ""
     ax.set_ylabel(args.tag.rsplit("/", 1)[-1].replace("_", " ") + smoothing)

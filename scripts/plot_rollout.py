@@ -34,8 +34,18 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis_common import (check_fits, discounted_return, greedy_actions, label, load_saved_model, make_env,
-                             out_dir, pyplot, run_cli, write_csv)
+from analysis_common import (
+    check_fits,
+    discounted_return,
+    greedy_actions,
+    label,
+    load_saved_model,
+    make_env,
+    out_dir,
+    pyplot,
+    run_cli,
+    write_csv,
+)
 from envs.blow_out import BlowOutEnv
 from envs.fmu_env import FMUEnv
 from envs.pump_start_up import ACTION_INPUTS, PumpStartUpEnv, decode_action
@@ -117,16 +127,22 @@ def run_episode(env, act, index: int, seed: int, parameters: dict[str, float], g
             terms[name] = terms.get(name, 0.0) + value
         rows.append(row(len(rows), obs, info, action, float(reward)))
         done = terminated or truncated
-    end = (f"ended by an FMU error: {info['fmu_error']}" if "fmu_error" in info
-           else "terminated" if terminated else "truncated")
-    summary = {"return": sum(rewards), "discounted": discounted_return(rewards, gamma), "steps": len(rewards),
-               "end": end, "terms": terms}
+    end = f"ended by an FMU error: {info['fmu_error']}" if "fmu_error" in info else "terminated" if terminated else "truncated"
+    summary = {
+        "return": sum(rewards),
+        "discounted": discounted_return(rewards, gamma),
+        "steps": len(rewards),
+        "end": end,
+        "terms": terms,
+    }
     return Episode(seed, rows), summary
 
 
 def print_summary(index: int, seed: int, summary: dict, gamma: float) -> None:
-    print(f"episode {index} (seed {seed}): return {summary['return']:.4f}, discounted (gamma {gamma:g}) "
-          f"{summary['discounted']:.4f}, {summary['steps']} steps, {summary['end']}")
+    print(
+        f"episode {index} (seed {seed}): return {summary['return']:.4f}, discounted (gamma {gamma:g}) "
+        f"{summary['discounted']:.4f}, {summary['steps']} steps, {summary['end']}"
+    )
     width = max((len(n) for n in summary["terms"]), default=0)
     for name, value in summary["terms"].items():
         print(f"  {name:<{width}}  {value:+.4f}")
@@ -163,11 +179,14 @@ def plot_pump_start_up(plt, env: PumpStartUpEnv, episodes: list[Episode], title:
     fig, axes = plt.subplots(3, 3, figsize=(15, 10), sharex=True)
     n_s = next((float(v.start) for v in env.model_description.modelVariables if v.name == "n_s"), None)
     panels = [
-        ("rotational_speed", RPM_PER_RAD_S, "speed [rpm]"), ("torque", 1.0, "torque [N m]"),
+        ("rotational_speed", RPM_PER_RAD_S, "speed [rpm]"),
+        ("torque", 1.0, "torque [N m]"),
         ("flow_rate", 1.0, "flow rate [m³/s]"),
-        ("air_valve_position", 1.0, "air valve"), ("ball_valve_position", 1.0, "ball valve"),
+        ("air_valve_position", 1.0, "air valve"),
+        ("ball_valve_position", 1.0, "ball valve"),
         ("guide_vane_opening", 1000.0, "guide vane opening [mm]"),
-        ("air_mass_total", 1000.0, "air blown in [g]"), ("ball_valve_switch", 1.0, "ball valve switches"),
+        ("air_mass_total", 1000.0, "air blown in [g]"),
+        ("ball_valve_switch", 1.0, "ball valve switches"),
         ("guide_vane_action", 1.0, "guide vane moves"),
     ]
     commands = {"air_valve_position": "command_air_valve_cmd", "ball_valve_position": "command_ball_valve_cmd"}
@@ -191,8 +210,13 @@ def plot_pump_start_up(plt, env: PumpStartUpEnv, episodes: list[Episode], title:
     if n_s is not None:
         speed_ax.axhline(n_s, color="black", linestyle="--", linewidth=1, label=f"synchronous {n_s:g} rpm")
     flow_ax.axhline(env.target_flow_rate, color="tab:orange", linewidth=1, label=f"target {env.target_flow_rate:g}")
-    flow_ax.axhspan(env.target_flow_rate - env.flow_band, env.target_flow_rate + env.flow_band,
-                    color="tab:orange", alpha=0.2, label=f"reward band ±{env.flow_band:g}")
+    flow_ax.axhspan(
+        env.target_flow_rate - env.flow_band,
+        env.target_flow_rate + env.flow_band,
+        color="tab:orange",
+        alpha=0.2,
+        label=f"reward band ±{env.flow_band:g}",
+    )
     for ax in axes.flat:
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize="small", loc="best")
@@ -274,8 +298,11 @@ def main(args: Args) -> tuple[Path, Path]:
     names = list(dict.fromkeys(k for ep in episodes for row in ep.rows for k in row))
     first = [c for c in names if c in BASE_COLUMNS or c.startswith(("reward_", "command_"))]
     columns = first + [c for c in names if c not in first]
-    csv_path = write_csv(folder / "rollout.csv", columns,
-                         ([("" if row.get(c) is None else row[c]) for c in columns] for ep in episodes for row in ep.rows))
+    csv_path = write_csv(
+        folder / "rollout.csv",
+        columns,
+        ([("" if row.get(c) is None else row[c]) for c in columns] for ep in episodes for row in ep.rows),
+    )
     print(f"wrote {png} and {csv_path}")
     return png, csv_path
 

@@ -47,7 +47,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-
 import plot_learning_curves
 import sweep
 from analysis_common import ALGOS_DIR, pyplot, run_cli
@@ -56,19 +55,46 @@ THESIS_TIMESTEPS = 305_000
 ALGORITHMS = ("c51", "os_c51", "qrdqn", "iqn", "fqf")
 #: Table 7.1, by each script's flags: what all five share, then each one's own
 TABLE_7_1_COMMON: dict[str, float] = {
-    "train-frequency": 8, "batch-size": 1024, "target-network-frequency": 10_000, "gamma": 0.9995,
-    "buffer-size": 122_880, "end-e": 0.0,
+    "train-frequency": 8,
+    "batch-size": 1024,
+    "target-network-frequency": 10_000,
+    "gamma": 0.9995,
+    "buffer-size": 122_880,
+    "end-e": 0.0,
 }
 TABLE_7_1: dict[str, dict[str, float]] = {
     "c51": {"n-atoms": 500, "learning-rate": 4e-4, "exploration-fraction": 0.4, "start-e": 0.4, "learning-starts": 1},
     "os_c51": {"n-atoms": 4, "learning-rate": 5e-4, "exploration-fraction": 0.4, "start-e": 0.4, "learning-starts": 1},
-    "qrdqn": {"n-quantiles": 100, "learning-rate": 5e-4, "exploration-fraction": 0.8, "start-e": 0.4,
-              "learning-starts": 122_880, "tau": 1.0, "gradient-steps": 1},
-    "iqn": {"num-quantile-samples": 100, "num-tau-samples": 64, "num-tau-prime-samples": 64, "num-cosines": 64,
-            "learning-rate": 4e-4, "exploration-fraction": 0.6, "start-e": 0.4, "learning-starts": 122_880,
-            "tau": 1.0, "gradient-steps": 1},
-    "fqf": {"num-fractions": 128, "learning-rate": 0.02, "fraction-lr": 1e-8, "num-cosines": 64,
-            "exploration-fraction": 0.5, "start-e": 0.6, "learning-starts": 30_700},
+    "qrdqn": {
+        "n-quantiles": 100,
+        "learning-rate": 5e-4,
+        "exploration-fraction": 0.8,
+        "start-e": 0.4,
+        "learning-starts": 122_880,
+        "tau": 1.0,
+        "gradient-steps": 1,
+    },
+    "iqn": {
+        "num-quantile-samples": 100,
+        "num-tau-samples": 64,
+        "num-tau-prime-samples": 64,
+        "num-cosines": 64,
+        "learning-rate": 4e-4,
+        "exploration-fraction": 0.6,
+        "start-e": 0.4,
+        "learning-starts": 122_880,
+        "tau": 1.0,
+        "gradient-steps": 1,
+    },
+    "fqf": {
+        "num-fractions": 128,
+        "learning-rate": 0.02,
+        "fraction-lr": 1e-8,
+        "num-cosines": 64,
+        "exploration-fraction": 0.5,
+        "start-e": 0.6,
+        "learning-starts": 30_700,
+    },
 }
 #: the Table 7.1 settings of FQF that algos/fqf.py's defaults replace
 FQF_SCRIPT_DEFAULTS = ("num-fractions", "learning-rate", "fraction-lr")
@@ -142,8 +168,18 @@ def commands(args: Args, out_dir: Path) -> list[Job]:
             raise SystemExit(f"error: no training script {script} (set --algos-dir)")
         flags = as_flags(settings(algo, args.total_timesteps, args.fqf_table_settings))
         for seed in args.seeds:
-            command = [sys.executable, str(script.resolve()), "--env-id", args.env_id, "--seed", str(seed),
-                       "--total-timesteps", str(args.total_timesteps), *flags, "--save-model"]
+            command = [
+                sys.executable,
+                str(script.resolve()),
+                "--env-id",
+                args.env_id,
+                "--seed",
+                str(seed),
+                "--total-timesteps",
+                str(args.total_timesteps),
+                *flags,
+                "--save-model",
+            ]
             jobs.append(Job(algo, seed, command, out_dir / "logs" / f"{algo}__seed{seed}.log"))
     return jobs
 
@@ -177,9 +213,11 @@ def run_grid(args: Args, jobs: list[Job], env: dict[str, str], out_dir: Path, re
             objective below stops it instead, so that the failed runs queued again are run too."""
 
     study = optuna.create_study(
-        study_name=args.study or f"thesis__{args.env_id}__{args.total_timesteps}", storage=sweep.open_storage(args.storage),
-        sampler=Grid(grid), load_if_exists=True,
-    )  # fmt: skip
+        study_name=args.study or f"thesis__{args.env_id}__{args.total_timesteps}",
+        storage=sweep.open_storage(args.storage),
+        sampler=Grid(grid),
+        load_if_exists=True,
+    )
 
     def states_of_runs() -> dict[tuple, set]:
         """For every run of the grid, the states of its trials so far."""
@@ -265,14 +303,24 @@ def main(args: Args) -> Path:
             import best_schedule
 
             reference = best_schedule.main(best_schedule.Args(env_id=args.env_id, max_switches=2)).best_return
-        plot_learning_curves.main(plot_learning_curves.Args(
-            runs=tuple(str(r) for r in runs), every=args.every, moving_average=args.moving_average,
-            reference=reference, reference_label="best schedule", out=str(out_dir / "learning_curves"),
-            title=f"{args.env_id}, {args.total_timesteps} steps, Table 7.1 settings"))
+        plot_learning_curves.main(
+            plot_learning_curves.Args(
+                runs=tuple(str(r) for r in runs),
+                every=args.every,
+                moving_average=args.moving_average,
+                reference=reference,
+                reference_label="best schedule",
+                out=str(out_dir / "learning_curves"),
+                title=f"{args.env_id}, {args.total_timesteps} steps, Table 7.1 settings",
+            )
+        )
     if failed:
         listing = "\n".join(f"  {job.algo} seed {job.seed}: exit {code}, log {job.log}" for job, code in failed)
-        raise SystemExit(f"error: {len(failed)} of {len(jobs)} runs failed"
-                         + (" (the figure shows the others)" if runs else "") + f":\n{listing}")
+        raise SystemExit(
+            f"error: {len(failed)} of {len(jobs)} runs failed"
+            + (" (the figure shows the others)" if runs else "")
+            + f":\n{listing}"
+        )
     return out_dir
 
 

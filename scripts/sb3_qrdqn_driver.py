@@ -13,8 +13,9 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project's envs, registered on import
-import envs  # noqa: E402, F401
 from sb3_contrib import QRDQN  # noqa: E402
+
+import envs  # noqa: E402, F401
 
 parser = argparse.ArgumentParser()
 parser.add_argument("--env-id", required=True)
@@ -26,10 +27,24 @@ torch.set_num_threads(1)
 
 # Table 7.1's QR-DQN settings, and the network of algos/qrdqn.py (SB3's default: 64 x 64)
 model = QRDQN(
-    "MlpPolicy", args.env_id, learning_rate=5e-4, buffer_size=122_880, learning_starts=args.learning_starts,
-    batch_size=1024, tau=1.0, gamma=0.9995, train_freq=8, gradient_steps=1, target_update_interval=10_000,
-    exploration_fraction=0.8, exploration_initial_eps=0.4, exploration_final_eps=0.0,
-    policy_kwargs={"n_quantiles": 100, "net_arch": [64, 64]}, seed=args.seed, device="cpu", verbose=0,
+    "MlpPolicy",
+    args.env_id,
+    learning_rate=5e-4,
+    buffer_size=122_880,
+    learning_starts=args.learning_starts,
+    batch_size=1024,
+    tau=1.0,
+    gamma=0.9995,
+    train_freq=8,
+    gradient_steps=1,
+    target_update_interval=10_000,
+    exploration_fraction=0.8,
+    exploration_initial_eps=0.4,
+    exploration_final_eps=0.0,
+    policy_kwargs={"n_quantiles": 100, "net_arch": [64, 64]},
+    seed=args.seed,
+    device="cpu",
+    verbose=0,
 )
 start = time.perf_counter()
 model.learn(total_timesteps=args.total_timesteps)

@@ -82,10 +82,13 @@ SPACES = {
     "c51": {**COMMON_SPACE, "n-atoms": {"choices": [51, 101, 201]}},
     "os_c51": {**COMMON_SPACE, "n-atoms": {"choices": [51, 101, 201]}},
     "qrdqn": {**COMMON_SPACE, "n-quantiles": {"choices": [25, 50, 100]}},
-    "iqn": {**COMMON_SPACE, "num-tau-samples": {"choices": [8, 16, 32, 64]},
-            "num-tau-prime-samples": {"choices": [8, 16, 32, 64]}},
+    "iqn": {
+        **COMMON_SPACE,
+        "num-tau-samples": {"choices": [8, 16, 32, 64]},
+        "num-tau-prime-samples": {"choices": [8, 16, 32, 64]},
+    },
     "fqf": {**COMMON_SPACE, "num-fractions": {"choices": [8, 16, 32, 64]}},
-}  # fmt: skip
+}
 #: the line each script prints after a greedy evaluation
 GREEDY_LINE = re.compile(r"global_step=(\d+), greedy_return=(\S+)")
 INTERRUPTED = (130, 143, -signal.SIGINT, -signal.SIGTERM)
@@ -184,7 +187,7 @@ def open_storage(url_or_path: str):
     postgresql:// URL gets the driver of the sweep extra, psycopg 3 (SQLAlchemy < 2.1 would pick psycopg2)."""
     optuna = optuna_module()
     if url_or_path.startswith("postgresql://"):
-        return "postgresql+psycopg://" + url_or_path[len("postgresql://"):]
+        return "postgresql+psycopg://" + url_or_path[len("postgresql://") :]
     if "://" in url_or_path:
         return url_or_path
     Path(url_or_path).parent.mkdir(parents=True, exist_ok=True)
@@ -210,10 +213,17 @@ def make_objective(args: Args, space: dict, folder: Path, fixed: list[str]):
         trial_dir = folder / f"trial_{trial.number:04d}"
         trial_dir.mkdir(parents=True, exist_ok=True)
         returns, last_lines = [], deque(maxlen=20)
-        with open(trial_dir / "log.txt", "w", buffering=1) as log, subprocess.Popen(
-            [sys.executable, str(ALGOS_DIR / f"{args.algo}.py"), *command[2:]],
-            cwd=trial_dir, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        ) as process:  # fmt: skip
+        with (
+            open(trial_dir / "log.txt", "w", buffering=1) as log,
+            subprocess.Popen(
+                [sys.executable, str(ALGOS_DIR / f"{args.algo}.py"), *command[2:]],
+                cwd=trial_dir,
+                env=env,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+            ) as process,
+        ):
             try:
                 for line in process.stdout:
                     log.write(line)
@@ -243,7 +253,7 @@ def make_objective(args: Args, space: dict, folder: Path, fixed: list[str]):
             raise TrialFailed(f"exit status {code}; its last lines:\n{''.join(last_lines)}")
         if not returns:
             raise TrialFailed("the run printed no greedy evaluation: give --eval-interval in --fixed-flags")
-        value = sum(returns[-args.last_evaluations:]) / len(returns[-args.last_evaluations:])
+        value = sum(returns[-args.last_evaluations :]) / len(returns[-args.last_evaluations :])
         print(f"trial {trial.number}: {value:.2f}", flush=True)
         return value
 
@@ -261,13 +271,24 @@ def work(args: Args, index: int, n_trials: int) -> None:
     warmup_steps = int(args.pruner_warmup_fraction * total_timesteps(args, fixed))
     pruner = (
         optuna.pruners.MedianPruner(n_startup_trials=args.pruner_startup_trials, n_warmup_steps=warmup_steps)
-        if args.pruner == "median" else optuna.pruners.NopPruner()
-    )  # fmt: skip
-    study = optuna.create_study(study_name=name, storage=open_storage(storage), sampler=sampler, pruner=pruner,
-                                direction="maximize", load_if_exists=True)
+        if args.pruner == "median"
+        else optuna.pruners.NopPruner()
+    )
+    study = optuna.create_study(
+        study_name=name,
+        storage=open_storage(storage),
+        sampler=sampler,
+        pruner=pruner,
+        direction="maximize",
+        load_if_exists=True,
+    )
     try:
-        study.optimize(make_objective(args, space, folder, fixed), n_trials=n_trials, catch=(TrialFailed,),
-                       callbacks=[optuna.study.MaxTrialsCallback(args.trials, states=None)])
+        study.optimize(
+            make_objective(args, space, folder, fixed),
+            n_trials=n_trials,
+            catch=(TrialFailed,),
+            callbacks=[optuna.study.MaxTrialsCallback(args.trials, states=None)],
+        )
     except KeyboardInterrupt:
         sys.exit(130)
 
@@ -323,18 +344,30 @@ def report(args: Args) -> None:
         for t in trials:
             seconds = (t.datetime_complete - t.datetime_start).total_seconds() if t.datetime_complete else ""
             last_step = max(t.intermediate_values, default="")
-            writer.writerow([t.number, t.state.name, "" if t.value is None else t.value, seconds, last_step,
-                             *(t.params.get(p, "") for p in params), t.user_attrs.get("command", "")])
-    print(f"study {name} ({storage}): {len(trials)} trials, {states[optuna.trial.TrialState.COMPLETE]} complete, "
-          f"{states[optuna.trial.TrialState.PRUNED]} pruned, {states[optuna.trial.TrialState.FAIL]} failed, "
-          f"{states[optuna.trial.TrialState.RUNNING]} running")
+            writer.writerow(
+                [
+                    t.number,
+                    t.state.name,
+                    "" if t.value is None else t.value,
+                    seconds,
+                    last_step,
+                    *(t.params.get(p, "") for p in params),
+                    t.user_attrs.get("command", ""),
+                ]
+            )
+    print(
+        f"study {name} ({storage}): {len(trials)} trials, {states[optuna.trial.TrialState.COMPLETE]} complete, "
+        f"{states[optuna.trial.TrialState.PRUNED]} pruned, {states[optuna.trial.TrialState.FAIL]} failed, "
+        f"{states[optuna.trial.TrialState.RUNNING]} running"
+    )
     print(f"wrote {folder / 'trials.csv'}")
     if not states[optuna.trial.TrialState.COMPLETE]:
         print("no trial has completed yet: no best trial")
         return
     best = study.best_trial
-    print(f"best: trial {best.number}, value {best.value:.2f}; rerun it from the repository root:\n"
-          f"{best.user_attrs['command']}")
+    print(
+        f"best: trial {best.number}, value {best.value:.2f}; rerun it from the repository root:\n{best.user_attrs['command']}"
+    )
     plt = pyplot()
     from optuna.visualization import matplotlib as optuna_plots
 
@@ -373,11 +406,16 @@ def main(args: Args) -> None:
         if started_with is None:
             study.set_user_attr(key, value)
         elif started_with != value:
-            raise SystemExit(f"error: study {name} in {storage} was started with --{key.replace('_', '-')} "
-                             f"{started_with!r}, not {value!r}: give another --study")
+            raise SystemExit(
+                f"error: study {name} in {storage} was started with --{key.replace('_', '-')} "
+                f"{started_with!r}, not {value!r}: give another --study"
+            )
     remaining = args.trials - len(study.get_trials(deepcopy=False))
-    print(f"study {name} in {storage}: {args.trials - remaining} trials so far, {max(remaining, 0)} to go on "
-          f"{args.workers} worker(s) here", flush=True)
+    print(
+        f"study {name} in {storage}: {args.trials - remaining} trials so far, {max(remaining, 0)} to go on "
+        f"{args.workers} worker(s) here",
+        flush=True,
+    )
     start = time.time()
     shares = [remaining // args.workers + (i < remaining % args.workers) for i in range(args.workers)]
     context = multiprocessing.get_context("spawn")

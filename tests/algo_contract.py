@@ -38,22 +38,48 @@ ENV_IDS = ["CartPole-v1", "BlowOut-v0", "PumpStartUp-v0"]
 #: flags no script accepts, with what its message must say (the scripts' own ones are in their test files)
 COMMON_BAD_FLAGS = [
     pytest.param(["--batch-size", "256", "--buffer-size", "128"], "lower the batch size or enlarge the buffer", id="batch"),
-    pytest.param(["--learning-starts", "1000", "--total-timesteps", "1000"], "must be below --total-timesteps", id="learning_starts"),
+    pytest.param(
+        ["--learning-starts", "1000", "--total-timesteps", "1000"], "must be below --total-timesteps", id="learning_starts"
+    ),
     pytest.param(["--eval-interval", "-1"], "--eval-interval (-1) must be >= 0", id="eval_interval"),
     pytest.param(["--env-id", "Pendulum-v1"], "needs a Discrete one", id="actions"),
     pytest.param(["--env-id", "CartPol-v1"], "cannot make --env-id CartPol-v1", id="env_id"),
-    pytest.param(["--env-kwargs", "no_such_argument", "1"], "cannot make --env-id CartPole-v1 with --env-kwargs", id="env_kwargs"),
+    pytest.param(
+        ["--env-kwargs", "no_such_argument", "1"], "cannot make --env-id CartPole-v1 with --env-kwargs", id="env_kwargs"
+    ),
     pytest.param(["--n-step", "0"], "--n-step (0) must be >= 1", id="n_step"),
     pytest.param(["--action-repeat", "0"], "--action-repeat (0)", id="action_repeat"),
-    pytest.param(["--demo-episodes", "2"], "--demo-episodes needs an environment with an expert policy; CartPole-v1 has none", id="demo_episodes"),
-    pytest.param(["--checkpoint-interval", "-1"], "--checkpoint-interval (-1) and --progress-interval (10.0) must be >= 0", id="checkpoint_interval"),
+    pytest.param(
+        ["--demo-episodes", "2"],
+        "--demo-episodes needs an environment with an expert policy; CartPole-v1 has none",
+        id="demo_episodes",
+    ),
+    pytest.param(
+        ["--checkpoint-interval", "-1"],
+        "--checkpoint-interval (-1) and --progress-interval (10.0) must be >= 0",
+        id="checkpoint_interval",
+    ),
 ]
 #: a run of a few thousand steps that passes every logging interval at least twice
 SMOKE_FLAGS = [
-    "--total-timesteps", "3000", "--learning-starts", "500", "--batch-size", "64", "--buffer-size", "3000",
-    "--target-network-frequency", "500", "--distribution-log-interval", "1000", "--eval-interval", "1000",
-    "--save-model", "--eval-episodes", "2",
-]  # fmt: skip
+    "--total-timesteps",
+    "3000",
+    "--learning-starts",
+    "500",
+    "--batch-size",
+    "64",
+    "--buffer-size",
+    "3000",
+    "--target-network-frequency",
+    "500",
+    "--distribution-log-interval",
+    "1000",
+    "--eval-interval",
+    "1000",
+    "--save-model",
+    "--eval-episodes",
+    "2",
+]
 
 
 def run_script(script: str, cwd: Path, *flags: str, timeout: float = 300) -> subprocess.CompletedProcess:
@@ -62,8 +88,12 @@ def run_script(script: str, cwd: Path, *flags: str, timeout: float = 300) -> sub
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     return subprocess.run(
         [sys.executable, str(ALGOS_DIR / f"{script}.py"), *flags],
-        cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout,
-    )  # fmt: skip
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 def read_events(tmp_path: Path) -> tuple[Path, EventAccumulator]:
@@ -104,10 +134,22 @@ def check_collection(module, tmp_path: Path, monkeypatch, **size_args) -> None:
     observation, truncations bootstrapped, reward terms summed per episode."""
     stored = record_transitions(module, monkeypatch)
     monkeypatch.chdir(tmp_path)
-    module.main(module.Args(
-        env_id="CounterEnv-v0", total_timesteps=60, num_envs=2, learning_starts=10, batch_size=8, buffer_size=64,
-        target_network_frequency=10, distribution_log_interval=20, eval_interval=0, cuda=False, gamma=0.9, **size_args,
-    ))  # fmt: skip
+    module.main(
+        module.Args(
+            env_id="CounterEnv-v0",
+            total_timesteps=60,
+            num_envs=2,
+            learning_starts=10,
+            batch_size=8,
+            buffer_size=64,
+            target_network_frequency=10,
+            distribution_log_interval=20,
+            eval_interval=0,
+            cuda=False,
+            gamma=0.9,
+            **size_args,
+        )
+    )
 
     obs, next_obs, rewards, discounts = (np.array(x) for x in zip(*stored))
     assert len(obs) == 60  # every iteration stores one transition per env, none is skipped
@@ -143,11 +185,23 @@ def check_n_step_transitions(module, tmp_path: Path, monkeypatch, **size_args) -
     discount 0 after a termination, at the end of an episode; none past it."""
     stored = record_transitions(module, monkeypatch)
     monkeypatch.chdir(tmp_path)
-    module.main(module.Args(
-        env_id="CounterEnv-v0", total_timesteps=60, num_envs=2, learning_starts=10, batch_size=8, buffer_size=64,
-        target_network_frequency=10, distribution_log_interval=20, eval_interval=0, cuda=False, gamma=0.9, n_step=3,
-        **size_args,
-    ))  # fmt: skip
+    module.main(
+        module.Args(
+            env_id="CounterEnv-v0",
+            total_timesteps=60,
+            num_envs=2,
+            learning_starts=10,
+            batch_size=8,
+            buffer_size=64,
+            target_network_frequency=10,
+            distribution_log_interval=20,
+            eval_interval=0,
+            cuda=False,
+            gamma=0.9,
+            n_step=3,
+            **size_args,
+        )
+    )
     assert len(stored) > 40
     for obs, next_obs, reward, discount in stored:
         assert next_obs[1] == obs[1]  # within one episode
@@ -185,10 +239,20 @@ def check_fmu_errors_stay_out_of_the_buffer(module, tmp_path: Path, monkeypatch,
     are counted and reported, and none of them is stored (there is no next state to learn from)."""
     stored = record_transitions(module, monkeypatch)
     monkeypatch.chdir(tmp_path)
-    module.main(module.Args(
-        env_id="FailingBlowOut-v0", total_timesteps=59, learning_starts=10, batch_size=8, buffer_size=64,
-        target_network_frequency=10, distribution_log_interval=20, eval_interval=0, cuda=False, **size_args,
-    ))  # fmt: skip
+    module.main(
+        module.Args(
+            env_id="FailingBlowOut-v0",
+            total_timesteps=59,
+            learning_starts=10,
+            batch_size=8,
+            buffer_size=64,
+            target_network_frequency=10,
+            distribution_log_interval=20,
+            eval_interval=0,
+            cuda=False,
+            **size_args,
+        )
+    )
     # 59 steps: episodes of 10, 5 (failed), 10, 5 (failed), 10, 5 (failed), 10, 4 (running)
     assert len(stored) == 59 - 3
     assert not any(np.array_equal(obs, next_obs) and reward == 0.0 for obs, next_obs, reward, _ in stored)
@@ -215,10 +279,26 @@ def check_bad_flag_from_the_command_line(script: str, tmp_path: Path) -> None:
 
 #: a blow-out run long enough to be stopped after training has started, reporting its step five times a second
 INTERRUPT_FLAGS = [
-    "--env-id", "BlowOut-v0", "--total-timesteps", "4000", "--learning-starts", "500", "--batch-size", "64",
-    "--buffer-size", "4000", "--target-network-frequency", "500", "--eval-interval", "1000", "--eval-episodes", "1",
-    "--save-model", "--progress-interval", "0.2",
-]  # fmt: skip
+    "--env-id",
+    "BlowOut-v0",
+    "--total-timesteps",
+    "4000",
+    "--learning-starts",
+    "500",
+    "--batch-size",
+    "64",
+    "--buffer-size",
+    "4000",
+    "--target-network-frequency",
+    "500",
+    "--eval-interval",
+    "1000",
+    "--eval-episodes",
+    "1",
+    "--save-model",
+    "--progress-interval",
+    "0.2",
+]
 
 
 def stop_with_signal(script: str, cwd: Path, signum: int, after_step: int, *flags: str) -> tuple[int, str]:
@@ -227,8 +307,12 @@ def stop_with_signal(script: str, cwd: Path, signum: int, after_step: int, *flag
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
     process = subprocess.Popen(
         [sys.executable, str(ALGOS_DIR / f"{script}.py"), *flags],
-        cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-    )  # fmt: skip
+        cwd=cwd,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     printed = []
     for line in process.stdout:
         printed.append(line)
@@ -350,10 +434,25 @@ def check_return_distribution(model, saved: dict, n_atoms: int):
 def check_env_kwargs(script: str, module, tmp_path: Path) -> None:
     """--env-kwargs go to gym.make, are saved with the model, and shape the evaluation episodes too."""
     result = run_script(
-        script, tmp_path, "--env-id", "BlowOut-v0", "--env-kwargs", "max_episode_steps", "7", "--total-timesteps",
-        "100", "--learning-starts", "50", "--batch-size", "16", "--buffer-size", "100", "--save-model",
-        "--eval-episodes", "1",
-    )  # fmt: skip
+        script,
+        tmp_path,
+        "--env-id",
+        "BlowOut-v0",
+        "--env-kwargs",
+        "max_episode_steps",
+        "7",
+        "--total-timesteps",
+        "100",
+        "--learning-starts",
+        "50",
+        "--batch-size",
+        "16",
+        "--buffer-size",
+        "100",
+        "--save-model",
+        "--eval-episodes",
+        "1",
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     run_dir, events = read_events(tmp_path)
     assert {e.value for e in events.Scalars("charts/episodic_length")} == {7}

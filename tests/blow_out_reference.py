@@ -4,10 +4,28 @@ integrated with scipy's solve_ivp at tight tolerance, one interval per action.""
 import numpy as np
 from scipy.integrate import solve_ivp
 
-DEFAULTS = dict(rho_water=998.0, g=9.81, R_air=287.05, T_air=293.15, T_ref=293.15,
-                rho_ref=1.185, p_atm=1.013e5, w_max=0.5, A_dt=0.070, V_0=0.010, z_tw=1.5,
-                V_vessel=0.020, p_vessel_0=6.0e5, C_valve=1.95e-9, b_valve=0.35,
-                tau_valve=0.3, k_leak=2.5e-8, w_esc=0.14, tau_esc=1.0, w_start=0.5)
+DEFAULTS = dict(
+    rho_water=998.0,
+    g=9.81,
+    R_air=287.05,
+    T_air=293.15,
+    T_ref=293.15,
+    rho_ref=1.185,
+    p_atm=1.013e5,
+    w_max=0.5,
+    A_dt=0.070,
+    V_0=0.010,
+    z_tw=1.5,
+    V_vessel=0.020,
+    p_vessel_0=6.0e5,
+    C_valve=1.95e-9,
+    b_valve=0.35,
+    tau_valve=0.3,
+    k_leak=2.5e-8,
+    w_esc=0.14,
+    tau_esc=1.0,
+    w_start=0.5,
+)
 
 
 def simulate(actions, step_size=1.0, **overrides):
@@ -39,8 +57,16 @@ def simulate(actions, step_size=1.0, **overrides):
     x = [p["w_start"], 0.0, p["p_vessel_0"] * p["V_vessel"] / RT, 0.0]
     levels, air = [], []
     for k, u in enumerate(actions):
-        sol = solve_ivp(rhs, (k * step_size, (k + 1) * step_size), x, args=(float(u),),
-                        method="DOP853", rtol=1e-11, atol=1e-14, max_step=0.05)
+        sol = solve_ivp(
+            rhs,
+            (k * step_size, (k + 1) * step_size),
+            x,
+            args=(float(u),),
+            method="DOP853",
+            rtol=1e-11,
+            atol=1e-14,
+            max_step=0.05,
+        )
         x = sol.y[:, -1]
         x[0] = min(x[0], p["w_max"])
         levels.append(x[0])

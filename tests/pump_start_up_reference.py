@@ -84,8 +84,16 @@ class BlowOutSpinUp:
         out = []
         for a, b in zip(breaks[:-1], breaks[1:]):
             sel = [t for t in times if a < t <= b]
-            sol = solve_ivp(self.rates, (a, b), x, method="Radau", rtol=1e-9, atol=1e-12,
-                            t_eval=sel + ([b] if not sel or sel[-1] != b else []), max_step=0.5)
+            sol = solve_ivp(
+                self.rates,
+                (a, b),
+                x,
+                method="Radau",
+                rtol=1e-9,
+                atol=1e-12,
+                t_eval=sel + ([b] if not sel or sel[-1] != b else []),
+                max_step=0.5,
+            )
             for t, col in zip(sol.t, sol.y.T):
                 if t in sel:
                     out.append(col.copy())
@@ -105,6 +113,5 @@ def guide_vane_opening_flow(a0, Q0, t_open, times, omega=OMEGA_S, phi=1.0):
         k = K_P + K_GV_R * (A_R / a) ** 2 + K_F + k_bv
         return [G * A_P / L * (phi * H_SH * nu * abs(nu) - H_ST - k * x[0] * abs(x[0]))]
 
-    sol = solve_ivp(rate, (0.0, max(times)), [Q0], method="Radau", rtol=1e-10, atol=1e-13,
-                    t_eval=times, max_step=0.05)
+    sol = solve_ivp(rate, (0.0, max(times)), [Q0], method="Radau", rtol=1e-10, atol=1e-13, t_eval=times, max_step=0.05)
     return sol.y[0]

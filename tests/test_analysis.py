@@ -29,12 +29,40 @@ reproduce = load_script("scripts/reproduce_thesis.py")
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 # one torch thread per run: the tiny networks are ten times slower with two on a busy two-core machine
 SUBPROCESS_ENV = dict(os.environ, OMP_NUM_THREADS="1")
-TINY_BLOW_OUT = ["--env-id", "BlowOut-v0", "--total-timesteps", "2000", "--learning-starts", "500",
-                 "--buffer-size", "1000", "--batch-size", "32", "--target-network-frequency", "500",
-                 "--eval-episodes", "1", "--save-model"]
-TINY_PUMP = ["--env-id", "PumpStartUp-v0", "--total-timesteps", "600", "--learning-starts", "300",
-             "--buffer-size", "600", "--batch-size", "32", "--target-network-frequency", "300",
-             "--eval-episodes", "1", "--save-model"]
+TINY_BLOW_OUT = [
+    "--env-id",
+    "BlowOut-v0",
+    "--total-timesteps",
+    "2000",
+    "--learning-starts",
+    "500",
+    "--buffer-size",
+    "1000",
+    "--batch-size",
+    "32",
+    "--target-network-frequency",
+    "500",
+    "--eval-episodes",
+    "1",
+    "--save-model",
+]
+TINY_PUMP = [
+    "--env-id",
+    "PumpStartUp-v0",
+    "--total-timesteps",
+    "600",
+    "--learning-starts",
+    "300",
+    "--buffer-size",
+    "600",
+    "--batch-size",
+    "32",
+    "--target-network-frequency",
+    "300",
+    "--eval-episodes",
+    "1",
+    "--save-model",
+]
 
 
 @pytest.fixture(scope="module")
@@ -46,9 +74,14 @@ def trained(tmp_path_factory) -> dict[str, Path]:
     processes = {}
     for key, (algo, flags) in plan.items():
         (root / key).mkdir()
-        processes[key] = subprocess.Popen([sys.executable, str(REPO / "algos" / f"{algo}.py"), *flags],
-                                          cwd=root / key, env=SUBPROCESS_ENV, stdout=subprocess.PIPE,
-                                          stderr=subprocess.STDOUT, text=True)
+        processes[key] = subprocess.Popen(
+            [sys.executable, str(REPO / "algos" / f"{algo}.py"), *flags],
+            cwd=root / key,
+            env=SUBPROCESS_ENV,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
     models = {}
     for key, process in processes.items():
         output, _ = process.communicate(timeout=300)
@@ -117,8 +150,9 @@ def test_learning_curves_mean_std_smoothing_and_thinning(tmp_path):
     assert [float(r["mean"]) for r in qr] == [1.0, 2.0, 3.0, 4.0]
     assert all(float(r["std"]) == 1.0 and r["n_runs"] == "2" for r in qr)
 
-    _, path = curves.main(curves.Args(runs=(str(tmp_path / "runs/*"),), match="__qrdqn__", moving_average=2,
-                                      every=2, out=str(tmp_path / "lc2")))
+    _, path = curves.main(
+        curves.Args(runs=(str(tmp_path / "runs/*"),), match="__qrdqn__", moving_average=2, every=2, out=str(tmp_path / "lc2"))
+    )
     _, rows = read_csv(path)
     # trailing means of two: run 1 (0, .5, 1.5, 2.5), run 2 (2, 2.5, 3.5, 4.5); episodes 1 and 3 drawn
     assert [(r["episode"], float(r["mean"])) for r in rows] == [("1", 1.0), ("3", 2.5)]
@@ -134,10 +168,28 @@ def test_learning_curves_mean_std_smoothing_and_thinning(tmp_path):
 
 def test_learning_curves_of_real_runs_from_the_command_line(trained, tmp_path):
     runs = [str(trained[k].parent) for k in ("qrdqn", "c51")]
-    result = subprocess.run([sys.executable, str(REPO / "scripts/plot_learning_curves.py"), "--runs", *runs,
-                             "--moving-average", "3", "--every", "2", "--reference", "97.38",
-                             "--reference-label", "best schedule", "--out", str(tmp_path / "curves")],
-                            capture_output=True, text=True, env=SUBPROCESS_ENV, timeout=120)
+    result = subprocess.run(
+        [
+            sys.executable,
+            str(REPO / "scripts/plot_learning_curves.py"),
+            "--runs",
+            *runs,
+            "--moving-average",
+            "3",
+            "--every",
+            "2",
+            "--reference",
+            "97.38",
+            "--reference-label",
+            "best schedule",
+            "--out",
+            str(tmp_path / "curves"),
+        ],
+        capture_output=True,
+        text=True,
+        env=SUBPROCESS_ENV,
+        timeout=120,
+    )
     assert result.returncode == 0, result.stderr
     assert_png(tmp_path / "curves.png")
     columns, rows = read_csv(tmp_path / "curves.csv")
@@ -172,17 +224,28 @@ def test_rollout_of_the_blow_out(trained, tmp_path, capsys):
     for term in ("water_level", "air", "switch"):
         assert f"{term} " in out
         assert sum(float(r[f"reward_{term}"]) for r in rows[1:]) == pytest.approx(
-            float(out.split(f"  {term}")[1].split()[0]), abs=1e-3)
+            float(out.split(f"  {term}")[1].split()[0]), abs=1e-3
+        )
 
 
 def test_rollout_of_the_pump_start_up_with_parameters(trained, tmp_path, capsys):
-    png, path = rollout.main(rollout.Args(model=str(trained["pump"]), out_dir=str(tmp_path),
-                                          parameters={"H_st": 27.2}))
+    png, path = rollout.main(rollout.Args(model=str(trained["pump"]), out_dir=str(tmp_path), parameters={"H_st": 27.2}))
     assert_png(png)
     columns, rows = read_csv(path)
-    assert {"rotational_speed_rpm", "torque", "flow_rate", "ball_valve_position", "guide_vane_opening",
-            "air_valve_switch", "ball_valve_switch", "guide_vane_action", "command_air_valve_cmd",
-            "command_guide_vane_cmd", "reward_timeout", "reward_shutdown"} <= set(columns)
+    assert {
+        "rotational_speed_rpm",
+        "torque",
+        "flow_rate",
+        "ball_valve_position",
+        "guide_vane_opening",
+        "air_valve_switch",
+        "ball_valve_switch",
+        "guide_vane_action",
+        "command_air_valve_cmd",
+        "command_guide_vane_cmd",
+        "reward_timeout",
+        "reward_shutdown",
+    } <= set(columns)
     row = rows[5]
     assert float(row["rotational_speed_rpm"]) == pytest.approx(float(row["rotational_speed"]) * 60 / (2 * np.pi))
     assert float(rows[1]["time"]) == pytest.approx(0.2)
@@ -190,8 +253,14 @@ def test_rollout_of_the_pump_start_up_with_parameters(trained, tmp_path, capsys)
 
 
 def test_rollout_of_the_shipped_start_up_beside_the_expert(tmp_path, capsys):
-    png, path = rollout.main(rollout.Args(model=str(REPO / "models" / "pump_start_up_qrdqn.pt"),
-                                          env_id="PumpStartUp-v0", with_expert=True, out_dir=str(tmp_path)))
+    png, path = rollout.main(
+        rollout.Args(
+            model=str(REPO / "models" / "pump_start_up_qrdqn.pt"),
+            env_id="PumpStartUp-v0",
+            with_expert=True,
+            out_dir=str(tmp_path),
+        )
+    )
     assert_png(png)
     _, rows = read_csv(path)
     learnt = [r for r in rows if r["episode"] == "0"]
@@ -212,8 +281,9 @@ def test_with_expert_needs_a_pump_start_up(trained, tmp_path):
 
 @pytest.mark.parametrize("key", ["qrdqn", "c51"])
 def test_distribution_analysis(trained, tmp_path, key, capsys):
-    paths = distributions.main(distributions.Args(model=str(trained[key]), grid_points=5, levels=(0.43, 1.0),
-                                                  pair=(0.43, 1.0), out_dir=str(tmp_path)))
+    paths = distributions.main(
+        distributions.Args(model=str(trained[key]), grid_points=5, levels=(0.43, 1.0), pair=(0.43, 1.0), out_dir=str(tmp_path))
+    )
     for name in ("distributions.png", "pair.png", "w1_heatmap.png", "variance.png"):
         assert_png(paths[name])
     columns, rows = read_csv(paths["distributions.csv"])
@@ -240,16 +310,18 @@ def test_distribution_analysis(trained, tmp_path, key, capsys):
 
 def test_learnt_against_true(trained, tmp_path, capsys):
     # from half a runner the plant's leakage and submergence move the level whatever the tiny model does
-    summary = learnt_vs_true.main(learnt_vs_true.Args(model=str(trained["qrdqn"]), episodes=4, level=0.5,
-                                                      out_dir=str(tmp_path)))
+    summary = learnt_vs_true.main(
+        learnt_vs_true.Args(model=str(trained["qrdqn"]), episodes=4, level=0.5, out_dir=str(tmp_path))
+    )
     assert_png(tmp_path / "learnt_vs_true.png")
     columns, rows = read_csv(tmp_path / "learnt_vs_true.csv")
     assert columns == ["source", "index", "seed", "value", "weight", "undiscounted_return"]
     true = [r for r in rows if r["source"] == "true"]
     learnt = [r for r in rows if r["source"] == "learnt"]
     assert [r["seed"] for r in true] == ["0", "1", "2", "3"] and len(learnt) == 50  # qrdqn.py's default --n-quantiles
-    w1 = common.wasserstein_1([float(r["value"]) for r in learnt], [float(r["weight"]) for r in learnt],
-                              [float(r["value"]) for r in true], None)
+    w1 = common.wasserstein_1(
+        [float(r["value"]) for r in learnt], [float(r["weight"]) for r in learnt], [float(r["value"]) for r in true], None
+    )
     assert summary["w1"] == pytest.approx(w1)
     returns = [float(r["value"]) for r in true]
     assert summary["w1_relative"] == pytest.approx(w1 / (max(returns) - min(returns)))
@@ -271,8 +343,18 @@ def test_learnt_against_true_on_the_noisy_plant_after_10_seconds_as_json(trained
     from scipy.stats import wasserstein_distance
 
     path = tmp_path / "numbers.json"
-    learnt_vs_true.main(learnt_vs_true.Args(model=str(trained["qrdqn"]), env_id="BlowOutNoisy-v0", episodes=5, level=0.5,
-                                            steps=60, state_after=10.0, json=str(path), out_dir=str(tmp_path)))
+    learnt_vs_true.main(
+        learnt_vs_true.Args(
+            model=str(trained["qrdqn"]),
+            env_id="BlowOutNoisy-v0",
+            episodes=5,
+            level=0.5,
+            steps=60,
+            state_after=10.0,
+            json=str(path),
+            out_dir=str(tmp_path),
+        )
+    )
     numbers = json.loads(path.read_text())
     assert set(numbers) == {"w1", "w1_over_range", "range", "state_after", "true", "learnt"}
     assert numbers["state_after"] == 10.0
@@ -322,7 +404,11 @@ def test_every_default_that_is_not_table_7_1_says_the_tables_value_in_its_help()
         flags = reproduce.settings(algo, reproduce.THESIS_TIMESTEPS, fqf_table_settings=True)
         parsed = tyro.cli(script.Args, args=[p for k, v in flags.items() for p in (f"--{k}", str(v))])
         defaults = script.Args()
-        differ = [k.replace("-", "_") for k in flags if getattr(defaults, k.replace("-", "_")) != getattr(parsed, k.replace("-", "_"))]
+        differ = [
+            k.replace("-", "_")
+            for k in flags
+            if getattr(defaults, k.replace("-", "_")) != getattr(parsed, k.replace("-", "_"))
+        ]
         assert {"batch_size", "gamma", "learning_starts"} <= set(differ), algo
         for name in differ:
             numbers = [float(n) for n in re.findall(r"\d[\d,]*\.?\d*(?:e-?\d+)?", helps[name].replace(",", ""))]
@@ -333,13 +419,18 @@ def test_reproduction_dry_run_and_quick_run_settings(capsys, tmp_path):
     reproduce.main(reproduce.Args(dry_run=True, out_dir=str(tmp_path)))
     lines = [line for line in capsys.readouterr().out.splitlines() if not line.startswith("#")]
     assert len(lines) == 5 * 6
-    assert all("--env-id BlowOut-v0" in line and "--total-timesteps 305000" in line and "--save-model" in line
-               for line in lines)
+    assert all(
+        "--env-id BlowOut-v0" in line and "--total-timesteps 305000" in line and "--save-model" in line for line in lines
+    )
     assert sum("--learning-rate 0.02 --fraction-lr 1e-08" in line for line in lines) == 6
     assert not (tmp_path / "logs").exists()
     quick = reproduce.settings("qrdqn", 3050, fqf_table_settings=True)
-    assert (quick["learning-starts"], quick["buffer-size"], quick["target-network-frequency"],
-            quick["batch-size"]) == (1229, 1229, 100, 1024)
+    assert (quick["learning-starts"], quick["buffer-size"], quick["target-network-frequency"], quick["batch-size"]) == (
+        1229,
+        1229,
+        100,
+        1024,
+    )
     assert "num-fractions" not in reproduce.settings("fqf", 305_000, fqf_table_settings=False)
 
 
@@ -350,8 +441,16 @@ def test_reproduction_keeps_the_runs_that_finished_when_one_fails(tmp_path, monk
     (algos / "c51.py").write_text("raise SystemExit('c51 broke')\n")
     monkeypatch.setenv("OMP_NUM_THREADS", "1")
     with pytest.raises(SystemExit, match=r"1 of 2 runs failed \(the figure shows the others\):\n  c51 seed 1: exit 1"):
-        reproduce.main(reproduce.Args(algos=("qrdqn", "c51"), seeds=(1,), total_timesteps=600, jobs=2,
-                                      algos_dir=str(algos), out_dir=str(tmp_path / "out")))
+        reproduce.main(
+            reproduce.Args(
+                algos=("qrdqn", "c51"),
+                seeds=(1,),
+                total_timesteps=600,
+                jobs=2,
+                algos_dir=str(algos),
+                out_dir=str(tmp_path / "out"),
+            )
+        )
     out = tmp_path / "out"
     assert "c51 broke" in (out / "logs/c51__seed1.log").read_text()
     assert (out / "logs/qrdqn__seed1.log").read_text().startswith("$ ")
@@ -405,8 +504,7 @@ def test_missing_matplotlib_says_what_to_install(monkeypatch):
 
 
 def test_the_command_lines_parse():
-    assert tyro.cli(rollout.Args, args=["--model", "m.pt", "--parameters", "w_start", "0.3"]).parameters == {
-        "w_start": 0.3}
+    assert tyro.cli(rollout.Args, args=["--model", "m.pt", "--parameters", "w_start", "0.3"]).parameters == {"w_start": 0.3}
     args = tyro.cli(distributions.Args, args=["--model", "m.pt", "--previous-action", "None", "--pair", "0.2", "0.9"])
     assert args.previous_action is None and args.pair == (0.2, 0.9)
     assert tyro.cli(learnt_vs_true.Args, args=["--model", "m.pt", "--level", "0.8"]).level == 0.8

@@ -182,11 +182,12 @@ def test_a_users_own_export_with_other_variable_names(blow_out_fmu, tmp_path):
     fmu = str(renamed_copy(blow_out_fmu, tmp_path))
     with pytest.raises(FMUEnvError, match="'water_level'.*closest.*'Plant.water_level'"):
         gym.make("BlowOut-v0", fmu=fmu)
-    names = {n: "Plant." + n for n in ("water_level", "air_mass_total", "prev_air_valve_cmd",
-                                       "air_valve_cmd", *STOCHASTIC_PARAMETERS)}
+    names = {
+        n: "Plant." + n
+        for n in ("water_level", "air_mass_total", "prev_air_valve_cmd", "air_valve_cmd", *STOCHASTIC_PARAMETERS)
+    }
     ours = run([1] * 40 + [0] * 80, "BlowOutStochastic-v0", seed=5)
-    theirs = run([1] * 40 + [0] * 80, "BlowOutStochastic-v0", seed=5, output_prefix="Plant.",
-                 fmu=fmu, variable_names=names)
+    theirs = run([1] * 40 + [0] * 80, "BlowOutStochastic-v0", seed=5, output_prefix="Plant.", fmu=fmu, variable_names=names)
     for key in ("reward", "obs", "level", "air"):
         np.testing.assert_array_equal(ours[key], theirs[key])
 

@@ -20,8 +20,7 @@ PHYSICAL_PARAMETERS = set(DEFAULTS)
 def test_validates_and_runs_in_fmpy(blow_out_fmu, tmp_path):
     assert validate_fmu(str(blow_out_fmu)) == []
     out = tmp_path / "result.csv"
-    subprocess.run([sys.executable, "-m", "fmpy.cli", "simulate", str(blow_out_fmu),
-                    "--output-file", str(out)], check=True)
+    subprocess.run([sys.executable, "-m", "fmpy.cli", "simulate", str(blow_out_fmu), "--output-file", str(out)], check=True)
     header = out.read_text().splitlines()[0]
     assert '"water_level"' in header and '"vessel_pressure"' in header
 
@@ -44,8 +43,7 @@ def _instantiate(fmu_path, tmp_path, name="blow_out"):
 
     md = read_model_description(str(fmu_path))
     unzipdir = extract(str(fmu_path), unzipdir=str(tmp_path / name))
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir,
-                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir, modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
     fmu.instantiate()
     return md, fmu
 
@@ -91,8 +89,12 @@ def test_fmu_state_get_set_and_serialize(blow_out_fmu, tmp_path):
 @pytest.mark.parametrize("schedule", ["blow 0-40 s", "blow 0-45 s", "always", "pulses"])
 def test_matches_an_independent_scipy_integration(schedule):
     """Error bound at the default solver tolerance (1e-8): 0.5 um of level, 1e-10 kg of air."""
-    actions = {"blow 0-40 s": [1] * 40 + [0] * 80, "blow 0-45 s": [1] * 45 + [0] * 75,
-               "always": [1] * 120, "pulses": ([1, 0, 1, 1, 0, 0, 1] * 18)[:120]}[schedule]
+    actions = {
+        "blow 0-40 s": [1] * 40 + [0] * 80,
+        "blow 0-45 s": [1] * 45 + [0] * 75,
+        "always": [1] * 120,
+        "pulses": ([1, 0, 1, 1, 0, 0, 1] * 18)[:120],
+    }[schedule]
     env = gym.make("BlowOut-v0", normalize_obs=False)
     env.reset(seed=0)
     level, air = [], []
@@ -127,8 +129,9 @@ def test_two_instances_of_one_loaded_library_share_nothing(blow_out_fmu, tmp_pat
     vr = {v.name: v.valueReference for v in md.modelVariables}
 
     def start(name):
-        fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir,
-                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        fmu = FMU2Slave(
+            guid=md.guid, unzipDirectory=unzipdir, modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name
+        )
         fmu.instantiate()
         fmu.setupExperiment(startTime=0)
         fmu.enterInitializationMode()

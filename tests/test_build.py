@@ -14,8 +14,9 @@ from envs import build
 
 def test_command_builds_and_prints_where_the_fmus_lie(tmp_path):
     env = {**os.environ, "PUMPTURBINE_FMU_CACHE": str(tmp_path)}
-    result = subprocess.run([sys.executable, "-m", "envs.build", "BlowOut"], env=env,
-                            capture_output=True, text=True, check=True)
+    result = subprocess.run(
+        [sys.executable, "-m", "envs.build", "BlowOut"], env=env, capture_output=True, text=True, check=True
+    )
     path = result.stdout.strip()
     assert path == str(tmp_path / "BlowOut.fmu") and os.path.isfile(path)
     names = zipfile.ZipFile(path).namelist()

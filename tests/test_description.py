@@ -20,8 +20,7 @@ def test_simulink_export_from_a_toml_description():
     assert env.action_space == gym.spaces.Discrete(4)
     obs, info = env.reset(seed=0)
     np.testing.assert_allclose(obs, [0.5, 0.5, 0.5])
-    assert set(info["outputs"]) == {"Measurement4.add", "Measurement4.integrator.signal1",
-                                    "Measurement4.integrator.signal2"}
+    assert set(info["outputs"]) == {"Measurement4.add", "Measurement4.integrator.signal1", "Measurement4.integrator.signal2"}
     obs, reward, terminated, truncated, info = env.step(3)  # both inputs on
     assert info["outputs"]["Measurement4.add"] == 2.0
     assert reward == -2.0 and info["reward_terms"] == {"Measurement4.add": -2.0}
@@ -59,15 +58,18 @@ def test_json_description_with_overrides(tmp_path):
     env.close()
 
 
-@pytest.mark.parametrize("change, message", [
-    ({"fmu": "missing.fmu"}, "does not exist"),
-    ({"step_size": 0.3}, "not a whole multiple"),
-    ({"observatons": []}, "unknown key 'observatons'.*closest: 'observations'"),
-    ({"reward": {"Measurement4.ad": 1.0}}, "reward 'Measurement4.ad'.*closest: 'Measurement4.add'"),
-    ({"terminate": [{"variable": "Measurement4.add", "over": 1}]}, "needs variable and above"),
-    ({"parameters": {"Input4.signal1.In1": "high"}}, "must be a number or"),
-    ({"actions": {"inputs": ["Input4.signal1.In1"]}}, "exactly one of values"),
-])
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        ({"fmu": "missing.fmu"}, "does not exist"),
+        ({"step_size": 0.3}, "not a whole multiple"),
+        ({"observatons": []}, "unknown key 'observatons'.*closest: 'observations'"),
+        ({"reward": {"Measurement4.ad": 1.0}}, "reward 'Measurement4.ad'.*closest: 'Measurement4.add'"),
+        ({"terminate": [{"variable": "Measurement4.add", "over": 1}]}, "needs variable and above"),
+        ({"parameters": {"Input4.signal1.In1": "high"}}, "must be a number or"),
+        ({"actions": {"inputs": ["Input4.signal1.In1"]}}, "exactly one of values"),
+    ],
+)
 def test_bad_descriptions_say_what_is_wrong(tmp_path, change, message):
     from envs.description import tomllib
 

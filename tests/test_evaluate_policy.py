@@ -5,6 +5,7 @@ import sys
 from pathlib import Path
 
 import pytest
+
 from algo_contract import run_script
 from conftest import load_script
 
@@ -14,16 +15,29 @@ evaluate_policy = load_script("scripts/evaluate_policy.py")
 
 def test_the_expert_finishes_the_start_up_in_82_4_s_without_a_trip(tmp_path, capsys):
     out = tmp_path / "expert.json"
-    summary = evaluate_policy.main(evaluate_policy.Args(expert=True, env_id="PumpStartUp-v0", episodes=2, seed=0,
-                                                        json=str(out)))
+    summary = evaluate_policy.main(
+        evaluate_policy.Args(expert=True, env_id="PumpStartUp-v0", episodes=2, seed=0, json=str(out))
+    )
     assert summary["done"] == 2 and summary["trips"] == 0
     assert summary["time_mean"] == pytest.approx(82.4) and summary["time_p95"] == pytest.approx(82.4)
     assert summary["air_max"] == pytest.approx(0.0365, abs=5e-4)
     assert summary["return_mean"] == pytest.approx(-107.0, abs=0.05)
     written = json.loads(out.read_text())
     assert written["returns"] == pytest.approx(summary["returns"])
-    assert set(written) >= {"episodes", "done", "trips", "time_mean", "time_p95", "air_max", "return_mean",
-                            "return_p05", "returns", "times", "done_flags", "trip_flags"}
+    assert set(written) >= {
+        "episodes",
+        "done",
+        "trips",
+        "time_mean",
+        "time_p95",
+        "air_max",
+        "return_mean",
+        "return_p05",
+        "returns",
+        "times",
+        "done_flags",
+        "trip_flags",
+    }
     assert written["done_flags"] == [True, True] and written["trip_flags"] == [False, False]
     printed = capsys.readouterr().out
     assert "episode 1 (seed 1): return -107.03, done at t = 82.4 s" in printed
@@ -31,9 +45,27 @@ def test_the_expert_finishes_the_start_up_in_82_4_s_without_a_trip(tmp_path, cap
 
 
 def test_a_trained_blow_out_model_reports_steps_in_the_band(tmp_path):
-    result = run_script("qrdqn", tmp_path, "--env-id", "BlowOut-v0", "--total-timesteps", "300", "--learning-starts",
-                        "100", "--batch-size", "16", "--buffer-size", "300", "--action-repeat", "2", "--save-model",
-                        "--eval-episodes", "1", "--eval-interval", "0")
+    result = run_script(
+        "qrdqn",
+        tmp_path,
+        "--env-id",
+        "BlowOut-v0",
+        "--total-timesteps",
+        "300",
+        "--learning-starts",
+        "100",
+        "--batch-size",
+        "16",
+        "--buffer-size",
+        "300",
+        "--action-repeat",
+        "2",
+        "--save-model",
+        "--eval-episodes",
+        "1",
+        "--eval-interval",
+        "0",
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     (model,) = (tmp_path / "runs").glob("*/qrdqn.pt")
     summary = evaluate_policy.main(evaluate_policy.Args(model=str(model), episodes=2, seed=5))
@@ -43,15 +75,18 @@ def test_a_trained_blow_out_model_reports_steps_in_the_band(tmp_path):
     assert summary["air_max"] is None
 
 
-@pytest.mark.parametrize("args, message", [
-    (dict(), "give either --model PATH or --expert"),
-    (dict(expert=True, model="x.pt"), "give either --model PATH or --expert"),
-    (dict(expert=True, env_id="BlowOut-v0"), "--expert needs an environment with an expert policy"),
-    (dict(expert=True, env_id="PumpStartUp-v9"), "unknown environment id 'PumpStartUp-v9'"),
-    (dict(model="no/such/model.pt"), "does not exist"),
-    (dict(expert=True, episodes=0), "--episodes must be at least 1"),
-    (dict(expert=True, json="no/such/folder/out.json"), "its folder does not exist"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (dict(), "give either --model PATH or --expert"),
+        (dict(expert=True, model="x.pt"), "give either --model PATH or --expert"),
+        (dict(expert=True, env_id="BlowOut-v0"), "--expert needs an environment with an expert policy"),
+        (dict(expert=True, env_id="PumpStartUp-v9"), "unknown environment id 'PumpStartUp-v9'"),
+        (dict(model="no/such/model.pt"), "does not exist"),
+        (dict(expert=True, episodes=0), "--episodes must be at least 1"),
+        (dict(expert=True, json="no/such/folder/out.json"), "its folder does not exist"),
+    ],
+)
 def test_bad_input_stops_with_a_message(args, message):
     with pytest.raises(SystemExit) as exit_info:
         evaluate_policy.main(evaluate_policy.Args(**args))

@@ -63,12 +63,29 @@ def test_the_fmi3_build_validates_and_runs_in_fmpy(fmu3, tmp_path):
     assert f"binaries/{fmpy.platform_tuple}/BlowOut{fmpy.sharedLibraryExtension}" in names
 
     out = tmp_path / "result.csv"
-    subprocess.run([sys.executable, "-m", "fmpy.cli", "simulate", str(fmu3), "--stop-time", "20",
-                    "--output-interval", "1", "--start-values", "air_valve_cmd", "1",
-                    "--output-file", str(out)], check=True)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "fmpy.cli",
+            "simulate",
+            str(fmu3),
+            "--stop-time",
+            "20",
+            "--output-interval",
+            "1",
+            "--start-values",
+            "air_valve_cmd",
+            "1",
+            "--output-file",
+            str(out),
+        ],
+        check=True,
+    )
     fmi3_result = read_csv(str(out))
-    fmi2_result = fmpy.simulate_fmu(str(build.fmu_path("BlowOut")), stop_time=20, output_interval=1,
-                                    start_values={"air_valve_cmd": 1})
+    fmi2_result = fmpy.simulate_fmu(
+        str(build.fmu_path("BlowOut")), stop_time=20, output_interval=1, start_values={"air_valve_cmd": 1}
+    )
     assert fmi3_result["time"][-1] == 20  # stopped by the terminate request at the stop time
     for name in ("time", "water_level", "air_mass_total", "vessel_pressure"):
         np.testing.assert_allclose(fmi3_result[name], fmi2_result[name], rtol=1e-12, atol=0)
@@ -79,30 +96,45 @@ def test_the_fmi3_description_declares_what_the_fmi2_one_does(fmu3):
     fmi3_md = read_model_description(str(fmu3))
     assert fmi3_md.fmiVersion == "3.0" and fmi3_md.guid == fmi2_md.guid
     assert fmi3_md.coSimulation.canGetAndSetFMUstate and fmi3_md.coSimulation.canSerializeFMUstate
-    attributes = ("name", "valueReference", "causality", "variability", "initial", "start",
-                  "min", "max", "unit", "description")
+    attributes = (
+        "name",
+        "valueReference",
+        "causality",
+        "variability",
+        "initial",
+        "start",
+        "min",
+        "max",
+        "unit",
+        "description",
+    )
     for v2, v3 in zip(fmi2_md.modelVariables, fmi3_md.modelVariables, strict=True):
         assert v3.type == "Float64"
         assert [getattr(v3, a) for a in attributes] == [getattr(v2, a) for a in attributes]
-    assert ([u.variable.name for u in fmi3_md.outputs]
-            == [u.variable.name for u in fmi2_md.outputs])
-    assert ([u.variable.name for u in fmi3_md.initialUnknowns]
-            == [u.variable.name for u in fmi2_md.initialUnknowns])
+    assert [u.variable.name for u in fmi3_md.outputs] == [u.variable.name for u in fmi2_md.outputs]
+    assert [u.variable.name for u in fmi3_md.initialUnknowns] == [u.variable.name for u in fmi2_md.initialUnknowns]
     assert [u.name for u in fmi3_md.unitDefinitions] == [u.name for u in fmi2_md.unitDefinitions]
 
 
 def test_elements_without_a_conversion_are_refused():
-    fmi2_md = (b'<fmiModelDescription fmiVersion="2.0" modelName="M" guid="{x}">'
-               b'<CoSimulation modelIdentifier="M"/><ModelExchange modelIdentifier="M"/>'
-               b'</fmiModelDescription>')
+    fmi2_md = (
+        b'<fmiModelDescription fmiVersion="2.0" modelName="M" guid="{x}">'
+        b'<CoSimulation modelIdentifier="M"/><ModelExchange modelIdentifier="M"/>'
+        b"</fmiModelDescription>"
+    )
     with pytest.raises(build.FMUBuildError, match="ModelExchange"):
         build.fmi3_descriptions(fmi2_md)
 
 
 def test_command_builds_the_fmi3_fmu(tmp_path):
     env = {**os.environ, "PUMPTURBINE_FMU_CACHE": str(tmp_path)}
-    result = subprocess.run([sys.executable, "-m", "envs.build", "--fmi-version", "3", "BlowOut"],
-                            env=env, capture_output=True, text=True, check=True)
+    result = subprocess.run(
+        [sys.executable, "-m", "envs.build", "--fmi-version", "3", "BlowOut"],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     assert result.stdout.strip() == str(tmp_path / "BlowOut-fmi3.fmu")
     assert validate_fmu(result.stdout.strip()) == []
 
@@ -238,14 +270,20 @@ def test_fmu_messages_go_to_logging_not_stdout(fmu3, capfd, caplog):
 def test_functions_of_features_the_model_lacks_fail_with_a_message(fmu3, tmp_path):
     md = read_model_description(str(fmu3))
     messages = []
-    fmu = FMU3Slave(guid=md.guid, modelIdentifier="BlowOut", instanceName="stubs",
-                    unzipDirectory=fmpy.extract(str(fmu3), unzipdir=str(tmp_path / "fmu")))
+    fmu = FMU3Slave(
+        guid=md.guid,
+        modelIdentifier="BlowOut",
+        instanceName="stubs",
+        unzipDirectory=fmpy.extract(str(fmu3), unzipdir=str(tmp_path / "fmu")),
+    )
     fmu.instantiate(logMessage=lambda env, status, category, message: messages.append(message))
     assert fmu.getInt32([]) == [] and fmu.getBoolean([]) == []  # empty accesses are fine
-    for call, expected in [(lambda: fmu.getInt32([0]), b"fmi3GetInt32: the model has only Float64"),
-                           (fmu.enterEventMode, b"fmi3EnterEventMode: the model has no event mode"),
-                           (lambda: fmu.getClock([0]), b"fmi3GetClock: the model has no clocks"),
-                           (fmu.enterConfigurationMode, b"no structural parameters")]:
+    for call, expected in [
+        (lambda: fmu.getInt32([0]), b"fmi3GetInt32: the model has only Float64"),
+        (fmu.enterEventMode, b"fmi3EnterEventMode: the model has no event mode"),
+        (lambda: fmu.getClock([0]), b"fmi3GetClock: the model has no clocks"),
+        (fmu.enterConfigurationMode, b"no structural parameters"),
+    ]:
         with pytest.raises(FMICallException):
             call()
         assert expected in messages[-1]

@@ -16,10 +16,11 @@ import pytest
 import envs  # noqa: F401
 from envs.fmu_env import DiscreteActions, FMUEnv, FMUEnvError, Observation
 
-SIMULINK_OBS = [Observation(n, -100, 100) for n in
-                ("Measurement4.add", "Measurement4.integrator.signal1", "Measurement4.integrator.signal2")]
-SIMULINK_ACTIONS = DiscreteActions(["Input4.signal1.In1", "Input4.Signal2.In2"],
-                                   [[0, 0], [1, 0], [0, 1], [1, 1]])
+SIMULINK_OBS = [
+    Observation(n, -100, 100)
+    for n in ("Measurement4.add", "Measurement4.integrator.signal1", "Measurement4.integrator.signal2")
+]
+SIMULINK_ACTIONS = DiscreteActions(["Input4.signal1.In1", "Input4.Signal2.In2"], [[0, 0], [1, 0], [0, 1], [1, 1]])
 
 
 @pytest.fixture
@@ -238,8 +239,7 @@ def test_missing_fmu_file():
 
 def test_unknown_variables_name_the_closest_real_ones(blow_out_fmu):
     def make(obs=("water_level",), inputs=("air_valve_cmd",), parameters=None):
-        return FMUEnv(blow_out_fmu, list(obs), DiscreteActions(list(inputs), [[0], [1]]),
-                      step_size=1.0, parameters=parameters)
+        return FMUEnv(blow_out_fmu, list(obs), DiscreteActions(list(inputs), [[0], [1]]), step_size=1.0, parameters=parameters)
 
     with pytest.raises(FMUEnvError, match=r"observation 'water_levl'.*closest: 'water_level'"):
         make(obs=["water_levl"])
@@ -279,8 +279,9 @@ def test_model_exchange_only_fmus_are_refused(blow_out_fmu, tmp_path):
         for item in src.infolist():
             data = src.read(item)
             if item.filename == "modelDescription.xml":
-                data = re.sub(rb"<CoSimulation(.*?)</CoSimulation>",
-                              rb'<ModelExchange modelIdentifier="BlowOut"/>', data, flags=re.S)
+                data = re.sub(
+                    rb"<CoSimulation(.*?)</CoSimulation>", rb'<ModelExchange modelIdentifier="BlowOut"/>', data, flags=re.S
+                )
             dst.writestr(item, data)
     with pytest.raises(FMUEnvError, match="supports only model exchange"):
         FMUEnv(me_only, ["water_level"], DiscreteActions(["air_valve_cmd"], [[0], [1]]), step_size=1)
@@ -294,8 +295,9 @@ def test_bad_action_descriptions(blow_out_fmu):
 
 
 def test_one_do_step_per_environment_step_and_cheap_steps(blow_out_fmu):
-    env = FMUEnv(blow_out_fmu, ["water_level"], DiscreteActions(["air_valve_cmd"], [[0], [1]]),
-                 step_size=2.0, max_episode_steps=3)
+    env = FMUEnv(
+        blow_out_fmu, ["water_level"], DiscreteActions(["air_valve_cmd"], [[0], [1]]), step_size=2.0, max_episode_steps=3
+    )
     env.reset(seed=0)
     results = [env.step(1) for _ in range(3)]
     assert [r[3] for r in results] == [False, False, True]

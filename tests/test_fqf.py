@@ -4,21 +4,22 @@ networks see which fractions, the collection loop, flag checks, end-to-end runs,
 import numpy as np
 import pytest
 import torch
+
 from algo_contract import (
-    check_bad_resume_and_run_directory,
-    check_interrupt_and_resume,
-    check_terminate_without_buffer,
     COMMON_BAD_FLAGS,
     ENV_IDS,
     HISTOGRAM_TAG,
     check_bad_flags,
+    check_bad_resume_and_run_directory,
     check_collection,
-    check_fmu_errors_stay_out_of_the_buffer,
-    check_n_step_transitions,
     check_end_to_end,
     check_env_kwargs,
+    check_fmu_errors_stay_out_of_the_buffer,
+    check_interrupt_and_resume,
     check_learns,
+    check_n_step_transitions,
     check_return_distribution,
+    check_terminate_without_buffer,
     run_script,
 )
 from conftest import load_script
@@ -219,14 +220,26 @@ def test_minimising_the_loss_recovers_the_quantiles_of_a_weighted_target():
 
 
 COUNTER_ARGS = dict(
-    env_id="CounterEnv-v0", total_timesteps=60, num_envs=2, learning_starts=10, batch_size=8, buffer_size=64,
-    num_fractions=5, target_network_frequency=10, distribution_log_interval=20, cuda=False,
-)  # fmt: skip
+    env_id="CounterEnv-v0",
+    total_timesteps=60,
+    num_envs=2,
+    learning_starts=10,
+    batch_size=8,
+    buffer_size=64,
+    num_fractions=5,
+    target_network_frequency=10,
+    distribution_log_interval=20,
+    cuda=False,
+)
 
 
 def test_prediction_and_target_share_the_detached_tau_hats(tmp_path, monkeypatch):
     quantile_calls, fraction_inputs, losses = [], [], []
-    quantile_forward, fraction_forward, loss_fn = fqf.QuantileNetwork.forward, fqf.FractionProposalNetwork.forward, fqf.quantile_huber_loss
+    quantile_forward, fraction_forward, loss_fn = (
+        fqf.QuantileNetwork.forward,
+        fqf.FractionProposalNetwork.forward,
+        fqf.quantile_huber_loss,
+    )
 
     def recording_quantiles(self, embedding, taus):
         quantile_calls.append((self, taus))
@@ -357,12 +370,42 @@ def test_learns_cartpole(tmp_path):
     final snapshot is too noisy to assert on.
     """
     events = check_learns(
-        "fqf", tmp_path, "--seed", "1", "--total-timesteps", "40000", "--learning-starts", "1000",
-        "--batch-size", "128", "--buffer-size", "40000", "--train-frequency", "256", "--gradient-steps", "64",
-        "--target-network-frequency", "256", "--gamma", "0.99", "--learning-rate", "1e-3", "--start-e", "1",
-        "--end-e", "0.04", "--exploration-fraction", "0.16", "--num-fractions", "8", "--eval-interval",
-        "4000", "--eval-episodes", "10",
-        measure="greedy", threshold=200,
-    )  # fmt: skip
+        "fqf",
+        tmp_path,
+        "--seed",
+        "1",
+        "--total-timesteps",
+        "40000",
+        "--learning-starts",
+        "1000",
+        "--batch-size",
+        "128",
+        "--buffer-size",
+        "40000",
+        "--train-frequency",
+        "256",
+        "--gradient-steps",
+        "64",
+        "--target-network-frequency",
+        "256",
+        "--gamma",
+        "0.99",
+        "--learning-rate",
+        "1e-3",
+        "--start-e",
+        "1",
+        "--end-e",
+        "0.04",
+        "--exploration-fraction",
+        "0.16",
+        "--num-fractions",
+        "8",
+        "--eval-interval",
+        "4000",
+        "--eval-episodes",
+        "10",
+        measure="greedy",
+        threshold=200,
+    )
     entropy = [e.value for e in events.Scalars("losses/fraction_entropy")]
     assert entropy[-1] < entropy[0] - 0.05  # the fractions moved away from uniform (log 8 = 2.08)

@@ -4,21 +4,22 @@ the collection loop, flag checks, end-to-end runs, learning."""
 import numpy as np
 import pytest
 import torch
+
 from algo_contract import (
-    check_bad_resume_and_run_directory,
-    check_interrupt_and_resume,
-    check_terminate_without_buffer,
     COMMON_BAD_FLAGS,
     ENV_IDS,
     HISTOGRAM_TAG,
     check_bad_flags,
+    check_bad_resume_and_run_directory,
     check_collection,
-    check_fmu_errors_stay_out_of_the_buffer,
-    check_n_step_transitions,
     check_end_to_end,
     check_env_kwargs,
+    check_fmu_errors_stay_out_of_the_buffer,
+    check_interrupt_and_resume,
     check_learns,
+    check_n_step_transitions,
     check_return_distribution,
+    check_terminate_without_buffer,
     run_script,
 )
 from conftest import load_script
@@ -148,10 +149,20 @@ def test_the_network_trained_on_fresh_levels_learns_the_quantile_function():
 
 
 COUNTER_ARGS = dict(
-    env_id="CounterEnv-v0", total_timesteps=60, num_envs=2, learning_starts=10, batch_size=8, buffer_size=64,
-    num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7, target_network_frequency=10,
-    distribution_log_interval=20, start_e=0.5, cuda=False,
-)  # fmt: skip
+    env_id="CounterEnv-v0",
+    total_timesteps=60,
+    num_envs=2,
+    learning_starts=10,
+    batch_size=8,
+    buffer_size=64,
+    num_tau_samples=5,
+    num_tau_prime_samples=6,
+    num_quantile_samples=7,
+    target_network_frequency=10,
+    distribution_log_interval=20,
+    start_e=0.5,
+    cuda=False,
+)
 
 
 def test_the_loss_weights_with_the_embedded_levels_and_only_actions_are_distorted(tmp_path, monkeypatch):
@@ -196,7 +207,9 @@ def test_n_step_transitions_sum_the_discounted_rewards_and_stop_at_the_episode_e
 
 
 def test_steps_that_ended_with_an_fmu_error_stay_out_of_the_buffer(tmp_path, monkeypatch):
-    check_fmu_errors_stay_out_of_the_buffer(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7)
+    check_fmu_errors_stay_out_of_the_buffer(
+        iqn, tmp_path, monkeypatch, num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7
+    )
 
 
 # --- flag checks -------------------------------------------------------------------------------
@@ -277,10 +290,44 @@ def test_learns_cartpole(tmp_path):
     final snapshot is too noisy to assert on.
     """
     check_learns(
-        "iqn", tmp_path, "--seed", "1", "--total-timesteps", "40000", "--learning-starts", "1000",
-        "--batch-size", "64", "--buffer-size", "40000", "--train-frequency", "256", "--gradient-steps", "128",
-        "--target-network-frequency", "256", "--gamma", "0.99", "--learning-rate", "1e-3", "--start-e", "1",
-        "--end-e", "0.04", "--exploration-fraction", "0.16", "--num-tau-samples", "8", "--num-tau-prime-samples", "8",
-        "--num-quantile-samples", "8", "--eval-interval", "4000", "--eval-episodes", "10",
-        measure="greedy", threshold=200,
-    )  # fmt: skip
+        "iqn",
+        tmp_path,
+        "--seed",
+        "1",
+        "--total-timesteps",
+        "40000",
+        "--learning-starts",
+        "1000",
+        "--batch-size",
+        "64",
+        "--buffer-size",
+        "40000",
+        "--train-frequency",
+        "256",
+        "--gradient-steps",
+        "128",
+        "--target-network-frequency",
+        "256",
+        "--gamma",
+        "0.99",
+        "--learning-rate",
+        "1e-3",
+        "--start-e",
+        "1",
+        "--end-e",
+        "0.04",
+        "--exploration-fraction",
+        "0.16",
+        "--num-tau-samples",
+        "8",
+        "--num-tau-prime-samples",
+        "8",
+        "--num-quantile-samples",
+        "8",
+        "--eval-interval",
+        "4000",
+        "--eval-episodes",
+        "10",
+        measure="greedy",
+        threshold=200,
+    )

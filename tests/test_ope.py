@@ -25,7 +25,7 @@ THRESHOLD_01 = ope.PolicySpec(kind="threshold", epsilon=0.1)
 THRESHOLD_005 = ope.PolicySpec(kind="threshold", epsilon=0.05)
 
 
-# ---------------------------------------------------------------------------- exact enumeration (U1)
+# ---------------------------------------------------------------------------- exact enumeration
 
 
 def toy_mdp(deterministic_plant: bool = False):
@@ -64,19 +64,23 @@ def enumerated(deterministic_plant: bool = False, horizon: int = 3):
                 visited.append((s, a, rewards[s, a, r_index], math.log(evaluation[s, a] / behaviour[s, a])))
                 probability *= behaviour[s, a] * 0.5 * transition[s, a, s_next]
                 s = s_next
-            counts.append(round(probability * 2 * 64 ** horizon))
+            counts.append(round(probability * 2 * 64**horizon))
             states.append([x[0] for x in visited])
             actions.append([x[1] for x in visited])
             rewards_out.append([x[2] for x in visited])
             log_ratios.append([x[3] for x in visited])
     counts = np.array(counts)
-    assert counts.sum() == 2 * 64 ** horizon  # the multiplicities are exact
+    assert counts.sum() == 2 * 64**horizon  # the multiplicities are exact
 
     def repeat(values):
         return np.repeat(np.array(values, dtype=float), counts, axis=0)
 
-    episodes = ope.Episodes(repeat(rewards_out), repeat(log_ratios), np.ones((counts.sum(), horizon), bool),
-                            np.zeros((counts.sum(), horizon), np.int64))
+    episodes = ope.Episodes(
+        repeat(rewards_out),
+        repeat(log_ratios),
+        np.ones((counts.sum(), horizon), bool),
+        np.zeros((counts.sum(), horizon), np.int64),
+    )
     return episodes, repeat(states).astype(int), repeat(actions).astype(int)
 
 
@@ -113,7 +117,7 @@ def test_on_policy_the_weighted_estimators_are_the_mean_return():
         assert estimates[name][0] == pytest.approx(mean_return, rel=1e-12)
 
 
-# ---------------------------------------------------------------------------- the bound (U2, U3)
+# ---------------------------------------------------------------------------- the bound
 
 
 def test_the_bound_in_its_three_forms_and_its_inverse():
@@ -148,21 +152,23 @@ def test_the_bound_covers_heavy_tailed_weights(sigma):
     bound may fail in at most delta of them (plus three standard errors of that count)."""
     rng = np.random.default_rng(11)
     trials, n, delta = 2000, 100, 0.05
-    w = np.exp(sigma * rng.standard_normal((trials, n)) - sigma ** 2 / 2)
+    w = np.exp(sigma * rng.standard_normal((trials, n)) - sigma**2 / 2)
     x = w * rng.random((trials, n))
     failures = np.mean([ope.ch_lower_bound(row, delta, 0.05, rng).lower > 0.5 for row in x])
     assert failures <= delta + 3 * math.sqrt(delta * (1 - delta) / trials)
 
 
-# ---------------------------------------------------------------------------- the real blow-out (I1-I3)
+# ---------------------------------------------------------------------------- the real blow-out
 
 
 @pytest.fixture(scope="module")
 def logged():
     """Episodes of the threshold controller at epsilon 0.1 on the blow-out, and the truth of
     the one at epsilon 0.05 from seeds kept apart."""
-    return {"behaviour": ope_collect.collect("BlowOut-v0", THRESHOLD_01, 1000, seed=0),
-            "truth": ope_collect.collect("BlowOut-v0", THRESHOLD_005, 2000, seed=1_000_000, log_outputs=False)}
+    return {
+        "behaviour": ope_collect.collect("BlowOut-v0", THRESHOLD_01, 1000, seed=0),
+        "truth": ope_collect.collect("BlowOut-v0", THRESHOLD_005, 2000, seed=1_000_000, log_outputs=False),
+    }
 
 
 def estimates_for(arrays, meta, spec):
@@ -202,7 +208,7 @@ def test_the_estimators_agree_with_the_truth(logged):
     j, j_se = truth_returns.mean(), truth_returns.std(ddof=1) / math.sqrt(len(truth_returns))
     for name in ("IS", "PDIS"):
         estimate, se = estimates[name]
-        assert abs(estimate - j) <= 4 * math.sqrt(se ** 2 + j_se ** 2), name
+        assert abs(estimate - j) <= 4 * math.sqrt(se**2 + j_se**2), name
     for name in ("WIS", "WPDIS"):
         assert abs(estimates[name][0] - j) <= 4 * estimates["PDIS"][1], name
 
@@ -210,8 +216,9 @@ def test_the_estimators_agree_with_the_truth(logged):
 def test_the_expert_is_evaluated_on_its_own_log():
     """The expert acts on its history; on its own log its choice is each step's most likely
     action, so at the same epsilon every weight is 1 and at another each step's ratio is known."""
-    arrays, meta = ope_collect.collect("PumpStartUp-v0", ope.PolicySpec(kind="expert", epsilon=0.05), 4, seed=3,
-                                       log_outputs=False)
+    arrays, meta = ope_collect.collect(
+        "PumpStartUp-v0", ope.PolicySpec(kind="expert", epsilon=0.05), 4, seed=3, log_outputs=False
+    )
     same = ope_is.evaluation_policy(ope.PolicySpec(kind="expert", epsilon=0.05), meta, arrays["obs"].shape[1:])
     e = ope.episodes(arrays, ope_is.evaluation_log_probs(same, arrays)[np.arange(len(arrays["action"])), arrays["action"]])
     assert np.abs(e.log_ratios).max() < 1e-6
@@ -222,18 +229,33 @@ def test_the_expert_is_evaluated_on_its_own_log():
     np.testing.assert_allclose(log_probs - arrays["behaviour_logp"], expected, rtol=1e-6)
 
 
-# ---------------------------------------------------------------------------- the scripts (U5, I4)
+# ---------------------------------------------------------------------------- the scripts
 
 
 def run(script: str, *flags: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(REPO / "scripts" / script), *flags], cwd=cwd, capture_output=True,
-                          text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, str(REPO / "scripts" / script), *flags], cwd=cwd, capture_output=True, text=True, timeout=300
+    )
 
 
 def test_collect_and_estimate_from_the_command_line(tmp_path):
     data = tmp_path / "behaviour.npz"
-    collected = run("ope_collect.py", "--env-id", "BlowOut-v0", "--policy.kind", "threshold", "--policy.epsilon", "0.1",
-                    "--episodes", "40", "--num-envs", "7", "--out", str(data), cwd=tmp_path)
+    collected = run(
+        "ope_collect.py",
+        "--env-id",
+        "BlowOut-v0",
+        "--policy.kind",
+        "threshold",
+        "--policy.epsilon",
+        "0.1",
+        "--episodes",
+        "40",
+        "--num-envs",
+        "7",
+        "--out",
+        str(data),
+        cwd=tmp_path,
+    )
     assert collected.returncode == 0, collected.stderr[-3000:]
     assert "40 episodes (0 FMU failures dropped)" in collected.stdout
     arrays, meta = ope.load_data(data)
@@ -248,8 +270,22 @@ def test_collect_and_estimate_from_the_command_line(tmp_path):
         np.testing.assert_array_equal(arrays[key][mine], again[key][order], err_msg=key)
     assert (tmp_path / "behaviour_returns.csv").read_text().startswith("episode,seed,return,length\n")
 
-    estimated = run("ope_is.py", "--data", str(data), "--eval.kind", "threshold", "--eval.epsilon", "0.05",
-                    "--truth", str(data), "--threshold-return", "20", "--out-dir", str(tmp_path / "is"), cwd=tmp_path)
+    estimated = run(
+        "ope_is.py",
+        "--data",
+        str(data),
+        "--eval.kind",
+        "threshold",
+        "--eval.epsilon",
+        "0.05",
+        "--truth",
+        str(data),
+        "--threshold-return",
+        "20",
+        "--out-dir",
+        str(tmp_path / "is"),
+        cwd=tmp_path,
+    )
     assert estimated.returncode == 0, estimated.stderr[-3000:]
     assert "IS-CH: J(pi_e) >= 20 with confidence" in estimated.stdout
     lines = (tmp_path / "is/ope_is.csv").read_text().splitlines()
@@ -261,38 +297,89 @@ def test_collect_and_estimate_from_the_command_line(tmp_path):
 @pytest.mark.parametrize(
     "script, flags, message",
     [
-        pytest.param("ope_collect.py", ["--env-id", "BlowOut-v0", "--policy.kind", "threshold", "--policy.epsilon", "1.5"],
-                     "--policy.epsilon must lie in [0, 1], not 1.5", id="epsilon"),
-        pytest.param("ope_collect.py", ["--policy.kind", "softmax", "--policy.model", "m.pt", "--policy.temperature", "0"],
-                     "--policy.temperature must be > 0, not 0.0", id="temperature"),
-        pytest.param("ope_collect.py", ["--policy.kind", "greedy", "--env-id", "BlowOut-v0"],
-                     "--policy.kind greedy reads a saved model: give --policy.model", id="no_model"),
-        pytest.param("ope_collect.py", ["--policy.kind", "greedy", "--policy.model", "missing.pt"],
-                     "model file 'missing.pt' does not exist", id="missing_model"),
-        pytest.param("ope_collect.py", ["--policy.kind", "threshold", "--env-id", "PumpStartUp-v0"],
-                     "threshold reads the blow-out's water level; PumpStartUp-v0 is not a blow-out", id="threshold_env"),
-        pytest.param("ope_collect.py", ["--policy.kind", "expert", "--env-id", "BlowOut-v0"],
-                     "expert is the pump start-up's manual sequence; BlowOut-v0 is not a pump start-up", id="expert_env"),
-        pytest.param("ope_collect.py", ["--policy.kind", "uniform", "--env-id", "BlowOt-v0"],
-                     "unknown environment id 'BlowOt-v0'", id="env_id"),
-        pytest.param("ope_collect.py", ["--policy.kind", "uniform"],
-                     "a uniform policy has no model to take the environment from: give --env-id", id="no_env"),
+        pytest.param(
+            "ope_collect.py",
+            ["--env-id", "BlowOut-v0", "--policy.kind", "threshold", "--policy.epsilon", "1.5"],
+            "--policy.epsilon must lie in [0, 1], not 1.5",
+            id="epsilon",
+        ),
+        pytest.param(
+            "ope_collect.py",
+            ["--policy.kind", "softmax", "--policy.model", "m.pt", "--policy.temperature", "0"],
+            "--policy.temperature must be > 0, not 0.0",
+            id="temperature",
+        ),
+        pytest.param(
+            "ope_collect.py",
+            ["--policy.kind", "greedy", "--env-id", "BlowOut-v0"],
+            "--policy.kind greedy reads a saved model: give --policy.model",
+            id="no_model",
+        ),
+        pytest.param(
+            "ope_collect.py",
+            ["--policy.kind", "greedy", "--policy.model", "missing.pt"],
+            "model file 'missing.pt' does not exist",
+            id="missing_model",
+        ),
+        pytest.param(
+            "ope_collect.py",
+            ["--policy.kind", "threshold", "--env-id", "PumpStartUp-v0"],
+            "threshold reads the blow-out's water level; PumpStartUp-v0 is not a blow-out",
+            id="threshold_env",
+        ),
+        pytest.param(
+            "ope_collect.py",
+            ["--policy.kind", "expert", "--env-id", "BlowOut-v0"],
+            "expert is the pump start-up's manual sequence; BlowOut-v0 is not a pump start-up",
+            id="expert_env",
+        ),
+        pytest.param(
+            "ope_collect.py",
+            ["--policy.kind", "uniform", "--env-id", "BlowOt-v0"],
+            "unknown environment id 'BlowOt-v0'",
+            id="env_id",
+        ),
+        pytest.param(
+            "ope_collect.py",
+            ["--policy.kind", "uniform"],
+            "a uniform policy has no model to take the environment from: give --env-id",
+            id="no_env",
+        ),
         pytest.param("ope_is.py", ["--data", "missing.npz"], "data file 'missing.npz' does not exist", id="missing_data"),
         pytest.param("ope_is.py", ["--data", "one.npz", "--eval.kind", "uniform"], "holds 1 episode(s)", id="one_episode"),
         pytest.param("ope_is.py", ["--data", "partial.npz"], "lacks behaviour_logp", id="missing_keys"),
-        pytest.param("ope_is.py", ["--data", "two.npz", "--eval.kind", "expert"],
-                     "expert is the pump start-up's manual sequence", id="expert_env_eval"),
-        pytest.param("ope_is.py", ["--data", "pump_uniform.npz", "--eval.kind", "expert"],
-                     "the log holds only where the expert itself logged the data", id="expert_eval"),
-        pytest.param("ope_is.py", ["--data", "two.npz", "--eval.kind", "uniform", "--return-min", "60"],
-                     "outside the bounds", id="return_bounds"),
-        pytest.param("ope_is.py", ["--data", "two.npz", "--eval.kind", "greedy", "--eval.model",
-                                   str(REPO / "models/pump_start_up_qrdqn.pt")],
-                     "but BlowOut-v0 has observation space", id="model_does_not_fit"),
-        pytest.param("ope_is.py", ["--data", "two.npz", "--eval.kind", "uniform", "--delta", "0"],
-                     "--delta must lie in (0, 1), not 0.0", id="delta"),
+        pytest.param(
+            "ope_is.py",
+            ["--data", "two.npz", "--eval.kind", "expert"],
+            "expert is the pump start-up's manual sequence",
+            id="expert_env_eval",
+        ),
+        pytest.param(
+            "ope_is.py",
+            ["--data", "pump_uniform.npz", "--eval.kind", "expert"],
+            "the log holds only where the expert itself logged the data",
+            id="expert_eval",
+        ),
+        pytest.param(
+            "ope_is.py",
+            ["--data", "two.npz", "--eval.kind", "uniform", "--return-min", "60"],
+            "outside the bounds",
+            id="return_bounds",
+        ),
+        pytest.param(
+            "ope_is.py",
+            ["--data", "two.npz", "--eval.kind", "greedy", "--eval.model", str(REPO / "models/pump_start_up_qrdqn.pt")],
+            "but BlowOut-v0 has observation space",
+            id="model_does_not_fit",
+        ),
+        pytest.param(
+            "ope_is.py",
+            ["--data", "two.npz", "--eval.kind", "uniform", "--delta", "0"],
+            "--delta must lie in (0, 1), not 0.0",
+            id="delta",
+        ),
     ],
-)  # fmt: skip
+)
 def test_bad_inputs_stop_with_a_message(tmp_path, script, flags, message):
     for episodes, name in ((1, "one.npz"), (2, "two.npz")):
         ope_collect.save(tmp_path / name, *ope_collect.collect("BlowOut-v0", THRESHOLD_01, episodes, log_outputs=False))
@@ -308,8 +395,11 @@ def test_bad_inputs_stop_with_a_message(tmp_path, script, flags, message):
 
 def test_coverage_benchmark_end_to_end(tmp_path, capsys):
     ope_coverage = load_script("scripts/ope_coverage.py")
-    summary = ope_coverage.main(ope_coverage.Args(env_id="BlowOut-v0", trials=3, episodes_per_trial=40,
-                                                  truth_episodes=100, jobs=1, out_dir=str(tmp_path)))
+    summary = ope_coverage.main(
+        ope_coverage.Args(
+            env_id="BlowOut-v0", trials=3, episodes_per_trial=40, truth_episodes=100, jobs=1, out_dir=str(tmp_path)
+        )
+    )
     assert [s["estimator"] for s in summary] == ["IS", "WIS", "PDIS", "WPDIS"]
     header = (tmp_path / "ope_coverage_summary.csv").read_text().splitlines()[0]
     assert header.split(",") == ope_coverage.SUMMARY_COLUMNS
@@ -317,8 +407,18 @@ def test_coverage_benchmark_end_to_end(tmp_path, capsys):
     assert "| IS | " in capsys.readouterr().out
     # the truth is reused by a second behaviour policy in the same folder
     truth_written = (tmp_path / "truth.npz").stat().st_mtime_ns
-    ope_coverage.main(ope_coverage.Args(env_id="BlowOut-v0", behaviour=THRESHOLD_005, trials=2, episodes_per_trial=20,
-                                        truth_episodes=100, jobs=1, bounds=("ch",), out_dir=str(tmp_path)))
+    ope_coverage.main(
+        ope_coverage.Args(
+            env_id="BlowOut-v0",
+            behaviour=THRESHOLD_005,
+            trials=2,
+            episodes_per_trial=20,
+            truth_episodes=100,
+            jobs=1,
+            bounds=("ch",),
+            out_dir=str(tmp_path),
+        )
+    )
     assert (tmp_path / "truth.npz").stat().st_mtime_ns == truth_written
     # all successes: the interval [0.9638, 1] of the exact binomial for 100 of 100
     low, high = ope_coverage.clopper_pearson(100, 100)

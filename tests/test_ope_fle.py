@@ -54,10 +54,18 @@ def toy_data(episodes: int, seed: int) -> dict[str, np.ndarray]:
     next_state = action
     one_hot = np.eye(2, dtype=np.float32)
     n = len(state)
-    return {"obs": one_hot[state], "next_obs": one_hot[next_state], "action": action, "reward": reward,
-            "terminated": np.zeros(n, bool), "truncated": t == HORIZON - 1,
-            "episode": np.repeat(np.arange(episodes), HORIZON).astype(np.int32), "t": t.astype(np.int32),
-            "behaviour_logp": np.full(n, np.log(0.5)), "behaviour_probs": np.full((n, 2), 0.5, np.float32)}
+    return {
+        "obs": one_hot[state],
+        "next_obs": one_hot[next_state],
+        "action": action,
+        "reward": reward,
+        "terminated": np.zeros(n, bool),
+        "truncated": t == HORIZON - 1,
+        "episode": np.repeat(np.arange(episodes), HORIZON).astype(np.int32),
+        "t": t.astype(np.int32),
+        "behaviour_logp": np.full(n, np.log(0.5)),
+        "behaviour_probs": np.full((n, 2), 0.5, np.float32),
+    }
 
 
 def toy_return_mixture() -> tuple[np.ndarray, np.ndarray, float]:
@@ -85,8 +93,10 @@ def test_fle_recovers_the_exact_return_mixture_of_a_toy_chain(model):
     w1 = scipy.integrate.trapezoid(np.abs(fle_cdf - exact_cdf), grid)
     low, high = grid[np.searchsorted(exact_cdf, 0.001)], grid[np.searchsorted(exact_cdf, 0.999)]
     exact_mean = float(weights @ means)
-    print(f"toy chain, {model}: W1 {w1:.4f} (range {high - low:.3f}), mean {result.samples.mean():.4f} "
-          f"against {exact_mean:.4f}, {result.seconds:.1f} s")
+    print(
+        f"toy chain, {model}: W1 {w1:.4f} (range {high - low:.3f}), mean {result.samples.mean():.4f} "
+        f"against {exact_mean:.4f}, {result.seconds:.1f} s"
+    )
     assert w1 <= 0.05 * (high - low)
     assert abs(result.samples.mean() - exact_mean) <= 0.02
     # V^_0 at the start state, for the doubly robust estimators, is the same mean
@@ -108,8 +118,10 @@ def test_fle_of_a_deterministic_policy_on_the_deterministic_plant_is_a_dirac():
     policy = fle.Policy(spec, "BlowOut-v0", env, "--eval")
     env.close()
     result = fle.fit(data, policy.log_probs, seed=0)
-    print(f"deterministic blow-out: mean - G = {result.samples.mean() - true_return:.2g}, std {result.samples.std():.2g}, "
-          f"{result.seconds:.1f} s")
+    print(
+        f"deterministic blow-out: mean - G = {result.samples.mean() - true_return:.2g}, std {result.samples.std():.2g}, "
+        f"{result.seconds:.1f} s"
+    )
     assert abs(result.samples.mean() - true_return) <= 0.05
     assert result.samples.std() <= 0.05
     assert np.allclose(result.v[data["t"] == 0], true_return, atol=0.05)
@@ -130,15 +142,52 @@ def read_csv(path: Path) -> tuple[list[str], list[dict]]:
 def test_fle_from_the_command_line(tmp_path):
     softmax = ["--policy.kind", "softmax", "--policy.model", str(BLOW_OUT_MODEL), "--policy.temperature", "1"]
     for name, seed in (("behaviour", "0"), ("truth", "1000000")):
-        collected = subprocess.run([sys.executable, str(REPO / "scripts/ope_collect.py"), *softmax, "--episodes", "20",
-                                    "--seed", seed, "--out", str(tmp_path / f"{name}.npz")],
-                                   capture_output=True, text=True, timeout=300, env=SUBPROCESS_ENV)
+        collected = subprocess.run(
+            [
+                sys.executable,
+                str(REPO / "scripts/ope_collect.py"),
+                *softmax,
+                "--episodes",
+                "20",
+                "--seed",
+                seed,
+                "--out",
+                str(tmp_path / f"{name}.npz"),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            env=SUBPROCESS_ENV,
+        )
         assert collected.returncode == 0, collected.stderr[-3000:]
-    flags = ["--data", str(tmp_path / "behaviour.npz"), "--eval.kind", "softmax", "--eval.model", str(BLOW_OUT_MODEL),
-             "--truth", str(tmp_path / "truth.npz"), "--epochs", "2", "--samples", "2000", "--bootstrap", "2",
-             "--fle-state", "outputs", "--tensorboard", "--out-dir", str(tmp_path / "fle")]
-    estimated = subprocess.run([sys.executable, str(REPO / "scripts/ope_fle.py"), *flags], capture_output=True,
-                               text=True, timeout=300, env=SUBPROCESS_ENV)
+    flags = [
+        "--data",
+        str(tmp_path / "behaviour.npz"),
+        "--eval.kind",
+        "softmax",
+        "--eval.model",
+        str(BLOW_OUT_MODEL),
+        "--truth",
+        str(tmp_path / "truth.npz"),
+        "--epochs",
+        "2",
+        "--samples",
+        "2000",
+        "--bootstrap",
+        "2",
+        "--fle-state",
+        "outputs",
+        "--tensorboard",
+        "--out-dir",
+        str(tmp_path / "fle"),
+    ]
+    estimated = subprocess.run(
+        [sys.executable, str(REPO / "scripts/ope_fle.py"), *flags],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=SUBPROCESS_ENV,
+    )
     assert estimated.returncode == 0, estimated.stderr[-3000:]
     assert "W1" in estimated.stdout
 
@@ -162,8 +211,7 @@ def test_fle_from_the_command_line(tmp_path):
 def small_data(tmp_path_factory) -> Path:
     """Two threshold episodes of BlowOut-v0, without the FMU outputs."""
     path = tmp_path_factory.mktemp("fle_data") / "two.npz"
-    return ope_collect.save(path, *ope_collect.collect("BlowOut-v0", fle.PolicySpec(kind="threshold"), 2,
-                                                       log_outputs=False))
+    return ope_collect.save(path, *ope_collect.collect("BlowOut-v0", fle.PolicySpec(kind="threshold"), 2, log_outputs=False))
 
 
 PUMP_MODEL = REPO / "models/pump_start_up_qrdqn.pt"
@@ -174,15 +222,18 @@ PUMP_MODEL = REPO / "models/pump_start_up_qrdqn.pt"
     [
         pytest.param({"eval": fle.PolicySpec(kind="expert")}, "--eval.kind expert is stateful", id="expert_eval"),
         pytest.param({"fle_state": "outputs"}, "--fle-state outputs needs the FMU outputs", id="no_outputs"),
-        pytest.param({"eval": fle.PolicySpec(kind="greedy", model=str(PUMP_MODEL))},
-                     "but BlowOut-v0 has observation space", id="model_does_not_fit"),
+        pytest.param(
+            {"eval": fle.PolicySpec(kind="greedy", model=str(PUMP_MODEL))},
+            "but BlowOut-v0 has observation space",
+            id="model_does_not_fit",
+        ),
         pytest.param({"components": 0}, "--components must be at least 1, not 0", id="components"),
         pytest.param({"bins": 1}, "--bins must be at least 2, not 1", id="bins"),
         pytest.param({"epochs": 0}, "--epochs must be at least 1, not 0", id="epochs"),
         pytest.param({"samples_per_transition": 0}, "--samples-per-transition must be at least 1, not 0", id="samples"),
         pytest.param({"gamma": 0.0}, "--gamma must lie in (0, 1], not 0.0", id="gamma"),
     ],
-)  # fmt: skip
+)
 def test_bad_inputs_stop_with_a_message(small_data, tmp_path, changes, message):
     args = fle.Args(data=str(small_data), eval=fle.PolicySpec(kind="uniform"), out_dir=str(tmp_path))
     for name, value in changes.items():

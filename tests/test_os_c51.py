@@ -1,6 +1,7 @@
 """Tests of algos/os_c51.py that differ from C51's: the one-step target, learning (the rest, for both scripts, is in test_c51.py)."""
 
 import torch
+
 from algo_contract import check_learns, run_script
 from conftest import load_script
 
@@ -31,7 +32,9 @@ def test_one_step_target_is_on_at_most_two_adjacent_atoms():
 def test_one_step_target_on_an_atom_is_that_atom():
     next_probs = torch.zeros(1, len(ATOMS), dtype=torch.float64)
     next_probs[0, 14] = 1.0  # Q̄(s', a*) = 4
-    target = os_c51.target_distribution(torch.tensor([1.0], dtype=torch.float64), torch.full((1,), 0.5, dtype=torch.float64), next_probs, ATOMS)
+    target = os_c51.target_distribution(
+        torch.tensor([1.0], dtype=torch.float64), torch.full((1,), 0.5, dtype=torch.float64), next_probs, ATOMS
+    )
     torch.testing.assert_close(target[0], torch.nn.functional.one_hot(torch.tensor(13), len(ATOMS)).double())  # r + γ·4 = 3
 
 
@@ -56,9 +59,34 @@ def test_learns_cartpole(tmp_path):
     The greedy return of the final snapshot is too noisy to assert on (86 and 189 in 2 of 12 such runs).
     """
     check_learns(
-        "os_c51", tmp_path, "--seed", "1", "--total-timesteps", "30000", "--learning-starts", "1000",
-        "--batch-size", "64", "--buffer-size", "30000", "--train-frequency", "2", "--target-network-frequency", "250",
-        "--gamma", "0.99", "--n-atoms", "51", "--learning-rate", "2.3e-3", "--start-e", "1", "--end-e", "0.04",
-        "--exploration-fraction", "0.16",
-        measure="training", threshold=200,
-    )  # fmt: skip
+        "os_c51",
+        tmp_path,
+        "--seed",
+        "1",
+        "--total-timesteps",
+        "30000",
+        "--learning-starts",
+        "1000",
+        "--batch-size",
+        "64",
+        "--buffer-size",
+        "30000",
+        "--train-frequency",
+        "2",
+        "--target-network-frequency",
+        "250",
+        "--gamma",
+        "0.99",
+        "--n-atoms",
+        "51",
+        "--learning-rate",
+        "2.3e-3",
+        "--start-e",
+        "1",
+        "--end-e",
+        "0.04",
+        "--exploration-fraction",
+        "0.16",
+        measure="training",
+        threshold=200,
+    )

@@ -18,9 +18,16 @@ from gymnasium.utils.env_checker import check_env
 import envs  # noqa: F401
 import pump_start_up_reference as reference
 from conftest import load_script
-from envs.pump_start_up import (ACTION_INPUTS, JOINT_ACTION_TABLE, N_JOINT_ACTIONS, OBSERVATIONS,
-                                STOCHASTIC_PARAMETERS, PumpStartUpEnv, decode_action,
-                                encode_action)
+from envs.pump_start_up import (
+    ACTION_INPUTS,
+    JOINT_ACTION_TABLE,
+    N_JOINT_ACTIONS,
+    OBSERVATIONS,
+    STOCHASTIC_PARAMETERS,
+    PumpStartUpEnv,
+    decode_action,
+    encode_action,
+)
 
 MODEL_DIR = Path(__file__).parent.parent / "envs" / "fmus" / "PumpStartUp"
 RPM = 2 * math.pi / 60  # rad/s per rpm: info["outputs"] is SI
@@ -74,8 +81,9 @@ class ExpertCommands:
     """The expert sequence of envs/fmus/PumpStartUp/readme.md as fixed rules on the
     outputs, with hooks to deviate from it (the failure scenarios)."""
 
-    def __init__(self, gv_before_bv=False, close_bv_at=None, air_always=False, blow=True,
-                 speed_at_start=False, ball_valve_delay=0.0):
+    def __init__(
+        self, gv_before_bv=False, close_bv_at=None, air_always=False, blow=True, speed_at_start=False, ball_valve_delay=0.0
+    ):
         self.gv_before_bv, self.close_bv_at = gv_before_bv, close_bv_at
         self.air_always, self.blow, self.speed_at_start = air_always, blow, speed_at_start
         self.ball_valve_delay = ball_valve_delay
@@ -115,9 +123,13 @@ def test_model_description_matches_config_and_documents_every_variable():
     root = ET.parse(MODEL_DIR / "modelDescription.xml").getroot()
     variables = root.findall("ModelVariables/ScalarVariable")
     assert [v.get("name") for v in variables] == [e[1] for e in entries]
-    causality = {"KIND_INDEPENDENT": {"independent"}, "KIND_INPUT": {"input"},
-                 "KIND_OUTPUT": {"output", "calculatedParameter"},
-                 "KIND_PARAMETER_FIXED": {"parameter"}, "KIND_PARAMETER_TUNABLE": {"parameter"}}
+    causality = {
+        "KIND_INDEPENDENT": {"independent"},
+        "KIND_INPUT": {"input"},
+        "KIND_OUTPUT": {"output", "calculatedParameter"},
+        "KIND_PARAMETER_FIXED": {"parameter"},
+        "KIND_PARAMETER_TUNABLE": {"parameter"},
+    }
     for position, (variable, (_, name, kind, start)) in enumerate(zip(variables, entries)):
         assert int(variable.get("valueReference")) == position, name
         assert variable.get("causality") in causality[kind], name
@@ -154,8 +166,9 @@ def test_model_matches_an_independent_scipy_integration_of_its_equations():
 
     start = outputs[290]  # after the first guide vane step (58.2 s): synced, primed, valve open
     assert start["synced"] == 1 and start["runner_fill"] == 1 and start["ball_valve_position"] == 1
-    q = reference.guide_vane_opening_flow(start["guide_vane_opening"], start["flow_rate"], 10.8,
-                                          [0.2 * (i + 1) for i in range(99)])
+    q = reference.guide_vane_opening_flow(
+        start["guide_vane_opening"], start["flow_rate"], 10.8, [0.2 * (i + 1) for i in range(99)]
+    )
     flow = np.array([o["flow_rate"] for o in outputs[291:390]])
     assert np.max(np.abs(flow - q)) < 1e-4 * 0.09
 
@@ -206,8 +219,7 @@ def test_random_actions_never_give_nan_or_leave_the_declared_ranges():
 
 def test_closing_the_ball_valve_under_flow_stays_finite_even_with_coarse_substeps():
     for internal_step in (0.01, 0.2):
-        trace = rollout(ExpertCommands(close_bv_at=75.0),
-                        parameters={"internal_step": internal_step})
+        trace = rollout(ExpertCommands(close_bv_at=75.0), parameters={"internal_step": internal_step})
         last = trace["outputs"][-1]
         assert last["max_pressure"] == 1 and trace["terminated"], internal_step
         assert all(np.isfinite(o["flow_rate"]) and abs(o["flow_rate"]) < 0.2 for o in trace["outputs"])
@@ -215,8 +227,7 @@ def test_closing_the_ball_valve_under_flow_stays_finite_even_with_coarse_substep
 
 def test_a_step_the_model_cannot_take_is_discarded_with_a_message(fmu):
     # one step of 1000 s in substeps of 1 us: 10^9 of them, more than a step may take
-    env = PumpStartUpEnv(fmu=fmu, step_size=1000.0, max_time=1000.0,
-                         parameters={"internal_step": 1e-6})
+    env = PumpStartUpEnv(fmu=fmu, step_size=1000.0, max_time=1000.0, parameters={"internal_step": 1e-6})
     env.reset(seed=0)
     _, _, terminated, _, info = env.step(0)
     assert terminated and info["fmu_status"] == "discard"
@@ -333,9 +344,18 @@ def test_reward_terms_sum_to_the_reward_and_stay_in_the_reward_range():
         for reward, terms in zip(trace["reward"], trace["terms"]):
             assert reward == pytest.approx(sum(terms.values()), abs=1e-12)
             assert low <= reward <= high
-        assert set(trace["terms"][0]) == {"flow_rate", "energy", "opportunity", "air",
-                                          "ball_valve_switch", "air_valve_switch",
-                                          "guide_vane_action", "air_volume", "shutdown", "timeout"}
+        assert set(trace["terms"][0]) == {
+            "flow_rate",
+            "energy",
+            "opportunity",
+            "air",
+            "ball_valve_switch",
+            "air_valve_switch",
+            "guide_vane_action",
+            "air_volume",
+            "shutdown",
+            "timeout",
+        }
     env.close()
 
 
@@ -389,12 +409,15 @@ def test_the_return_range_bounds_the_returns_of_random_and_expert_policies():
 def test_the_returns_are_ordered_as_the_task_demands():
     expert = expert_episode()
     nothing = rollout(lambda out, t: (0, 0, 0, 0))["ret"]
-    trips = {name: rollout(policy) for name, policy in {
-        "guide vanes first": ExpertCommands(gv_before_bv=True),
-        "ball valve closed under flow": ExpertCommands(close_bv_at=75.0),
-        "too much air": ExpertCommands(air_always=True),
-        "early trip": lambda out, t: (int(t < 12), int(out["synced"] == 1), 1, 0),
-    }.items()}
+    trips = {
+        name: rollout(policy)
+        for name, policy in {
+            "guide vanes first": ExpertCommands(gv_before_bv=True),
+            "ball valve closed under flow": ExpertCommands(close_bv_at=75.0),
+            "too much air": ExpertCommands(air_always=True),
+            "early trip": lambda out, t: (int(t < 12), int(out["synced"] == 1), 1, 0),
+        }.items()
+    }
     assert expert.done and expert.trip is None
     assert expert.episode_return > nothing + 100  # clearly above doing nothing
     for name, trace in trips.items():
@@ -465,9 +488,20 @@ def test_observations_are_the_19_table_states_normalized_with_flags_kept():
     obs, _ = env.reset(seed=0)
     policy = expert_baseline.ExpertPolicy(env.unwrapped)
     policy.reset()
-    flags = [OBSERVATIONS.index(n) for n in ("synced", "flow_rate_target", "level_switch_max",
-                                             "level_switch_min", "max_pressure", "air_valve_switch",
-                                             "episode_done", "ball_valve_switch", "guide_vane_action")]
+    flags = [
+        OBSERVATIONS.index(n)
+        for n in (
+            "synced",
+            "flow_rate_target",
+            "level_switch_max",
+            "level_switch_min",
+            "max_pressure",
+            "air_valve_switch",
+            "episode_done",
+            "ball_valve_switch",
+            "guide_vane_action",
+        )
+    ]
     terminated = False
     while not terminated:
         obs, _, terminated, truncated, info = env.step(policy(obs))
@@ -528,11 +562,11 @@ def test_a_users_fmu_with_other_names_and_no_units_plugs_in(fmu, tmp_path):
                 data = text.encode()
             target.writestr(item, data)
     names = {"rotational_speed": "Unit.Speed", "flow_rate": "Pipe.Q"}
-    episode = expert_episode(env_kwargs={"fmu": str(renamed), "variable_names": names,
-                                         "output_factors": {"rotational_speed": RPM}})
+    episode = expert_episode(
+        env_kwargs={"fmu": str(renamed), "variable_names": names, "output_factors": {"rotational_speed": RPM}}
+    )
     assert episode.final["rotational_speed"] == pytest.approx(OMEGA_S)  # converted to SI
-    assert episode.done and episode.episode_return == pytest.approx(
-        expert_episode().episode_return, abs=1e-9)
+    assert episode.done and episode.episode_return == pytest.approx(expert_episode().episode_return, abs=1e-9)
     with pytest.raises(envs.FMUEnvError, match="no such variable"):
         PumpStartUpEnv(fmu=fmu, variable_names={"head": "Plant.Head"})
 

@@ -2,21 +2,22 @@
 
 import pytest
 import torch
+
 from algo_contract import (
-    check_bad_resume_and_run_directory,
-    check_interrupt_and_resume,
-    check_terminate_without_buffer,
     COMMON_BAD_FLAGS,
     ENV_IDS,
     HISTOGRAM_TAG,
     check_bad_flags,
+    check_bad_resume_and_run_directory,
     check_collection,
-    check_fmu_errors_stay_out_of_the_buffer,
-    check_n_step_transitions,
     check_end_to_end,
     check_env_kwargs,
+    check_fmu_errors_stay_out_of_the_buffer,
+    check_interrupt_and_resume,
     check_learns,
+    check_n_step_transitions,
     check_return_distribution,
+    check_terminate_without_buffer,
     run_script,
 )
 from conftest import load_script
@@ -126,7 +127,10 @@ def test_bad_flag_exits_nonzero_from_the_command_line(tmp_path):
 
 # --- end to end: TensorBoard tags, saved model, evaluation ------------------------------------
 
-@pytest.mark.parametrize("env_id, num_envs", [(env_id, 1) for env_id in ENV_IDS] + [("CartPole-v1", 3)], ids=ENV_IDS + ["CartPole-v1-3envs"])
+
+@pytest.mark.parametrize(
+    "env_id, num_envs", [(env_id, 1) for env_id in ENV_IDS] + [("CartPole-v1", 3)], ids=ENV_IDS + ["CartPole-v1-3envs"]
+)
 def test_end_to_end(tmp_path, env_id, num_envs):
     run_dir, events = check_end_to_end("qrdqn", tmp_path, env_id, num_envs)
     assert events.Histograms(HISTOGRAM_TAG)[-1].histogram_value.num == 50  # the N = 50 quantiles, equally weighted
@@ -167,9 +171,34 @@ def test_learns_cartpole(tmp_path):
     The greedy return of the final snapshot is too noisy to assert on (86 and 189 in 2 of 12 such runs).
     """
     check_learns(
-        "qrdqn", tmp_path, "--seed", "1", "--total-timesteps", "15000", "--learning-starts", "1000",
-        "--batch-size", "64", "--buffer-size", "15000", "--train-frequency", "2", "--target-network-frequency", "250",
-        "--gamma", "0.99", "--n-quantiles", "10", "--learning-rate", "2.3e-3", "--start-e", "1", "--end-e", "0.04",
-        "--exploration-fraction", "0.32",
-        measure="training", threshold=200,
-    )  # fmt: skip
+        "qrdqn",
+        tmp_path,
+        "--seed",
+        "1",
+        "--total-timesteps",
+        "15000",
+        "--learning-starts",
+        "1000",
+        "--batch-size",
+        "64",
+        "--buffer-size",
+        "15000",
+        "--train-frequency",
+        "2",
+        "--target-network-frequency",
+        "250",
+        "--gamma",
+        "0.99",
+        "--n-quantiles",
+        "10",
+        "--learning-rate",
+        "2.3e-3",
+        "--start-e",
+        "1",
+        "--end-e",
+        "0.04",
+        "--exploration-fraction",
+        "0.32",
+        measure="training",
+        threshold=200,
+    )

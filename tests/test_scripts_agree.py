@@ -11,10 +11,22 @@ ALGOS_DIR = Path(__file__).resolve().parents[1] / "algos"
 SCRIPTS = ["c51", "os_c51", "qrdqn", "iqn", "fqf"]
 #: functions and classes every script has, word for word
 SHARED = [
-    "check_spaces", "make_env", "Batch", "ReplayBuffer", "add_demonstrations", "margin_loss", "StopSignal",
-    "write_checkpoint", "load_checkpoint", "replay_episodes", "duration", "linear_schedule", "n_multiples",
-    "greedy_returns", "evaluate",
-]  # fmt: skip
+    "check_spaces",
+    "make_env",
+    "Batch",
+    "ReplayBuffer",
+    "add_demonstrations",
+    "margin_loss",
+    "StopSignal",
+    "write_checkpoint",
+    "load_checkpoint",
+    "replay_episodes",
+    "duration",
+    "linear_schedule",
+    "n_multiples",
+    "greedy_returns",
+    "evaluate",
+]
 #: the same within a family
 FAMILIES = {("c51", "os_c51"): ["default_support", "project"], ("iqn", "fqf"): ["distort", "midpoints"]}
 #: stretches of main() that do not depend on the algorithm: (first line, the line that ends them)
@@ -22,9 +34,12 @@ MAIN_STRETCHES = [
     ("    reward_term_sums = defaultdict", "    def save_model(path: str) -> None:"),
     ("    def save_checkpoint(step: int) -> None:", "        # ALGO LOGIC: ε-greedy"),
     ("        next_obs, rewards, terminations, truncations, infos = envs.step(actions)", "        # ALGO LOGIC: training"),
-    ('            writer.add_scalar("eval/greedy_return"', "        if n_multiples(global_step, args.num_envs, args.distribution_log_interval):"),
+    (
+        '            writer.add_scalar("eval/greedy_return"',
+        "        if n_multiples(global_step, args.num_envs, args.distribution_log_interval):",
+    ),
     ("        steps_done = global_step + args.num_envs", "\n\nif __name__"),
-]  # fmt: skip
+]
 
 
 def source(script: str) -> str:
@@ -33,8 +48,11 @@ def source(script: str) -> str:
 
 def definitions(script: str) -> dict[str, str]:
     text = source(script)
-    return {node.name: ast.get_source_segment(text, node) for node in ast.parse(text).body
-            if isinstance(node, (ast.FunctionDef, ast.ClassDef))}  # fmt: skip
+    return {
+        node.name: ast.get_source_segment(text, node)
+        for node in ast.parse(text).body
+        if isinstance(node, (ast.FunctionDef, ast.ClassDef))
+    }
 
 
 def stretch(script: str, first: str, end: str) -> str:

@@ -33,8 +33,9 @@ LEARNING_RATE_SPACE = "[learning-rate]\nchoices = [0.0023, 0.0]\n"
 
 
 def sweep(cwd: Path, *flags: str, timeout: float = 600) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(SWEEP), *flags], cwd=cwd, env=ENV, capture_output=True, text=True,
-                          timeout=timeout)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, str(SWEEP), *flags], cwd=cwd, env=ENV, capture_output=True, text=True, timeout=timeout
+    )
 
 
 def journal_study(path: Path, name: str) -> optuna.Study:
@@ -45,13 +46,32 @@ def check_sweep_of_six_trials(tmp_path: Path, *storage_flags: str) -> optuna.Stu
     """Two worker processes complete a 6-trial sweep of c51.py on CartPole-v1, prune a trial, and print a best
     command that reruns; returns the study."""
     (tmp_path / "space.toml").write_text(LEARNING_RATE_SPACE)
-    result = sweep(tmp_path, "--algo", "c51", "--env-id", "CartPole-v1", "--trials", "6", "--workers", "2",
-                   "--space", "space.toml", "--seed", "3", "--pruner-startup-trials", "1", CARTPOLE_FLAGS,
-                   *storage_flags)  # fmt: skip
+    result = sweep(
+        tmp_path,
+        "--algo",
+        "c51",
+        "--env-id",
+        "CartPole-v1",
+        "--trials",
+        "6",
+        "--workers",
+        "2",
+        "--space",
+        "space.toml",
+        "--seed",
+        "3",
+        "--pruner-startup-trials",
+        "1",
+        CARTPOLE_FLAGS,
+        *storage_flags,
+    )
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     folder = tmp_path / "sweeps" / "c51__CartPole-v1"
-    storage = (storage_flags[1].replace("postgresql://", "postgresql+psycopg://") if storage_flags
-               else JournalStorage(JournalFileBackend(str(folder / "journal.log"))))
+    storage = (
+        storage_flags[1].replace("postgresql://", "postgresql+psycopg://")
+        if storage_flags
+        else JournalStorage(JournalFileBackend(str(folder / "journal.log")))
+    )
     study = optuna.load_study(study_name="c51__CartPole-v1", storage=storage)
     trials = study.get_trials()
     assert sorted(t.number for t in trials) == list(range(6))
@@ -75,8 +95,9 @@ def check_sweep_of_six_trials(tmp_path: Path, *storage_flags: str) -> optuna.Stu
     rerun = tmp_path / "rerun"
     rerun.mkdir()
     words = shlex.split(printed)
-    rerun_result = subprocess.run([sys.executable, str(REPO / words[1]), *words[2:]], cwd=rerun, env=ENV,
-                                  capture_output=True, text=True, timeout=300)  # fmt: skip
+    rerun_result = subprocess.run(
+        [sys.executable, str(REPO / words[1]), *words[2:]], cwd=rerun, env=ENV, capture_output=True, text=True, timeout=300
+    )
     assert rerun_result.returncode == 0, rerun_result.stderr[-2000:]
     # same flags, same seed: the rerun gives the trial's evaluations
     greedy = [float(line.split("greedy_return=")[1]) for line in rerun_result.stdout.splitlines() if "greedy_return=" in line]
@@ -91,8 +112,18 @@ def test_two_workers_on_one_journal_file_sweep_six_trials_prune_and_print_a_comm
 def test_a_failing_trial_is_marked_failed_with_its_last_lines_and_the_sweep_goes_on(tmp_path):
     # a batch larger than the buffer: every trial's run stops at its flag check
     (tmp_path / "space.toml").write_text("[batch-size]\nchoices = [5000]\n")
-    result = sweep(tmp_path, "--algo", "qrdqn", "--env-id", "CartPole-v1", "--trials", "2", "--space", "space.toml",
-                   "--fixed-flags=--total-timesteps 2000 --buffer-size 1000")  # fmt: skip
+    result = sweep(
+        tmp_path,
+        "--algo",
+        "qrdqn",
+        "--env-id",
+        "CartPole-v1",
+        "--trials",
+        "2",
+        "--space",
+        "space.toml",
+        "--fixed-flags=--total-timesteps 2000 --buffer-size 1000",
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     assert "2 trials, 0 complete, 0 pruned, 2 failed" in result.stdout
     study = journal_study(tmp_path / "sweeps/qrdqn__CartPole-v1/journal.log", "qrdqn__CartPole-v1")
@@ -100,17 +131,43 @@ def test_a_failing_trial_is_marked_failed_with_its_last_lines_and_the_sweep_goes
         assert trial.state == TrialState.FAIL
         assert "--batch-size (5000) is larger than --buffer-size (1000)" in trial.user_attrs["last_output"]
     # the same study with other fixed flags would mix two sweeps
-    other = sweep(tmp_path, "--algo", "qrdqn", "--env-id", "CartPole-v1", "--trials", "3", "--space", "space.toml",
-                  "--fixed-flags=--total-timesteps 3000")  # fmt: skip
-    assert other.returncode != 0 and "was started with --fixed-flags '--total-timesteps 2000 --buffer-size 1000'" in other.stderr
+    other = sweep(
+        tmp_path,
+        "--algo",
+        "qrdqn",
+        "--env-id",
+        "CartPole-v1",
+        "--trials",
+        "3",
+        "--space",
+        "space.toml",
+        "--fixed-flags=--total-timesteps 3000",
+    )
+    assert (
+        other.returncode != 0 and "was started with --fixed-flags '--total-timesteps 2000 --buffer-size 1000'" in other.stderr
+    )
 
 
 def test_ctrl_c_stops_the_sweep_cleanly_and_the_study_stays_valid(tmp_path):
     process = subprocess.Popen(
-        [sys.executable, str(SWEEP), "--algo", "qrdqn", "--env-id", "BlowOut-v0", "--trials", "3",
-         "--fixed-flags=--total-timesteps 50000 --eval-interval 1000 --eval-episodes 1"],
-        cwd=tmp_path, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            str(SWEEP),
+            "--algo",
+            "qrdqn",
+            "--env-id",
+            "BlowOut-v0",
+            "--trials",
+            "3",
+            "--fixed-flags=--total-timesteps 50000 --eval-interval 1000 --eval-episodes 1",
+        ],
+        cwd=tmp_path,
+        env=ENV,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     for line in process.stdout:
         if line.startswith("trial 0: python"):
             break
@@ -138,10 +195,15 @@ def test_ctrl_c_stops_the_sweep_cleanly_and_the_study_stays_valid(tmp_path):
     "space, message",
     [
         pytest.param(None, "--space missing.toml: no such file", id="missing"),
-        pytest.param("[learning-rat]\nlow = 1e-4\nhigh = 1e-3\n", "c51.py has no flag --learning-rat; closest: 'learning-rate'",
-                     id="unknown_flag"),
+        pytest.param(
+            "[learning-rat]\nlow = 1e-4\nhigh = 1e-3\n",
+            "c51.py has no flag --learning-rat; closest: 'learning-rate'",
+            id="unknown_flag",
+        ),
         pytest.param("[gamma]\nlow = 0.99\nhigh = 0.9\n", "[gamma]: needs low < high, or choices", id="empty_range"),
-        pytest.param("[gamma]\nvalues = [0.9]\n", "[gamma]: give low and high (with log or step), or choices", id="unknown_key"),
+        pytest.param(
+            "[gamma]\nvalues = [0.9]\n", "[gamma]: give low and high (with log or step), or choices", id="unknown_key"
+        ),
         pytest.param("[gamma\n", "is not valid TOML", id="not_toml"),
     ],
 )
@@ -161,8 +223,24 @@ def test_bad_fixed_flags_stop_before_any_trial(tmp_path):
 
 def check_grid(tmp_path: Path, storage: str) -> None:
     """reproduce_thesis.py's grid of 2 algorithms x 2 seeds on 2 workers: 4 runs, none twice; run again, it is done."""
-    command = [sys.executable, str(REPRODUCE), "--algos", "c51", "qrdqn", "--seeds", "1", "2", "--total-timesteps",
-               "1500", "--jobs", "2", "--storage", storage, "--out-dir", "out"]  # fmt: skip
+    command = [
+        sys.executable,
+        str(REPRODUCE),
+        "--algos",
+        "c51",
+        "qrdqn",
+        "--seeds",
+        "1",
+        "2",
+        "--total-timesteps",
+        "1500",
+        "--jobs",
+        "2",
+        "--storage",
+        storage,
+        "--out-dir",
+        "out",
+    ]
     result = subprocess.run(command, cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     logs = sorted(path.name for path in (tmp_path / "out/logs").iterdir())
@@ -188,8 +266,10 @@ def postgres_bin() -> Path:
     if not found and shutil.which("initdb"):
         found = [Path(shutil.which("initdb"))]
     if not found:
-        pytest.fail("PostgreSQL is not installed (no initdb): these tests need a real server; on Debian or Ubuntu: "
-                    "apt install postgresql (.ci/run installs it)")  # fmt: skip
+        pytest.fail(
+            "PostgreSQL is not installed (no initdb): these tests need a real server; on Debian or Ubuntu: "
+            "apt install postgresql (.ci/run installs it)"
+        )
     return found[-1].parent
 
 
@@ -205,14 +285,32 @@ def postgres_url():
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
     data = folder / "data"
-    subprocess.run([*as_user, str(bin_dir / "initdb"), "-D", str(data), "--auth=trust", "-U", "postgres"],
-                   check=True, capture_output=True)  # fmt: skip
-    subprocess.run([*as_user, str(bin_dir / "pg_ctl"), "-D", str(data), "-w", "-l", str(folder / "log"), "-o",
-                    f"-p {port} -k {folder} -c listen_addresses=127.0.0.1", "start"], check=True, capture_output=True)  # fmt: skip
+    subprocess.run(
+        [*as_user, str(bin_dir / "initdb"), "-D", str(data), "--auth=trust", "-U", "postgres"], check=True, capture_output=True
+    )
+    subprocess.run(
+        [
+            *as_user,
+            str(bin_dir / "pg_ctl"),
+            "-D",
+            str(data),
+            "-w",
+            "-l",
+            str(folder / "log"),
+            "-o",
+            f"-p {port} -k {folder} -c listen_addresses=127.0.0.1",
+            "start",
+        ],
+        check=True,
+        capture_output=True,
+    )
     try:
         for database in ("sweep", "grid"):
-            subprocess.run([*as_user, str(bin_dir / "createdb"), "-h", "127.0.0.1", "-p", str(port), "-U", "postgres",
-                            database], check=True, capture_output=True)  # fmt: skip
+            subprocess.run(
+                [*as_user, str(bin_dir / "createdb"), "-h", "127.0.0.1", "-p", str(port), "-U", "postgres", database],
+                check=True,
+                capture_output=True,
+            )
         yield f"postgresql://postgres@127.0.0.1:{port}"
     finally:
         subprocess.run([*as_user, str(bin_dir / "pg_ctl"), "-D", str(data), "-m", "fast", "stop"], capture_output=True)

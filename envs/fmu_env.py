@@ -515,9 +515,11 @@ class FMUEnv(gym.Env):
         self._set_args = (component, in_vr, n_in, self._in_buffer) + ((n_in,) if self._fmi3 else ())
         self._get_args = (component, out_vr, n_out, self._out_buffer) + ((n_out,) if self._fmi3 else ())
         prefix = "fmi3" if self._fmi3 else "fmi2"
-        self._set = getattr(fmu.dll, prefix + ("SetFloat64" if self._fmi3 else "SetReal"))
-        self._get = getattr(fmu.dll, prefix + ("GetFloat64" if self._fmi3 else "GetReal"))
-        self._do_step = getattr(fmu.dll, prefix + "DoStep")
+        # our own function pointers (indexing makes new ones; attribute access returns the
+        # cached ones fmpy calls), so that their argtypes leave fmpy's calls as fmpy set them
+        self._set = fmu.dll[prefix + ("SetFloat64" if self._fmi3 else "SetReal")]
+        self._get = fmu.dll[prefix + ("GetFloat64" if self._fmi3 else "GetReal")]
+        self._do_step = fmu.dll[prefix + "DoStep"]
         self._component = component
         if self._fmi3:
             b = ctypes.c_bool

@@ -1,0 +1,207 @@
+"""Risk-averse control, measured: IQN trained risk-neutral and with risk-averse distortions on a
+plant with Markov noise, each greedy policy then judged by many Monte-Carlo episodes.
+
+    python scripts/benchmark_risk.py --env-id BlowOutNoisy-v0 --seeds 1 2 3 --jobs 2
+
+For each risk measure (``--risks``, ``measure`` or ``measure:eta``; the IQN script's
+``--risk-measure`` and ``--risk-eta``) and seed, ``algos/iqn.py`` trains with its default
+settings and ``--extra-flags``, saving its model; the measure is saved with the model, so
+the greedy policy that is evaluated (and ``scripts/evaluate_policy.py``) acts on the same
+distorted expectation as in training. Each final model then runs ``--episodes`` greedy
+episodes from seeds kept apart from training's, and the table gives the mean return, its
+standard deviation, the 5 % quantile and the 5 % lower-tail mean CVaR_0.05 (the mean of the
+worst 5 % of the episodes), per run and pooled over the seeds of a measure. A model already
+in ``--out-dir`` is evaluated without training again (``--retrain`` trains anew).
+
+Writes ``risk.csv`` (per run), ``risk_returns.csv`` (every episode's return) and
+``risk.png`` (the pooled return distributions overlaid, each CVaR_0.05 marked).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shlex
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from analysis_common import ALGOS_DIR, pyplot, run_cli, write_csv
+from ope_collect import collect
+from ope_common import PolicySpec
+
+COLUMNS = ["risk", "seed", "episodes", "mean", "std", "q05", "cvar_0.05", "min", "model"]
+
+
+@dataclass
+class Args:
+    env_id: str = "BlowOutNoisy-v0"
+    """the environment, trained on and evaluated on"""
+    risks: tuple[str, ...] = ("neutral", "cvar:0.1", "cvar:0.25", "wang:-0.75")
+    """the risk measures, each iqn.py's --risk-measure with an optional :--risk-eta"""
+    seeds: tuple[int, ...] = (1, 2, 3)
+    """one run per seed and risk measure"""
+    total_timesteps: int = 60000
+    """the environment steps of each run"""
+    extra_flags: str = ""
+    """more flags for every run of iqn.py (e.g. --extra-flags="--gamma 0.995")"""
+    episodes: int = 500
+    """greedy Monte-Carlo episodes of each final model"""
+    eval_seed: int = 100_000
+    """episode i of the evaluation resets with eval_seed + i (training's evaluations use seeds below 100,000)"""
+    jobs: int = 2
+    """training runs at a time, one torch thread each"""
+    retrain: bool = False
+    """train again even where a model of the run is already in --out-dir"""
+    out_dir: str = "runs/benchmark_risk"
+    """where the runs, the CSV files and the figure go"""
+
+
+def parse_risk(risk: str) -> tuple[str, float | None]:
+    measure, _, eta = risk.partition(":")
+    if measure not in ("neutral", "cvar", "wang", "cpw", "pow"):
+        raise SystemExit(f"error: --risks {risk!r}: the measure must be one of neutral, cvar, wang, cpw, pow")
+    try:
+        return measure, float(eta) if eta else None
+    except ValueError:
+        raise SystemExit(f"error: --risks {risk!r}: {eta!r} after the colon is not a number") from None
+
+
+def train(risk: str, seed: int, args: Args, folder: Path) -> Path:
+    """The saved model of one run, trained here unless it is already there."""
+    measure, eta = parse_risk(risk)
+    run_dir = folder / f"{risk.replace(':', '_')}__seed{seed}"
+    existing = sorted(run_dir.glob("runs/*/iqn.pt"))
+    if existing and not args.retrain:
+        return existing[-1]
+    run_dir.mkdir(parents=True, exist_ok=True)
+    command = [
+        sys.executable,
+        str(ALGOS_DIR / "iqn.py"),
+        "--env-id",
+        args.env_id,
+        "--seed",
+        str(seed),
+        "--total-timesteps",
+        str(args.total_timesteps),
+        "--risk-measure",
+        measure,
+        "--save-model",
+    ]
+    if eta is not None:
+        command += ["--risk-eta", str(eta)]
+    command += shlex.split(args.extra_flags)
+    print(f"{risk} seed {seed}: {shlex.join(command[1:])}", flush=True)
+    with open(run_dir / "log.txt", "w") as log:
+        code = subprocess.run(
+            command, cwd=run_dir, stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "OMP_NUM_THREADS": "1"}
+        ).returncode
+    models = sorted(run_dir.glob("runs/*/iqn.pt"))
+    if code != 0 or not models:
+        tail = (run_dir / "log.txt").read_text()[-2000:]
+        raise SystemExit(f"error: {risk} seed {seed} failed (exit status {code}); the end of its log:\n{tail}")
+    return models[-1]
+
+
+def tail_statistics(returns: np.ndarray) -> dict[str, float]:
+    """Mean, std, the 5 % quantile, CVaR_0.05 (the mean of the worst ceil(5 %) of the episodes) and the minimum."""
+    worst = np.sort(returns)[: max(1, math.ceil(0.05 * len(returns)))]
+    return {
+        "mean": float(returns.mean()),
+        "std": float(returns.std(ddof=1)),
+        "q05": float(np.quantile(returns, 0.05)),
+        "cvar_0.05": float(worst.mean()),
+        "min": float(returns.min()),
+    }
+
+
+def main(args: Args) -> list[dict]:
+    start = time.time()
+    for risk in args.risks:
+        parse_risk(risk)
+    if args.episodes < 2 or args.jobs < 1 or args.total_timesteps < 1:
+        raise SystemExit("error: --episodes must be >= 2, --jobs and --total-timesteps >= 1")
+    folder = Path(args.out_dir)
+    folder.mkdir(parents=True, exist_ok=True)
+    runs = [(risk, seed) for risk in args.risks for seed in args.seeds]
+    with ThreadPoolExecutor(args.jobs) as pool:
+        models = dict(zip(runs, pool.map(lambda run: train(*run, args, folder), runs)))
+    print(f"trained in {time.time() - start:.0f} s; evaluating {args.episodes} episodes per model", flush=True)
+    rows, returns = [], {}
+    for (risk, seed), model in models.items():
+        arrays, _ = collect(
+            args.env_id, PolicySpec(kind="greedy", model=str(model)), args.episodes, args.eval_seed, log_outputs=False
+        )
+        returns[risk, seed] = arrays["episode_return"]
+        rows.append(
+            {
+                "risk": risk,
+                "seed": seed,
+                "episodes": len(returns[risk, seed]),
+                **tail_statistics(returns[risk, seed]),
+                "model": str(model),
+            }
+        )
+    for risk in args.risks:
+        pooled = np.concatenate([returns[risk, seed] for seed in args.seeds])
+        rows.append({"risk": risk, "seed": "all", "episodes": len(pooled), **tail_statistics(pooled), "model": ""})
+    write_csv(folder / "risk.csv", COLUMNS, ([row[c] for c in COLUMNS] for row in rows))
+    write_csv(
+        folder / "risk_returns.csv",
+        ["risk", "seed", "episode", "return"],
+        ((risk, seed, i, value) for (risk, seed), values in returns.items() for i, value in enumerate(values)),
+    )
+    plot(folder / "risk.png", args, returns)
+    print(
+        f"{args.env_id}: IQN, {args.total_timesteps} steps, {args.episodes} greedy episodes per model from seed "
+        f"{args.eval_seed}"
+    )
+    print("| risk measure | seed | mean | std | q05 | CVaR 0.05 | min |\n|---|---|---|---|---|---|---|")
+    for row in rows:
+        print(
+            f"| {row['risk']} | {row['seed']} | {row['mean']:.2f} | {row['std']:.2f} | {row['q05']:.2f} | "
+            f"{row['cvar_0.05']:.2f} | {row['min']:.2f} |"
+        )
+    print(f"wrote {folder / 'risk.csv'} and {folder / 'risk.png'} in {time.time() - start:.0f} s")
+    return rows
+
+
+def plot(path: Path, args: Args, returns: dict) -> None:
+    plt = pyplot()
+    figure, (histogram, cdf) = plt.subplots(1, 2, figsize=(12, 4.5))
+    everything = np.concatenate(list(returns.values()))
+    edges = np.histogram_bin_edges(everything, bins=60)
+    for i, risk in enumerate(args.risks):
+        pooled = np.concatenate([returns[risk, seed] for seed in args.seeds])
+        color = f"C{i}"
+        cvar = tail_statistics(pooled)["cvar_0.05"]
+        histogram.hist(pooled, bins=edges, histtype="step", color=color, density=True, label=risk)
+        histogram.axvline(cvar, color=color, linestyle="--")
+        cdf.step(
+            np.sort(pooled),
+            np.arange(1, len(pooled) + 1) / len(pooled),
+            where="post",
+            color=color,
+            label=f"{risk}: CVaR 0.05 = {cvar:.2f}",
+        )
+        cdf.axvline(cvar, color=color, linestyle="--")
+    histogram.set_ylabel("density")
+    cdf.set_ylabel("cumulative probability")
+    for axis in (histogram, cdf):
+        axis.set_xlabel("return (undiscounted)")
+        axis.legend(fontsize=8)
+    figure.suptitle(
+        f"IQN greedy policies on {args.env_id}, {len(args.seeds)} seeds x {args.episodes} episodes each; dashed: CVaR 0.05"
+    )
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+
+
+if __name__ == "__main__":
+    run_cli(main, Args, __doc__)

@@ -1,0 +1,46 @@
+"""scripts/benchmark_risk.py on two tiny real IQN runs: the table, the files, and a second call
+that evaluates the saved models without training them again."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import load_script
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "scripts"))
+
+risk = load_script("scripts/benchmark_risk.py")
+
+TINY = dict(seeds=(1,), total_timesteps=1500, extra_flags="--learning-starts 500 --eval-episodes 1", episodes=20)
+
+
+def test_risk_benchmark_trains_evaluates_and_reuses_its_models(tmp_path, capsys):
+    args = risk.Args(risks=("neutral", "cvar:0.1"), out_dir=str(tmp_path), **TINY)
+    rows = risk.main(args)
+    assert [(row["risk"], row["seed"]) for row in rows] == [
+        ("neutral", 1),
+        ("cvar:0.1", 1),
+        ("neutral", "all"),
+        ("cvar:0.1", "all"),
+    ]
+    header, *lines = (tmp_path / "risk_returns.csv").read_text().splitlines()
+    assert header == "risk,seed,episode,return" and len(lines) == 40
+    returns = np.array([float(line.split(",")[-1]) for line in lines[:20]])
+    assert rows[0]["cvar_0.05"] == pytest.approx(returns.min())  # the worst 5 % of 20 episodes is one
+    assert (tmp_path / "risk.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "| cvar:0.1 | all |" in capsys.readouterr().out
+    models = sorted(tmp_path.glob("*/runs/*/iqn.pt"))
+    assert len(models) == 2
+    again = risk.main(args)
+    assert sorted(tmp_path.glob("*/runs/*/iqn.pt")) == models  # evaluated, not trained again
+    assert [row["mean"] for row in again] == [row["mean"] for row in rows]
+
+
+def test_a_risk_measure_must_be_known(tmp_path):
+    with pytest.raises(SystemExit, match="the measure must be one of neutral, cvar, wang, cpw, pow"):
+        risk.main(risk.Args(risks=("cvaR:0.1",), out_dir=str(tmp_path), **TINY))
+    with pytest.raises(SystemExit, match="'x' after the colon is not a number"):
+        risk.main(risk.Args(risks=("cvar:x",), out_dir=str(tmp_path), **TINY))

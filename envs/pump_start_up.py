@@ -6,6 +6,7 @@ import math
 import operator
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -124,21 +125,23 @@ STOCHASTIC_PARAMETERS: dict[str, ParameterValue] = {
     "H_st": Uniform(27.0, 28.0),
 }
 
-_OUTPUTS_USED = (
-    "rotational_speed",
-    "torque",
-    "synced",
-    "flow_rate",
-    "head",
-    "air_mass_flow",
-    "air_mass_total",
-    "level_switch_min",
-    "max_pressure",
-    "episode_done",
-    "air_valve_switch",
-    "ball_valve_switch",
-    "guide_vane_action",
-)
+
+class TaskOutputs(NamedTuple):
+    """The FMU outputs that the reward and the end of an episode read, in SI units."""
+
+    rotational_speed: float
+    torque: float
+    synced: float
+    flow_rate: float
+    head: float
+    air_mass_flow: float
+    air_mass_total: float
+    level_switch_min: float
+    max_pressure: float
+    episode_done: float
+    air_valve_switch: float
+    ball_valve_switch: float
+    guide_vane_action: float
 
 
 class PumpStartUpEnv(FMUEnv):
@@ -338,18 +341,19 @@ class PumpStartUpEnv(FMUEnv):
         self.target_flow_rate, self.flow_band = target_flow_rate, flow_band
         self.air_volume_max, self.air_volume_penalty = air_volume_max, air_volume_penalty
         self.shutdown_penalty, self.max_time = shutdown_penalty, max_time
-        self._name = {n: fmu_name(n) for n in _OUTPUTS_USED}
-        self._task_names = {n: fmu_name(n) for n in dict.fromkeys(OBSERVATIONS + _OUTPUTS_USED)}
+        # by our name, for every output the task reads: the FMU's name and the factor to SI units
+        task_names = dict.fromkeys(OBSERVATIONS + TaskOutputs._fields)
         factors = dict(output_factors or {})
-        unknown = set(factors) - set(_OUTPUTS_USED) - set(OBSERVATIONS)
+        unknown = set(factors) - set(task_names)
         if unknown:
             raise ValueError(f"output_factors: {sorted(unknown)} are not outputs the task reads")
-        self._factor = {n: float(factors.get(n, 1.0)) for n in _OUTPUTS_USED}
-        self._unit_factors = [self._factor[n] for n in _OUTPUTS_USED] if any(f != 1.0 for f in self._factor.values()) else None
-        self._get_used = operator.itemgetter(*(self._name[n] for n in _OUTPUTS_USED))
-        self._obs_factor = {n: float(factors.get(n, 1.0)) for n in OBSERVATIONS}
-        for name in self._name.values():
-            self._variable(name, "output")
+        self._fmu_names = {ours: fmu_name(ours) for ours in task_names}
+        self._factors = {ours: float(factors.get(ours, 1.0)) for ours in task_names}
+        self._get_task_outputs = operator.itemgetter(*(self._fmu_names[n] for n in TaskOutputs._fields))
+        unit_factors = [self._factors[n] for n in TaskOutputs._fields]
+        self._unit_factors = unit_factors if any(f != 1.0 for f in unit_factors) else None
+        for ours in TaskOutputs._fields:
+            self._variable(self._fmu_names[ours], "output")
         self._air_volume_exceeded = False
         self.observe_flow_error = observe_flow_error
         if observe_flow_error:
@@ -381,16 +385,12 @@ class PumpStartUpEnv(FMUEnv):
         x = np.asarray(obs, dtype=float)[: len(OBSERVATIONS)]  # the flow error, if observed, is not a state
         if self.normalize_obs:
             x = self._obs_low + x * (self._obs_high - self._obs_low)
-        return {ours: value * self._obs_factor[ours] for ours, value in zip(OBSERVATIONS, x.tolist())}
+        return {ours: value * self._factors[ours] for ours, value in zip(OBSERVATIONS, x.tolist())}
 
     def task_outputs(self, outputs: Mapping[str, float]) -> dict[str, float]:
         """``info["outputs"]`` by the names of `OBSERVATIONS` and the outputs the reward
         reads, in SI units (``variable_names`` and ``output_factors`` applied)."""
-        return {
-            ours: outputs[fmu] * self._obs_factor.get(ours, self._factor.get(ours, 1.0))
-            for ours, fmu in self._task_names.items()
-            if fmu in outputs
-        }
+        return {ours: outputs[fmu] * self._factors[ours] for ours, fmu in self._fmu_names.items() if fmu in outputs}
 
     def _per_step_reward_bounds(self) -> tuple[float, float]:
         """Bounds of one step's reward, term by term, over the observed ranges."""
@@ -426,13 +426,13 @@ class PumpStartUpEnv(FMUEnv):
 
     def _range(self, ours: str) -> tuple[float, float]:
         """The declared range of an output the reward reads, in SI units."""
-        name = self._name[ours]
+        name = self._fmu_names[ours]
         if name in self.observation_names:
             i = self.observation_names.index(name)
             low, high = float(self._obs_low[i]), float(self._obs_high[i])
         else:
             low, high = self._bounds(Observation(name))
-        factor = self._factor[ours]
+        factor = self._factors[ours]
         return tuple(sorted((low * factor, high * factor)))
 
     # ------------------------------------------------------------------ the task
@@ -445,7 +445,7 @@ class PumpStartUpEnv(FMUEnv):
         obs = super()._observe(values)
         if not self.observe_flow_error:
             return obs
-        error = values[self._flow_value] * self._obs_factor["flow_rate"] - self.target_flow_rate
+        error = values[self._flow_value] * self._factors["flow_rate"] - self.target_flow_rate
         error = min(max(error, -self._flow_error_span), self._flow_error_span)
         if self.normalize_obs:
             error = 0.5 + 0.5 * error / self._flow_error_span
@@ -457,62 +457,52 @@ class PumpStartUpEnv(FMUEnv):
     def restore_task_state(self, state):
         self._air_volume_exceeded = state
 
-    def compute_reward(self, outputs, action):
-        values = self._get_used(outputs)  # the outputs of _OUTPUTS_USED, in its order
+    def _task_outputs(self, outputs: Mapping[str, float]) -> TaskOutputs:
+        values = self._get_task_outputs(outputs)
         if self._unit_factors is not None:
             values = [v * f for v, f in zip(values, self._unit_factors)]
-        (
-            speed,
-            torque,
-            synced,
-            q,
-            head,
-            air_flow,
-            air_total,
-            level_min,
-            max_pressure,
-            _done,
-            air_switch,
-            ball_switch,
-            gv_action,
-        ) = values
+        return TaskOutputs._make(values)
+
+    def _ended_by_the_plant(self, o: TaskOutputs) -> bool:
+        """Done, or tripped by the level switch min or the maximum pressure."""
+        return o.episode_done >= 0.5 or o.level_switch_min >= 0.5 or o.max_pressure >= 0.5
+
+    def compute_reward(self, outputs, action):
+        o = self._task_outputs(outputs)
         dt = self.step_size
-        deviation = abs(self.target_flow_rate - q)
+        deviation = abs(self.target_flow_rate - o.flow_rate)
         if deviation <= self.flow_band:
             flow_rate_reward = self.w7 * deviation
         else:
-            flow_rate_reward = -self.w8 * abs(q) * head
-        power = 0.0 if synced >= 0.5 else torque * speed
+            flow_rate_reward = -self.w8 * abs(o.flow_rate) * o.head
+        power = 0.0 if o.synced >= 0.5 else o.torque * o.rotational_speed
         air_volume = 0.0
-        if not self._air_volume_exceeded and air_total > self.air_volume_max:
+        if not self._air_volume_exceeded and o.air_mass_total > self.air_volume_max:
             self._air_volume_exceeded = True
             air_volume = -self.air_volume_penalty
+        # compute_reward runs after the step is counted: this is the last step if it reaches max_time
+        timed_out = self._elapsed_steps >= self.episode_steps and not self._ended_by_the_plant(o)
         terms = {
             "flow_rate": dt * flow_rate_reward,
             "energy": -dt * self.w1 * power,
             "opportunity": -dt * self.w2,
-            "air": -dt * self.w3 * air_flow,
-            "ball_valve_switch": -self.w4 if ball_switch >= 0.5 else 0.0,
-            "air_valve_switch": -self.w5 if air_switch >= 0.5 else 0.0,
-            "guide_vane_action": -self.w6 if gv_action >= 0.5 else 0.0,
+            "air": -dt * self.w3 * o.air_mass_flow,
+            "ball_valve_switch": -self.w4 if o.ball_valve_switch >= 0.5 else 0.0,
+            "air_valve_switch": -self.w5 if o.air_valve_switch >= 0.5 else 0.0,
+            "guide_vane_action": -self.w6 if o.guide_vane_action >= 0.5 else 0.0,
             "air_volume": air_volume,
-            "shutdown": -self.shutdown_penalty if level_min >= 0.5 or max_pressure >= 0.5 else 0.0,
-            "timeout": 0.0,  # set by step() on the step that reaches max_time unfinished
+            "shutdown": -self.shutdown_penalty if o.level_switch_min >= 0.5 or o.max_pressure >= 0.5 else 0.0,
+            "timeout": -self.max_time * self.w9 if timed_out else 0.0,
         }
         return sum(terms.values()), terms
 
     def is_terminated(self, outputs):
-        n = self._name
-        return outputs[n["episode_done"]] >= 0.5 or outputs[n["level_switch_min"]] >= 0.5 or outputs[n["max_pressure"]] >= 0.5
+        return self._elapsed_steps >= self.episode_steps or self._ended_by_the_plant(self._task_outputs(outputs))
 
     def step(self, action):
         obs, reward, terminated, truncated, info = super().step(action)
-        if not terminated and self._elapsed_steps >= self.episode_steps and "reward_terms" in info:  # not after an FMU error
-            timeout = -self.max_time * self.w9
-            info["reward_terms"]["timeout"] = timeout
+        if info.get("reward_terms", {}).get("timeout"):
             info["timeout"] = True
-            reward += timeout
-            terminated = True
         return obs, reward, terminated, truncated, info
 
     def expert_policy(self, **settings) -> "ExpertPolicy":

@@ -76,7 +76,9 @@ class BlowOutEnv(FMUEnv):
     Start: runner full (w = w_max), no air blown in, vessel charged to 6 bar, valve
     closed. ``BlowOutStochastic-v0`` draws leakage, valve conductance, vessel pressure,
     submergence and the initial level at every reset (`STOCHASTIC_PARAMETERS`), once per
-    episode and hidden from the agent; ``BlowOutNoisy-v0`` instead disturbs the valve's
+    episode and hidden from the agent unless ``observe_parameters=True`` appends them to
+    the observation (each scaled to [0, 1] by its range, in the order of
+    `STOCHASTIC_PARAMETERS`, 8 values in all with the three above); ``BlowOutNoisy-v0`` instead disturbs the valve's
     flow and the tailwater afresh at every step (`NOISY_DISTURBANCES`, FMU inputs
     ``valve_flow_share`` and ``tailwater_wave``), so that the plant stays Markov.
 
@@ -96,7 +98,7 @@ class BlowOutEnv(FMUEnv):
         variable_names: our variable name -> the FMU's, for FMUs that name them otherwise.
         observation_bounds: our observation name -> (low, high) in SI units, where the
             FMU declares no min/max.
-        normalize_obs, step_size: see `FMUEnv`.
+        normalize_obs, step_size, observe_parameters: see `FMUEnv`.
     """
 
     def __init__(
@@ -115,6 +117,7 @@ class BlowOutEnv(FMUEnv):
         normalize_obs: bool = True,
         step_size: float = 1.0,
         disturbances: Mapping[str, ParameterValue] | None = None,
+        observe_parameters: bool = False,
     ):
         names = dict(variable_names or {})
 
@@ -140,6 +143,7 @@ class BlowOutEnv(FMUEnv):
             parameters={fmu_name(k): v for k, v in (parameters or {}).items()},
             normalize_obs=normalize_obs,
             disturbances={fmu_name(k): v for k, v in (disturbances or {}).items()},
+            observe_parameters=observe_parameters,
         )
         self.w1, self.w2, self.w3 = w1, w2, w3
         self.level_min, self.level_max, self.w_max = level_min, level_max, w_max

@@ -246,7 +246,8 @@ class FMUEnv(gym.Env):
         parameters: values set before initialization at every reset, by FMU variable
             name: a number, or a callable drawing from the environment's seeded
             generator (e.g. `Uniform`). ``reset(options={"parameters": {...}})``
-            overrides them for one episode.
+            overrides them for one episode; the episode's values are in the reset's
+            ``info["parameters"]``.
         disturbances: FMU inputs the agent does not drive, set before every step, by name:
             a number, or a callable drawing from the environment's seeded generator
             afresh at every step (noise that keeps the plant Markov, unlike parameters
@@ -261,6 +262,9 @@ class FMUEnv(gym.Env):
             defined). An FMI 3 FMU may request to terminate there, which ends the
             episode as ``terminated`` with ``info["fmu_status"] == "terminate"``.
         debug_logging: ask the FMU for its debug messages (forwarded to ``logging``).
+        observe_parameters: append the `Uniform` parameters drawn at each reset to every
+            observation (scaled by their ranges like the outputs, in the order given), so
+            that a plant drawn once per episode is no longer hidden from the agent.
     """
 
     metadata = {"render_modes": []}
@@ -285,6 +289,7 @@ class FMUEnv(gym.Env):
         stop_time: float | None = None,
         debug_logging: bool = False,
         disturbances: Mapping[str, ParameterValue] | None = None,
+        observe_parameters: bool = False,
     ):
         self.fmu_path = str(Path(fmu))
         md = read_model_description(self.fmu_path)
@@ -325,12 +330,24 @@ class FMUEnv(gym.Env):
         low, high = zip(*(self._bounds(o) for o in obs_specs))
         self._obs_low, self._obs_high = np.array(low), np.array(high)
         self._obs_scale = 1.0 / (self._obs_high - self._obs_low)
+        # the parameters drawn at each reset, appended to every observation when observed
+        self.observed_parameters = (
+            [n for n, v in self.parameters.items() if isinstance(v, Uniform)] if observe_parameters else []
+        )
+        if observe_parameters and not self.observed_parameters:
+            raise FMUEnvError("observe_parameters: no parameter is drawn at reset (give Uniform parameters)")
+        drawn = [self.parameters[n] for n in self.observed_parameters]
+        self._parameter_low = np.array([u.low for u in drawn])
+        self._parameter_high = np.array([u.high for u in drawn])
+        self._parameter_obs = np.zeros(len(drawn), dtype=np.float32)
         if normalize_obs:
-            shape = (len(obs_specs),)
+            shape = (len(obs_specs) + len(drawn),)
             self.observation_space = gym.spaces.Box(0.0, 1.0, shape, dtype=np.float32)
         else:
             self.observation_space = gym.spaces.Box(
-                self._obs_low.astype(np.float32), self._obs_high.astype(np.float32), dtype=np.float32
+                np.concatenate([self._obs_low, self._parameter_low]).astype(np.float32),
+                np.concatenate([self._obs_high, self._parameter_high]).astype(np.float32),
+                dtype=np.float32,
             )
         self._si_factor, self._si_offset = self._si_conversion(read_names)
 
@@ -565,6 +582,8 @@ class FMUEnv(gym.Env):
             np.minimum(np.maximum(x, 0.0, out=x), 1.0, out=x)
         else:
             np.minimum(np.maximum(x, self._obs_low, out=x), self._obs_high, out=x)
+        if self.observed_parameters:
+            return np.concatenate([x.astype(np.float32), self._parameter_obs])
         return x.astype(np.float32)
 
     def _outputs_dict(self, values: np.ndarray) -> dict[str, float]:
@@ -666,6 +685,13 @@ class FMUEnv(gym.Env):
         for name, v in overrides.items():
             self._settable(name, "parameter")
             values[name] = float(v)
+        if self.observed_parameters:
+            # clipped to the observation space, like the outputs (an override may lie outside the range)
+            drawn = np.clip([values[n] for n in self.observed_parameters], self._parameter_low, self._parameter_high)
+            if self.normalize_obs:
+                span = self._parameter_high - self._parameter_low
+                drawn = np.divide(drawn - self._parameter_low, span, out=np.zeros_like(drawn), where=span > 0)
+            self._parameter_obs = drawn.astype(np.float32)
         self._last_message = ""
         try:
             self._restart(values)
@@ -681,9 +707,9 @@ class FMUEnv(gym.Env):
         if self._read() > fmi2.fmi2Warning:
             self._needs_fresh_instance = True
             raise FMUEnvError(f"{self.model_description.modelName}: reading the outputs failed: {self._last_message}")
-        values = self._outputs_si()
-        self._last_obs = self._observe(values)
-        return self._last_obs, {"outputs": self._outputs_dict(values)}
+        outputs = self._outputs_si()
+        self._last_obs = self._observe(outputs)
+        return self._last_obs, {"outputs": self._outputs_dict(outputs), "parameters": values}
 
     def action_values(self, action) -> np.ndarray:
         """The values an action writes to the FMU's inputs, in the order of ``inputs``."""

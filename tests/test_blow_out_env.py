@@ -117,6 +117,29 @@ def test_stochastic_variant_draws_parameters_reproducibly():
     assert set(STOCHASTIC_PARAMETERS) == {"k_leak", "C_valve", "p_vessel_0", "z_tw", "w_start"}
 
 
+@pytest.mark.parametrize("normalize_obs", [True, False])
+def test_observe_parameters_appends_exactly_the_drawn_plant(normalize_obs):
+    hidden = gym.make("BlowOutStochastic-v0", normalize_obs=normalize_obs)
+    observed = gym.make("BlowOutStochastic-v0", normalize_obs=normalize_obs, observe_parameters=True)
+    assert observed.observation_space.shape == (3 + len(STOCHASTIC_PARAMETERS),)
+    obs, info = observed.reset(seed=7)
+    plain, plain_info = hidden.reset(seed=7)
+    assert info["parameters"] == plain_info["parameters"] and set(info["parameters"]) == set(STOCHASTIC_PARAMETERS)
+    drawn = np.array([info["parameters"][name] for name in STOCHASTIC_PARAMETERS])
+    low = np.array([u.low for u in STOCHASTIC_PARAMETERS.values()])
+    high = np.array([u.high for u in STOCHASTIC_PARAMETERS.values()])
+    expected = (drawn - low) / (high - low) if normalize_obs else drawn
+    np.testing.assert_allclose(obs[3:], expected.astype(np.float32), rtol=1e-6)
+    for _ in range(5):  # the plant itself is the same: the first three values follow it, the rest stay
+        step, step_plain = observed.step(1)[0], hidden.step(1)[0]
+        np.testing.assert_array_equal(step[:3], step_plain)
+        np.testing.assert_array_equal(step[3:], obs[3:])
+    assert observed.observation_space.contains(step)
+    check_env(observed.unwrapped, skip_render_check=True)
+    with pytest.raises(FMUEnvError, match="observe_parameters: no parameter is drawn at reset"):
+        gym.make("BlowOut-v0", observe_parameters=True)
+
+
 def test_noisy_variant_disturbs_every_step_reproducibly_and_leaves_the_others_alone():
     schedule = [1] * 40 + [0] * 80
     nominal = run(schedule)

@@ -42,6 +42,12 @@ from there each draws its own disturbances (seed, seed + 1, ...); the true retur
 discounted from T on. This is the truth on a Markov plant such as ``BlowOutNoisy-v0``; on a
 plant with hidden parameters drawn at reset, every episode keeps the first one's.
 
+``--mixture`` leaves every episode's plant and start drawn (nothing fixed) and compares the
+mixture of the learnt distributions at the episodes' own start observations, in equal
+shares, with their returns: the check for a model that observes the plant it was drawn
+(``--env-kwargs observe_parameters True`` on ``BlowOutStochastic-v0``), where each start
+observation names one plant.
+
 ``--json PATH`` writes the numbers: ``w1``, ``w1_over_range``, ``range``, and ``true`` and
 ``learnt`` each with ``mean``, ``std`` and ``quantiles`` (5, 25, 50, 75 and 95 %).
 
@@ -124,6 +130,9 @@ class Args:
     """compare at the state the greedy policy reaches after this many seconds (default: the start state)"""
     json: str | None = None
     """also write the numbers to this JSON file"""
+    mixture: bool = False
+    """every episode draws its own plant and start (nothing fixed): compare the mixture of the learnt distributions
+    at the episodes' start observations with their Monte-Carlo returns (for a model that observes the plant)"""
 
 
 def stochastic_variant(env_id: str) -> str:
@@ -157,6 +166,8 @@ def main(args: Args) -> dict:
         raise SystemExit("error: --steps must be at least 1")
     if args.state_after is not None and args.state_after <= 0:
         raise SystemExit(f"error: --state-after ({args.state_after}) must be a positive number of seconds")
+    if args.mixture and (args.level is not None or args.state_after is not None):
+        raise SystemExit("error: --mixture draws every episode's start: it takes neither --level nor --state-after")
     model, saved = load_saved_model(args.model, args.algo_script)
     run_args = saved["args"]
     env_id = args.env_id or stochastic_variant(run_args["env_id"])
@@ -164,14 +175,16 @@ def main(args: Args) -> dict:
     env = make_env(env_id, saved)
     check_fits(env, saved, env_id)
     inner = fmu_env(env, env_id)
-    if args.level is None:
+    if args.mixture:
+        level_si = None
+    elif args.level is None:
         level_si = fmu_parameter_default(inner, args.parameter)
     elif hasattr(inner, "w_max"):
         fmu_parameter_default(inner, args.parameter)  # says so if the FMU has no such parameter
         level_si = args.level * inner.w_max
     else:
         raise SystemExit(f"error: {env_id} has no w_max to scale --level by; leave --level out")
-    fixed = {args.parameter: level_si}
+    fixed = {} if args.mixture else {args.parameter: level_si}
     drawn = sorted(name for name, value in inner.parameters.items() if callable(value) and name not in fixed)
     noise = sorted(name for name, value in getattr(inner, "disturbances", {}).items() if callable(value))
     decision_seconds = inner.step_size * run_args.get("action_repeat", 1)
@@ -192,7 +205,7 @@ def main(args: Args) -> dict:
                 raise SystemExit(f"error: the greedy episode ended before --state-after {args.state_after} s")
         if before:
             episode_env.unwrapped.np_random = np.random.default_rng(args.seed + i)
-        if observations and not np.allclose(obs, observations[0], atol=1e-6):
+        if observations and not args.mixture and not np.allclose(obs, observations[0], atol=1e-6):
             raise SystemExit(
                 f"error: episode {i} starts from {obs}, not {observations[0]}: the reset of {env_id} "
                 "draws more of the initial observation than --parameter fixes"
@@ -200,6 +213,7 @@ def main(args: Args) -> dict:
             )
         observations.append(np.asarray(obs, dtype=np.float32))
     start_obs, observations = observations[0], np.stack(observations)
+    start_observations = observations.copy()
     rewards = np.zeros((args.episodes, steps))
     running, failed = np.ones(args.episodes, dtype=bool), np.zeros(args.episodes, dtype=bool)
     for t in range(steps):
@@ -233,9 +247,19 @@ def main(args: Args) -> dict:
         reward_bound, bound_source = float(np.abs(rewards[kept]).max()), "seen"
     tail = gamma**steps * reward_bound / (1 - gamma) if gamma < 1 else float("inf")
 
-    values, weights = return_distributions(model, start_obs[None])
-    action = int(greedy_actions(model, start_obs[None])[0])
-    values, weights = values[0, action], weights[0, action]
+    if args.mixture:  # each kept episode's learnt distribution at its own start, in equal shares
+        starts = start_observations[kept]
+        per_start, per_start_weights = return_distributions(model, starts)
+        chosen = greedy_actions(model, starts)
+        rows_of = np.arange(len(starts))
+        values = per_start[rows_of, chosen].ravel()
+        weights = (per_start_weights[rows_of, chosen] / per_start_weights[rows_of, chosen].sum(1, keepdims=True)).ravel()
+        weights = weights / len(starts)
+        action = "greedy at each start"
+    else:
+        values, weights = return_distributions(model, start_obs[None])
+        action = int(greedy_actions(model, start_obs[None])[0])
+        values, weights = values[0, action], weights[0, action]
     mean_learnt, var_learnt = mean_and_variance(values, weights)
     w1 = wasserstein_1(values, weights, returns, None)
     spread = float(returns.max() - returns.min())
@@ -245,7 +269,7 @@ def main(args: Args) -> dict:
             SUMMARY_COLUMNS,
             [
                 env_id,
-                " ".join(f"{x:.6g}" for x in start_obs),
+                f"mixture over {int(kept.sum())} drawn starts" if args.mixture else " ".join(f"{x:.6g}" for x in start_obs),
                 " ".join(f"{k}={v:g}" for k, v in fixed.items()),
                 " ".join(drawn),
                 action,
@@ -270,12 +294,18 @@ def main(args: Args) -> dict:
         where, reset_seeds = f"state after {before * decision_seconds:g} s of the greedy policy", f"seed {args.seed}"
     else:
         where, reset_seeds = "initial state", seeds_text
-    print(
-        f"the same {where}: {summary['fixed']} fixed at every reset of {env_id}; drawn anew at every reset "
-        f"({reset_seeds}): {', '.join(drawn) or 'nothing'}; drawn at every step ({seeds_text}"
-        + (f" from {before * decision_seconds:g} s" if before else "")
-        + f"): {', '.join(noise) or 'nothing'}"
-    )
+    if args.mixture:
+        print(
+            f"{len(returns)} episodes of {env_id}, each from its own plant and start ({seeds_text}): drawn anew at "
+            f"every reset: {', '.join(drawn) or 'nothing'}; drawn at every step: {', '.join(noise) or 'nothing'}"
+        )
+    else:
+        print(
+            f"the same {where}: {summary['fixed']} fixed at every reset of {env_id}; drawn anew at every reset "
+            f"({reset_seeds}): {', '.join(drawn) or 'nothing'}; drawn at every step ({seeds_text}"
+            + (f" from {before * decision_seconds:g} s" if before else "")
+            + f"): {', '.join(noise) or 'nothing'}"
+        )
     print(
         f"true (Monte Carlo, {len(returns)} episodes of {steps} steps, gamma {gamma:g}; the return after them is "
         f"at most {tail:.3g} in size, with |r| <= {reward_bound:.3g} {bound_source}): mean {returns.mean():.4f}, "

@@ -377,6 +377,31 @@ def test_learnt_against_true_on_the_noisy_plant_after_10_seconds_as_json(trained
     assert "drawn at every step (seeds 0..4 from 10 s): tailwater_wave, valve_flow_share" in out
 
 
+def test_learnt_against_true_as_a_mixture_over_drawn_starts(trained, tmp_path, capsys):
+    """Every episode draws its own plant and start; the learnt side is each start's learnt
+    distribution (greedy action) in equal shares."""
+    from scipy.stats import wasserstein_distance
+
+    model, _ = common.load_saved_model(trained["qrdqn"])
+    summary = learnt_vs_true.main(
+        learnt_vs_true.Args(model=str(trained["qrdqn"]), episodes=6, steps=30, mixture=True, out_dir=str(tmp_path))
+    )
+    _, rows = read_csv(tmp_path / "learnt_vs_true.csv")
+    true = np.array([float(r["value"]) for r in rows if r["source"] == "true"])
+    values = np.array([float(r["value"]) for r in rows if r["source"] == "learnt"])
+    weights = np.array([float(r["weight"]) for r in rows if r["source"] == "learnt"])
+    starts = np.stack([gym.make("BlowOutStochastic-v0").reset(seed=seed)[0] for seed in range(6)])
+    per_start, _ = common.return_distributions(model, starts)
+    expected = per_start[np.arange(6), common.greedy_actions(model, starts)].ravel()
+    np.testing.assert_allclose(values, expected, rtol=1e-6)
+    assert weights.sum() == pytest.approx(1.0) and len(set(true)) > 1
+    assert summary["w1"] == pytest.approx(wasserstein_distance(values, true, weights, None), rel=1e-6)
+    assert summary["initial_observation"] == "mixture over 6 drawn starts"
+    assert "6 episodes of BlowOutStochastic-v0, each from its own plant and start (seeds 0..5)" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="--mixture draws every episode's start"):
+        learnt_vs_true.main(learnt_vs_true.Args(model=str(trained["qrdqn"]), mixture=True, level=0.5))
+
+
 def test_true_returns_come_from_the_stochastic_variant():
     assert learnt_vs_true.stochastic_variant("BlowOut-v0") == "BlowOutStochastic-v0"
     assert learnt_vs_true.stochastic_variant("BlowOutStochastic-v0") == "BlowOutStochastic-v0"

@@ -35,7 +35,18 @@ from ope_is import check_args, estimate, evaluation_policy, mean_return
 TRUTH_SEED = 1_000_000
 TRIAL_SEED = 10_000_000
 BOUNDS = ("ch", "t", "bca")
-SUMMARY_COLUMNS = ["estimator", "trials", "mean_estimate", "truth", "truth_se", "bias", "bias_se", "rmse", "mean_ess"] + [
+SUMMARY_COLUMNS = [
+    "estimator",
+    "trials",
+    "mean_estimate",
+    "truth",
+    "truth_se",
+    "bias",
+    "bias_se",
+    "bias_z",
+    "rmse",
+    "mean_ess",
+] + [
     f"{column}_{bound}"
     for bound in BOUNDS
     for column in ("failures", "failures_vs_truth_plus_2se", "coverage", "coverage_low", "coverage_high", "mean_gap")
@@ -128,6 +139,9 @@ def summarise(rows: list[dict], truth: float, truth_se: float, bounds: tuple[str
             "rmse": math.sqrt(((values - truth) ** 2).mean()),
             "mean_ess": np.mean([row["ess"] for row in mine]),
         }
+        # the bias in standard errors of itself, which has the truth's error in it too
+        error = math.hypot(entry["bias_se"], truth_se)
+        entry["bias_z"] = entry["bias"] / error if error > 0 else 0.0
         for bound in BOUNDS:
             lower = np.array([row[f"lower_bound_{bound}"] for row in mine])
             if bound not in bounds or np.isnan(lower).all():
@@ -163,7 +177,7 @@ def summarise(rows: list[dict], truth: float, truth_se: float, bounds: tuple[str
 
 def markdown_table(summary: list[dict], bounds: tuple[str, ...]) -> str:
     header = (
-        "| estimator | mean ± SE over trials | bias / SE | RMSE | "
+        "| estimator | mean ± SE over trials | bias / SE (with the truth's) | RMSE | "
         + " | ".join(f"{b} failures (vs J+2SE) / coverage [95 % CI] / gap" for b in bounds)
         + " |"
     )
@@ -172,7 +186,7 @@ def markdown_table(summary: list[dict], bounds: tuple[str, ...]) -> str:
         cells = [
             s["estimator"],
             f"{s['mean_estimate']:.2f} ± {s['bias_se']:.2f}",
-            f"{s['bias'] / s['bias_se']:+.1f}" if s["bias_se"] > 0 else "0",
+            f"{s['bias_z']:+.1f}",
             f"{s['rmse']:.2f}",
         ]
         for b in bounds:

@@ -11,6 +11,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+import tyro
 
 from conftest import load_script
 
@@ -380,17 +381,20 @@ def test_collect_and_estimate_from_the_command_line(tmp_path):
         ),
     ],
 )
-def test_bad_inputs_stop_with_a_message(tmp_path, script, flags, message):
+def test_bad_inputs_stop_with_a_message(tmp_path, monkeypatch, script, flags, message):
+    monkeypatch.chdir(tmp_path)
     for episodes, name in ((1, "one.npz"), (2, "two.npz")):
-        ope_collect.save(tmp_path / name, *ope_collect.collect("BlowOut-v0", THRESHOLD_01, episodes, log_outputs=False))
+        ope_collect.save(name, *ope_collect.collect("BlowOut-v0", THRESHOLD_01, episodes, log_outputs=False))
     arrays, meta = ope_collect.collect("BlowOut-v0", THRESHOLD_01, 2, log_outputs=False)
     del arrays["behaviour_logp"]
-    ope_collect.save(tmp_path / "partial.npz", arrays, meta)
+    ope_collect.save("partial.npz", arrays, meta)
     if "pump_uniform.npz" in flags:
         uniform = ope.PolicySpec(kind="uniform")
-        ope_collect.save(tmp_path / "pump_uniform.npz", *ope_collect.collect("PumpStartUp-v0", uniform, 2, log_outputs=False))
-    result = run(script, *flags, cwd=tmp_path)
-    assert result.returncode != 0 and message in result.stderr, result.stderr[-2000:]
+        ope_collect.save("pump_uniform.npz", *ope_collect.collect("PumpStartUp-v0", uniform, 2, log_outputs=False))
+    module = {"ope_collect.py": ope_collect, "ope_is.py": ope_is}[script]
+    with pytest.raises(SystemExit) as stopped:
+        module.main(tyro.cli(module.Args, args=flags))
+    assert message in str(stopped.value)
 
 
 def test_coverage_benchmark_end_to_end(tmp_path, capsys):

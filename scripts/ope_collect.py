@@ -75,6 +75,14 @@ def resolve_env(spec: PolicySpec, env_id: str | None, env_kwargs: dict | None) -
     return env_id, dict(env_kwargs if env_kwargs else saved_args.get("env_kwargs", {}))
 
 
+def horizon(env: gym.Env) -> int | None:
+    """The most steps an episode can have: the time limit, or an environment's own end (the pump
+    start-up's ``episode_steps``). The per-decision bound needs it fixed, not read off the data."""
+    if env.spec is not None and env.spec.max_episode_steps is not None:
+        return env.spec.max_episode_steps
+    return getattr(env.unwrapped, "episode_steps", None)
+
+
 def collect(
     env_id: str | None,
     spec: PolicySpec,
@@ -219,7 +227,7 @@ def collect(
         "seed": seed,
         "reward_range": [float(v) for v in reward_range] if reward_range is not None else None,
         "return_range": [float(v) for v in return_range] if return_range is not None else None,
-        "max_episode_steps": envs[0].spec.max_episode_steps if envs[0].spec else None,
+        "max_episode_steps": horizon(envs[0]),
         "n_actions": policy.n_actions,
         "fmu_failures": failures,
         "git_commit": git_commit(),

@@ -449,9 +449,14 @@ def return_bounds(
 ) -> tuple[tuple[float, float], tuple[float, float] | None]:
     """``((G_min, G_max), (r_min, r_max) or None)``: the bounds on an episode's return that make
     IS-CH's X lie in [0, 1], from --return-min/--return-max, the env's return_range or its
-    reward_range times the discounted horizon; and the per-step reward bounds that PDIS-CH needs."""
+    reward_range times the discounted horizon; and the per-step reward bounds that PDIS-CH needs,
+    None where the env declares a return_range: there the per-step bounds hold one-time
+    penalties (the pump start-up's trip, air and timeout) and, times the horizon, would make
+    PDIS-CH vacuous."""
     reward_range = meta.get("reward_range")
     per_step = tuple(reward_range) if reward_range and all(map(math.isfinite, reward_range)) else None
+    if meta.get("return_range") is not None:
+        per_step = None
     total = float(discounts(horizon, gamma).sum())
     declared = meta.get("return_range") if gamma == 1 else None
     if declared is None and per_step is not None:

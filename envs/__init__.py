@@ -7,6 +7,8 @@ Importing the package registers the Gymnasium ids:
 - ``BlowOutNoisy-v0``: the same with the valve's flow and the tailwater disturbed at every step
 - ``PumpStartUp-v0``: the pump start-up task of the thesis (0.2 s steps, at most 150 s)
 - ``PumpStartUpStochastic-v0``: the same with plant parameters drawn at reset
+- ``PumpStartUpNoisy-v0``: the same with the air valve's flow, the headwater and the converter's
+  torque disturbed at every step
 - ``FMU-v0``: any co-simulation FMU from a description file,
   ``gym.make("FMU-v0", description="my_plant.toml")``
 """
@@ -16,6 +18,7 @@ import gymnasium as gym
 from envs.blow_out import NOISY_DISTURBANCES as _BLOW_OUT_NOISY
 from envs.blow_out import STOCHASTIC_PARAMETERS as _BLOW_OUT_STOCHASTIC
 from envs.fmu_env import BoxActions, DiscreteActions, FMUEnv, FMUEnvError, MultiDiscreteActions, Observation, Uniform
+from envs.pump_start_up import NOISY_DISTURBANCES as _PUMP_START_UP_NOISY
 from envs.pump_start_up import STOCHASTIC_PARAMETERS as _PUMP_START_UP_STOCHASTIC
 from envs.wrappers import ActionRepeat
 
@@ -48,4 +51,7 @@ gym.register(
     "PumpStartUpStochastic-v0",
     entry_point="envs.pump_start_up:PumpStartUpEnv",
     kwargs={"parameters": _PUMP_START_UP_STOCHASTIC},
+)
+gym.register(
+    "PumpStartUpNoisy-v0", entry_point="envs.pump_start_up:PumpStartUpEnv", kwargs={"disturbances": _PUMP_START_UP_NOISY}
 )

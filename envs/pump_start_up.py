@@ -11,6 +11,7 @@ from typing import NamedTuple
 import gymnasium as gym
 import numpy as np
 
+from envs.blow_out import ValveFlow
 from envs.fmu_env import DiscreteActions, FMUEnv, MultiDiscreteActions, Observation, ParameterValue, Uniform
 
 #: The 19 observed FMU outputs, in the order of the thesis's Table 6.1.
@@ -123,6 +124,31 @@ STOCHASTIC_PARAMETERS: dict[str, ParameterValue] = {
     "z_tw": Uniform(1.3, 1.7),
     "k_vent": Uniform(0.7 * 4.0e-7, 1.3 * 4.0e-7),
     "H_st": Uniform(27.0, 28.0),
+}
+
+
+@dataclass(frozen=True)
+class ConverterTorque:
+    """The share of its torque limit the static frequency converter can deliver in a step:
+    ``dip_share`` with probability ``p_dip`` (a momentary loss of torque), else all of it."""
+
+    p_dip: float
+    dip_share: float
+
+    def __call__(self, rng: np.random.Generator) -> float:
+        return self.dip_share if rng.random() < self.p_dip else 1.0
+
+
+#: Disturbances drawn afresh at every step by ``PumpStartUpNoisy-v0``: the air valve fails to
+#: respond in a quarter of the steps and otherwise delivers 50-150 % of its nominal flow (as
+#: on ``BlowOutNoisy-v0``), the headwater stands up to 0.3 m above or below its mean (waves
+#: on the upper reservoir), and in one step of ten the converter can give only half its
+#: torque. Drawn every step from the environment's seeded generator, they keep the plant
+#: Markov.
+NOISY_DISTURBANCES: dict[str, ParameterValue] = {
+    "valve_flow_share": ValveFlow(0.25, 0.5, 1.5),
+    "headwater_wave": Uniform(-0.3, 0.3),
+    "converter_torque_share": ConverterTorque(0.1, 0.5),
 }
 
 
@@ -239,7 +265,10 @@ class PumpStartUpEnv(FMUEnv):
     Start: runner full of water (w = w_max), at rest, ball valve and guide vanes
     closed, air valve closed, vessel at 6 bar. ``PumpStartUpStochastic-v0`` draws
     leakage, air valve conductance, vessel pressure, tailwater and headwater levels and
-    the vent at every reset (`STOCHASTIC_PARAMETERS`).
+    the vent at every reset (`STOCHASTIC_PARAMETERS`); ``PumpStartUpNoisy-v0`` instead
+    disturbs the air valve's flow, the headwater and the converter's torque afresh at every
+    step (`NOISY_DISTURBANCES`, FMU inputs ``valve_flow_share``, ``headwater_wave`` and
+    ``converter_torque_share``), so that the plant stays Markov.
 
     End: ``terminated`` when the start-up is done (synchronized, ball valve open and the
     flow at the target for 15 s in a row: ``episode_done``), on a trip (level switch
@@ -263,6 +292,8 @@ class PumpStartUpEnv(FMUEnv):
         max_time: episode length in seconds.
         parameters: FMU parameters to set at every reset (values or distributions), by
             the names above.
+        disturbances: FMU inputs to set before every step (values or distributions drawn
+            each step), by the names above; see `FMUEnv`.
         variable_names: our variable name -> the FMU's, for FMUs that name them otherwise.
         observation_bounds: our observation name -> (low, high) in SI units, where the
             FMU declares no min/max.
@@ -295,6 +326,7 @@ class PumpStartUpEnv(FMUEnv):
         shutdown_penalty: float = SHUTDOWN_PENALTY,
         max_time: float = 150.0,
         parameters: Mapping[str, ParameterValue] | None = None,
+        disturbances: Mapping[str, ParameterValue] | None = None,
         variable_names: Mapping[str, str] | None = None,
         observation_bounds: Mapping[str, tuple[float, float]] | None = None,
         output_factors: Mapping[str, float] | None = None,
@@ -333,6 +365,7 @@ class PumpStartUpEnv(FMUEnv):
             step_size=step_size,
             parameters={fmu_name(k): v for k, v in (parameters or {}).items()},
             normalize_obs=normalize_obs,
+            disturbances={fmu_name(k): v for k, v in (disturbances or {}).items()},
         )
         self.episode_steps = n_steps
         self.joint_actions = action_space == "discrete"

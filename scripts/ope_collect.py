@@ -21,6 +21,7 @@ collection stops with an error when more than 1 % fail.
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import time
 from dataclasses import dataclass, field
@@ -31,6 +32,7 @@ import gymnasium as gym
 import numpy as np
 
 from analysis_common import REPO, load_saved_model, run_cli, write_csv
+from envs import ActionRepeat
 from envs.fmu_env import closest_matches
 from ope_common import Policy, PolicySpec, sample_actions
 
@@ -64,23 +66,26 @@ def git_commit() -> str | None:
         return None
 
 
-def resolve_env(spec: PolicySpec, env_id: str | None, env_kwargs: dict | None) -> tuple[str, dict]:
-    """The environment id and keyword arguments: the ones given, else the policy's model's."""
+def resolve_env(spec: PolicySpec, env_id: str | None, env_kwargs: dict | None) -> tuple[str, dict, int]:
+    """The environment id and keyword arguments (the ones given, else the policy's model's) and
+    how many steps each decision is held: the model's --action-repeat, 1 for the others."""
     saved_args = load_saved_model(spec.model)[1]["args"] if spec.model else {}
     env_id = env_id or saved_args.get("env_id")
     if env_id is None:
         raise SystemExit(f"error: a {spec.kind} policy has no model to take the environment from: give --env-id")
     if env_id not in gym.registry:
         raise SystemExit(f"error: unknown environment id {env_id!r}{closest_matches(env_id, list(gym.registry))}")
-    return env_id, dict(env_kwargs if env_kwargs else saved_args.get("env_kwargs", {}))
+    kwargs = dict(env_kwargs if env_kwargs else saved_args.get("env_kwargs", {}))
+    return env_id, kwargs, int(saved_args.get("action_repeat", 1))
 
 
-def horizon(env: gym.Env) -> int | None:
-    """The most steps an episode can have: the time limit, or an environment's own end (the pump
-    start-up's ``episode_steps``). The per-decision bound needs it fixed, not read off the data."""
-    if env.spec is not None and env.spec.max_episode_steps is not None:
-        return env.spec.max_episode_steps
-    return getattr(env.unwrapped, "episode_steps", None)
+def horizon(env: gym.Env, action_repeat: int) -> int | None:
+    """The most decisions an episode can have: the time limit, or an environment's own end (the
+    pump start-up's ``episode_steps``), over the action repeat. The per-decision bound needs it
+    fixed, not read off the data."""
+    steps = env.spec.max_episode_steps if env.spec is not None else None
+    steps = steps if steps is not None else getattr(env.unwrapped, "episode_steps", None)
+    return None if steps is None else math.ceil(steps / action_repeat)
 
 
 def collect(
@@ -96,11 +101,13 @@ def collect(
     if episodes < 1 or num_envs < 1:
         raise SystemExit(f"error: --episodes and --num-envs must be >= 1, got {episodes} and {num_envs}")
     spec.check("--policy")
-    env_id, env_kwargs = resolve_env(spec, env_id, env_kwargs)
+    env_id, env_kwargs, action_repeat = resolve_env(spec, env_id, env_kwargs)
     try:
         envs = [gym.make(env_id, **env_kwargs) for _ in range(min(num_envs, episodes))]
     except TypeError as error:
         raise SystemExit(f"error: cannot make {env_id} with --env-kwargs {env_kwargs}: {error}") from None
+    if action_repeat > 1:  # as the model was trained: each decision held for that many steps
+        envs = [ActionRepeat(env, action_repeat) for env in envs]
     if not isinstance(envs[0].action_space, gym.spaces.Discrete):
         raise SystemExit(
             f"error: {env_id} has action space {envs[0].action_space}; off-policy evaluation here needs discrete actions"
@@ -227,7 +234,8 @@ def collect(
         "seed": seed,
         "reward_range": [float(v) for v in reward_range] if reward_range is not None else None,
         "return_range": [float(v) for v in return_range] if return_range is not None else None,
-        "max_episode_steps": horizon(envs[0]),
+        "max_episode_steps": horizon(envs[0], action_repeat),
+        "action_repeat": action_repeat,
         "n_actions": policy.n_actions,
         "fmu_failures": failures,
         "git_commit": git_commit(),

@@ -207,7 +207,7 @@ def main(args: Args) -> list[dict]:
         raise SystemExit("error: --trials, --episodes-per-trial and --truth-episodes must be >= 2 and --jobs >= 1")
     check_args(EstimateArgs(data="", eval=args.eval, gamma=args.gamma, delta=args.delta, hcope_split=args.hcope_split))
     args.behaviour.check("--behaviour")
-    env_id, _ = resolve_env(args.eval if args.eval.model else args.behaviour, args.env_id, None)
+    env_id, _, _ = resolve_env(args.eval if args.eval.model else args.behaviour, args.env_id, None)
     folder = Path(args.out_dir)
     folder.mkdir(parents=True, exist_ok=True)
     truth_arrays = cached_truth(folder / "truth.npz", env_id, args)

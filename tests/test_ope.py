@@ -230,6 +230,15 @@ def test_the_expert_is_evaluated_on_its_own_log():
     np.testing.assert_allclose(log_probs - arrays["behaviour_logp"], expected, rtol=1e-6)
 
 
+def test_a_model_trained_with_an_action_repeat_holds_each_decision_as_in_training():
+    spec = ope.PolicySpec(kind="greedy", model=str(REPO / "models/pump_start_up_qrdqn.pt"))
+    arrays, meta = ope_collect.collect(None, spec, 2, seed=100_000, log_outputs=False)
+    assert meta["env_id"] == "PumpStartUpStochastic-v0" and meta["env_kwargs"] == {"observe_flow_error": True}
+    assert meta["action_repeat"] == 3 and meta["max_episode_steps"] == 250  # 150 s of 0.6 s decisions
+    assert arrays["episode_length"].max() <= 250 and arrays["obs"].shape[1] == 20
+    assert np.all(arrays["episode_return"] > -300)  # the shipped agent starts these plants without a trip
+
+
 # ---------------------------------------------------------------------------- the scripts
 
 

@@ -22,6 +22,7 @@ from envs.pump_start_up import (
     ACTION_INPUTS,
     JOINT_ACTION_TABLE,
     N_JOINT_ACTIONS,
+    NOISY_DISTURBANCES,
     OBSERVATIONS,
     STOCHASTIC_PARAMETERS,
     PumpStartUpEnv,
@@ -274,6 +275,40 @@ def test_expert_sequence_starts_the_unit_in_about_82_seconds():
     assert first_time(trace, "ball_valve_position") == pytest.approx(57.0, abs=1.5)
     speed_at_40 = trace["outputs"][199]["rotational_speed"]
     assert speed_at_40 == pytest.approx(OMEGA_S, rel=0.005)
+
+
+def test_the_disturbance_inputs_act_on_the_plant():
+    """At their start values nothing changes; no valve flow, no blow-out; no converter torque,
+    no speed; a higher headwater, a higher head at the end."""
+    nominal = rollout(ExpertCommands())
+    at_start_values = rollout(
+        ExpertCommands(), disturbances={"valve_flow_share": 1.0, "headwater_wave": 0.0, "converter_torque_share": 1.0}
+    )
+    assert at_start_values["outputs"] == nominal["outputs"] and at_start_values["ret"] == nominal["ret"]
+    without_air = rollout(ExpertCommands(), disturbances={"valve_flow_share": 0.0})
+    assert max(o["air_mass_total"] for o in without_air["outputs"]) == 0.0
+    assert not any(o["level_switch_max"] for o in without_air["outputs"])
+    without_torque = rollout(ExpertCommands(), disturbances={"converter_torque_share": 0.0})
+    assert max(o["rotational_speed"] for o in without_torque["outputs"]) < 0.01 * OMEGA_S
+    higher = rollout(ExpertCommands(), disturbances={"headwater_wave": 1.0})
+    assert higher["outputs"][-1]["head"] > nominal["outputs"][-1]["head"] + 0.5
+
+
+def test_noisy_variant_disturbs_every_step_reproducibly():
+    runs = [expert_episode("PumpStartUpNoisy-v0", seed=s) for s in (1, 2, 1)]
+    assert runs[0].rows == runs[2].rows and runs[0].episode_return != runs[1].episode_return  # the seed fixes every draw
+    assert runs[0].episode_return != expert_episode().episode_return
+    env = gym.make("PumpStartUpNoisy-v0")
+    env.reset(seed=0)
+    draws = [env.step(0)[4]["disturbances"] for _ in range(200)]
+    env.close()
+    waves = [d["headwater_wave"] for d in draws]
+    assert len(set(waves)) == 200 and -0.3 <= min(waves) and max(waves) <= 0.3
+    flows = np.array([d["valve_flow_share"] for d in draws])
+    assert 0 < (flows == 0).sum() < 100 and np.all((flows[flows > 0] >= 0.5) & (flows[flows > 0] <= 1.5))
+    torque = np.array([d["converter_torque_share"] for d in draws])
+    assert set(torque) == {0.5, 1.0} and 0 < (torque == 0.5).sum() < 50
+    assert set(NOISY_DISTURBANCES) == {"valve_flow_share", "headwater_wave", "converter_torque_share"}
 
 
 def test_without_blow_out_the_converter_stalls_near_1310_rpm_and_never_syncs():

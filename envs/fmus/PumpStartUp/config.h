@@ -126,7 +126,11 @@
     X(VR_T_DONE, "t_done", KIND_PARAMETER_TUNABLE, 15.0)                                  \
     X(VR_REVERSE_FLOW_MIN, "reverse_flow_min", KIND_PARAMETER_TUNABLE, 1.0e-4)            \
     /* numerics */                                                                        \
-    X(VR_INTERNAL_STEP, "internal_step", KIND_PARAMETER_TUNABLE, 0.01)
+    X(VR_INTERNAL_STEP, "internal_step", KIND_PARAMETER_TUNABLE, 0.01)                    \
+    /* disturbance inputs, held over a step; the start values leave the plant undisturbed */ \
+    X(VR_VALVE_FLOW_SHARE, "valve_flow_share", KIND_INPUT, 1.0)                           \
+    X(VR_HEADWATER_WAVE, "headwater_wave", KIND_INPUT, 0.0)                               \
+    X(VR_CONVERTER_TORQUE_SHARE, "converter_torque_share", KIND_INPUT, 1.0)
 
 #define DECLARE_REFERENCE(vr, name, kind, start) vr,
 enum { MODEL_VARIABLES(DECLARE_REFERENCE) N_REALS };

@@ -91,6 +91,8 @@ typedef struct {
     double ramp_rate;                  /* rad/s2: omega_s / t_ramp */
     double pipe_c;                     /* m2/s2: g A_p / L, dQ/dt = pipe_c (head balance) */
     double K_bv_scale;                 /* s2/m5 per unit zeta: 1 / (2 g A_p^2) */
+    double H_st;                       /* m: the static head of the step, H_st + headwater_wave */
+    double T_sfc_limit;                /* Nm: T_sfc_max times converter_torque_share */
     /* inputs of this communication step */
     double u_air;                      /* air valve command, clipped to [0, 1] */
     double gv_rate;                    /* m/s, v_gv times the clipped guide vane command */
@@ -129,7 +131,7 @@ static double motor_torque(const Context *c, bool synced, double omega, double T
     if (synced) return T_h;
     if (!c->speed_on) return 0.0;
     double feed_forward = omega_ref < c->omega_s ? r[VR_J] * c->ramp_rate : 0.0;
-    return clamp(T_h + feed_forward + r[VR_K_OMEGA] * (omega_ref - omega), 0.0, r[VR_T_SFC_MAX]);
+    return clamp(T_h + feed_forward + r[VR_K_OMEGA] * (omega_ref - omega), 0.0, c->T_sfc_limit);
 }
 
 /* B4: guide vane loss coefficient, s2/m5 (a > 0) */
@@ -160,7 +162,7 @@ static double pump_head_at(const Context *c, double phi, double omega, double a,
 
 /* B6: spiral-case head, m */
 static double spiral_case_head(const Context *c, const ModelState *x) {
-    if (!(x->a > 0.0)) return c->r[VR_H_ST];
+    if (!(x->a > 0.0)) return c->H_st;
     return pump_head_at(c, runner_fill(c, x->w), x->omega, x->a, x->Q);
 }
 
@@ -195,7 +197,7 @@ static void water_column_step(Context *c, ModelState *x, double h) {
         return;
     }
     double nu = x->omega / c->omega_s;
-    double D = runner_fill(c, x->w) * r[VR_H_SH] * nu * fabs(nu) - r[VR_H_ST];
+    double D = runner_fill(c, x->w) * r[VR_H_SH] * nu * fabs(nu) - c->H_st;
     double K = r[VR_K_P] + guide_vane_loss(c, x->a) + r[VR_K_F] +
                ball_valve_zeta(c, x->s) * c->K_bv_scale;
     x->Q = water_column_solution(x->Q, D, K, c->pipe_c, h);
@@ -349,10 +351,15 @@ static const char *check_parameters(const double *r, const AirCushionParams *air
     return NULL;
 }
 
-/* The context for one communication step with the inputs in r. */
+/* The context for one communication step with the inputs in r: the disturbance inputs scale the
+ * air valve's flow (its conductance), move the headwater (the static head) and limit the
+ * converter's torque for the step. */
 static void make_context(Context *c, const double *r, bool synced) {
     c->r = r;
     c->air = air_cushion_params(r);
+    c->air.C_valve *= fmax(0.0, r[VR_VALVE_FLOW_SHARE]);
+    c->H_st = r[VR_H_ST] + r[VR_HEADWATER_WAVE];
+    c->T_sfc_limit = r[VR_T_SFC_MAX] * fmax(0.0, r[VR_CONVERTER_TORQUE_SHARE]);
     c->w_bo = r[VR_W_BO_RATIO] * r[VR_W_MAX];
     c->fill_span = r[VR_W_MAX] - c->w_bo;
     c->omega_s = r[VR_N_S] / RPM_PER_RAD_S;

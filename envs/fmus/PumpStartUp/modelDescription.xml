@@ -558,6 +558,21 @@
       description="Longest internal substep; thresholds and timers are resolved to it (at most 0.25 s: the explicit part's stability)">
       <Real unit="s" min="1e-06" max="0.25" start="0.01"/>
     </ScalarVariable>
+    <!-- index 102 -->
+    <ScalarVariable name="valve_flow_share" valueReference="101" causality="input" variability="continuous"
+      description="Share of the air valve's nominal flow it delivers during the step (supply pressure and stroke disturbances; 1: nominal)">
+      <Real min="0.0" max="10.0" start="1.0"/>
+    </ScalarVariable>
+    <!-- index 103 -->
+    <ScalarVariable name="headwater_wave" valueReference="102" causality="input" variability="continuous"
+      description="Headwater level above its mean during the step, added to the static head H_st (waves and surges)">
+      <Real unit="m" min="-2.0" max="2.0" start="0.0"/>
+    </ScalarVariable>
+    <!-- index 104 -->
+    <ScalarVariable name="converter_torque_share" valueReference="103" causality="input" variability="continuous"
+      description="Share of its torque limit T_sfc_max the static frequency converter can deliver during the step (1: all; a dip below 1 is a momentary loss of torque)">
+      <Real min="0.0" max="1.0" start="1.0"/>
+    </ScalarVariable>
   </ModelVariables>
 
   <ModelStructure>

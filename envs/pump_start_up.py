@@ -141,14 +141,14 @@ class ConverterTorque:
 
 #: Disturbances drawn afresh at every step by ``PumpStartUpNoisy-v0``: the air valve fails to
 #: respond in a quarter of the steps and otherwise delivers 50-150 % of its nominal flow (as
-#: on ``BlowOutNoisy-v0``), the headwater stands up to 0.3 m above or below its mean (waves
-#: on the upper reservoir), and in one step of ten the converter can give only half its
+#: on ``BlowOutNoisy-v0``), the headwater stands up to 0.5 m above or below its mean (waves
+#: on the upper reservoir), and in one step in five the converter can give only half its
 #: torque. Drawn every step from the environment's seeded generator, they keep the plant
 #: Markov.
 NOISY_DISTURBANCES: dict[str, ParameterValue] = {
     "valve_flow_share": ValveFlow(0.25, 0.5, 1.5),
-    "headwater_wave": Uniform(-0.3, 0.3),
-    "converter_torque_share": ConverterTorque(0.1, 0.5),
+    "headwater_wave": Uniform(-0.5, 0.5),
+    "converter_torque_share": ConverterTorque(0.2, 0.5),
 }
 
 

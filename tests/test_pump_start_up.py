@@ -303,11 +303,11 @@ def test_noisy_variant_disturbs_every_step_reproducibly():
     draws = [env.step(0)[4]["disturbances"] for _ in range(200)]
     env.close()
     waves = [d["headwater_wave"] for d in draws]
-    assert len(set(waves)) == 200 and -0.3 <= min(waves) and max(waves) <= 0.3
+    assert len(set(waves)) == 200 and -0.5 <= min(waves) and max(waves) <= 0.5
     flows = np.array([d["valve_flow_share"] for d in draws])
     assert 0 < (flows == 0).sum() < 100 and np.all((flows[flows > 0] >= 0.5) & (flows[flows > 0] <= 1.5))
     torque = np.array([d["converter_torque_share"] for d in draws])
-    assert set(torque) == {0.5, 1.0} and 0 < (torque == 0.5).sum() < 50
+    assert set(torque) == {0.5, 1.0} and 0 < (torque == 0.5).sum() < 80
     assert set(NOISY_DISTURBANCES) == {"valve_flow_share", "headwater_wave", "converter_torque_share"}
 
 

@@ -11,7 +11,7 @@ distorted expectation as in training. Each final model then runs ``--episodes`` 
 episodes from seeds kept apart from training's, and the table gives the mean return, its
 standard deviation, the 5 % quantile and the 5 % lower-tail mean CVaR_0.05 (the mean of the
 worst 5 % of the episodes), per run and pooled over the seeds of a measure. A model already
-in ``--out-dir`` is evaluated without training again (``--retrain`` trains anew).
+in ``--models-dir`` is evaluated without training again (``--retrain`` trains anew).
 
 Writes ``risk.csv`` (per run), ``risk_returns.csv`` (every episode's return) and
 ``risk.png`` (the pooled return distributions overlaid, each CVaR_0.05 marked).
@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 import os
 import shlex
+import shutil
 import subprocess
 import sys
 import time
@@ -57,9 +58,12 @@ class Args:
     jobs: int = 2
     """training runs at a time, one torch thread each"""
     retrain: bool = False
-    """train again even where a model of the run is already in --out-dir"""
+    """train again even where a model of the run is already there"""
     out_dir: str = "runs/benchmark_risk"
     """where the runs, the CSV files and the figure go"""
+    models_dir: str | None = None
+    """where each run's final model is looked for and copied to, as {risk}__seed{seed}.pt (default: --out-dir);
+    models/risk_blow_out_noisy holds the ones of BENCHMARKS.md"""
 
 
 def parse_risk(risk: str) -> tuple[str, float | None]:
@@ -73,12 +77,14 @@ def parse_risk(risk: str) -> tuple[str, float | None]:
 
 
 def train(risk: str, seed: int, args: Args, folder: Path) -> Path:
-    """The saved model of one run, trained here unless it is already there."""
+    """The saved model of one run, ``{models-dir}/{risk}__seed{seed}.pt``: trained here (in
+    ``{out-dir}/{risk}__seed{seed}/``) unless it is already there."""
     measure, eta = parse_risk(risk)
-    run_dir = folder / f"{risk.replace(':', '_')}__seed{seed}"
-    existing = sorted(run_dir.glob("runs/*/iqn.pt"))
-    if existing and not args.retrain:
-        return existing[-1]
+    name = f"{risk.replace(':', '_')}__seed{seed}"
+    model_path = Path(args.models_dir or folder) / f"{name}.pt"
+    if model_path.is_file() and not args.retrain:
+        return model_path
+    run_dir = folder / name
     run_dir.mkdir(parents=True, exist_ok=True)
     command = [
         sys.executable,
@@ -105,7 +111,9 @@ def train(risk: str, seed: int, args: Args, folder: Path) -> Path:
     if code != 0 or not models:
         tail = (run_dir / "log.txt").read_text()[-2000:]
         raise SystemExit(f"error: {risk} seed {seed} failed (exit status {code}); the end of its log:\n{tail}")
-    return models[-1]
+    model_path.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(models[-1], model_path)
+    return model_path
 
 
 def tail_statistics(returns: np.ndarray) -> dict[str, float]:

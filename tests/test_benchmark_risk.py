@@ -32,10 +32,17 @@ def test_risk_benchmark_trains_evaluates_and_reuses_its_models(tmp_path, capsys)
     assert rows[0]["cvar_0.05"] == pytest.approx(returns.min())  # the worst 5 % of 20 episodes is one
     assert (tmp_path / "risk.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "| cvar:0.1 | all |" in capsys.readouterr().out
-    models = sorted(tmp_path.glob("*/runs/*/iqn.pt"))
-    assert len(models) == 2
-    again = risk.main(args)
-    assert sorted(tmp_path.glob("*/runs/*/iqn.pt")) == models  # evaluated, not trained again
+    assert sorted(p.name for p in tmp_path.glob("*.pt")) == ["cvar_0.1__seed1.pt", "neutral__seed1.pt"]
+    assert [row["model"] for row in rows[:2]] == [str(tmp_path / "neutral__seed1.pt"), str(tmp_path / "cvar_0.1__seed1.pt")]
+    # the models alone, elsewhere, are evaluated without training again
+    shipped = tmp_path / "shipped"
+    shipped.mkdir()
+    for model in tmp_path.glob("*.pt"):
+        model.rename(shipped / model.name)
+    again = risk.main(
+        risk.Args(risks=("neutral", "cvar:0.1"), out_dir=str(tmp_path / "again"), models_dir=str(shipped), **TINY)
+    )
+    assert not (tmp_path / "again/neutral__seed1").exists()
     assert [row["mean"] for row in again] == [row["mean"] for row in rows]
 
 

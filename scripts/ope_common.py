@@ -55,7 +55,8 @@ class PolicySpec:
     kind: Literal["greedy", "epsilon-greedy", "softmax", "uniform", "threshold", "expert"] = "epsilon-greedy"
     """greedy, epsilon-greedy or softmax on a saved model's expected returns; uniform; threshold
     (BlowOut, model-free: the valve opens while the level is above --threshold); expert
-    (PumpStartUp, behaviour only: the manual start-up sequence with epsilon-uniform noise)"""
+    (PumpStartUp: the manual start-up sequence with epsilon-uniform noise; it keeps a state, so it is evaluated
+    only on a log it made itself)"""
     model: str | None = None
     """the file an algos/ script's --save-model wrote (greedy, epsilon-greedy, softmax)"""
     epsilon: float = 0.05

@@ -496,9 +496,10 @@ class PumpStartUpEnv(FMUEnv):
             values = [v * f for v, f in zip(values, self._unit_factors)]
         return TaskOutputs._make(values)
 
-    def _ended_by_the_plant(self, o: TaskOutputs) -> bool:
-        """Done, or tripped by the level switch min or the maximum pressure."""
-        return o.episode_done >= 0.5 or o.level_switch_min >= 0.5 or o.max_pressure >= 0.5
+    def _ended_by_the_plant(self, outputs: Mapping[str, float]) -> bool:
+        """Done, or tripped by the level switch min or the maximum pressure (flags, read as given)."""
+        n = self._fmu_names
+        return outputs[n["episode_done"]] >= 0.5 or outputs[n["level_switch_min"]] >= 0.5 or outputs[n["max_pressure"]] >= 0.5
 
     def compute_reward(self, outputs, action):
         o = self._task_outputs(outputs)
@@ -514,7 +515,7 @@ class PumpStartUpEnv(FMUEnv):
             self._air_volume_exceeded = True
             air_volume = -self.air_volume_penalty
         # compute_reward runs after the step is counted: this is the last step if it reaches max_time
-        timed_out = self._elapsed_steps >= self.episode_steps and not self._ended_by_the_plant(o)
+        timed_out = self._elapsed_steps >= self.episode_steps and not self._ended_by_the_plant(outputs)
         terms = {
             "flow_rate": dt * flow_rate_reward,
             "energy": -dt * self.w1 * power,
@@ -530,7 +531,7 @@ class PumpStartUpEnv(FMUEnv):
         return sum(terms.values()), terms
 
     def is_terminated(self, outputs):
-        return self._elapsed_steps >= self.episode_steps or self._ended_by_the_plant(self._task_outputs(outputs))
+        return self._elapsed_steps >= self.episode_steps or self._ended_by_the_plant(outputs)
 
     def step(self, action):
         obs, reward, terminated, truncated, info = super().step(action)

@@ -34,7 +34,7 @@ import numpy as np
 from analysis_common import REPO, load_saved_model, run_cli, write_csv
 from envs import ActionRepeat
 from envs.fmu_env import closest_matches
-from ope_common import Policy, PolicySpec, sample_actions
+from ope_common import STEP_DTYPES, STEP_KEYS, Policy, PolicySpec, policy_metadata, sample_actions
 
 
 @dataclass
@@ -113,23 +113,7 @@ def collect(
             f"error: {env_id} has action space {envs[0].action_space}; off-policy evaluation here needs discrete actions"
         )
     policy = Policy(spec, env_id, envs[0])
-    steps: dict[str, list] = {
-        key: []
-        for key in (
-            "obs",
-            "next_obs",
-            "action",
-            "reward",
-            "terminated",
-            "truncated",
-            "episode",
-            "t",
-            "behaviour_logp",
-            "behaviour_probs",
-            "outputs",
-            "next_outputs",
-        )
-    }
+    steps: dict[str, list] = {key: [] for key in (*STEP_KEYS, "outputs", "next_outputs")}
     output_names: list[str] = []
     finished: dict[int, tuple[float, int]] = {}
     failures = 0
@@ -164,7 +148,8 @@ def collect(
         active = [i for i, s in enumerate(slots) if s is not None]
         obs = np.stack([slots[i]["obs"] for i in active]).astype(np.float32)
         log_probs = policy.log_probs(obs, active)
-        actions = sample_actions(log_probs, [slots[i]["rng"] for i in active])
+        actions = sample_actions(log_probs, np.array([slots[i]["rng"].random() for i in active]))
+        probs = np.exp(log_probs).astype(np.float32)
         for row, i in enumerate(active):
             s, action = slots[i], int(actions[row])
             next_obs, reward, terminated, truncated, info = envs[i].step(action)
@@ -183,7 +168,7 @@ def collect(
                 ("episode", s["episode"]),
                 ("t", s["t"]),
                 ("behaviour_logp", log_probs[row, action]),
-                ("behaviour_probs", np.exp(log_probs[row]).astype(np.float32)),
+                ("behaviour_probs", probs[row]),
             ):
                 record[key].append(value)
             if log_outputs:
@@ -204,18 +189,7 @@ def collect(
             f"error: {failures} of {failures + len(finished)} episodes ended in an FMU error; dropping more "
             "than 1 % would bias every estimator (it keeps only the episodes that survived)"
         )
-    arrays = {
-        "obs": np.array(steps["obs"], dtype=np.float32),
-        "next_obs": np.array(steps["next_obs"], dtype=np.float32),
-        "action": np.array(steps["action"], dtype=np.int64),
-        "reward": np.array(steps["reward"], dtype=np.float64),
-        "terminated": np.array(steps["terminated"], dtype=bool),
-        "truncated": np.array(steps["truncated"], dtype=bool),
-        "episode": np.array(steps["episode"], dtype=np.int32),
-        "t": np.array(steps["t"], dtype=np.int32),
-        "behaviour_logp": np.array(steps["behaviour_logp"], dtype=np.float64),
-        "behaviour_probs": np.array(steps["behaviour_probs"], dtype=np.float32),
-    }
+    arrays = {key: np.array(steps[key], dtype=dtype) for key, dtype in STEP_DTYPES.items()}
     kept = sorted(finished)
     arrays["episode_seed"] = np.array([seed + i for i in kept], dtype=np.int64)
     arrays["episode_return"] = np.array([finished[i][0] for i in kept], dtype=np.float64)
@@ -230,7 +204,7 @@ def collect(
     meta = {
         "env_id": env_id,
         "env_kwargs": env_kwargs,
-        "policy": policy.metadata(),
+        "policy": policy_metadata(spec),
         "seed": seed,
         "reward_range": [float(v) for v in reward_range] if reward_range is not None else None,
         "return_range": [float(v) for v in return_range] if return_range is not None else None,

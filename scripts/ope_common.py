@@ -25,19 +25,21 @@ import torch
 
 from analysis_common import check_fits, load_saved_model
 
-#: what every logged-data file holds (``ope_collect.py`` writes them): per step, then per episode
-STEP_KEYS = (
-    "obs",
-    "next_obs",
-    "action",
-    "reward",
-    "terminated",
-    "truncated",
-    "episode",
-    "t",
-    "behaviour_logp",
-    "behaviour_probs",
-)
+#: what every logged-data file holds (``ope_collect.py`` writes them): per step, with their types,
+#: then per episode
+STEP_DTYPES = {
+    "obs": np.float32,
+    "next_obs": np.float32,
+    "action": np.int64,
+    "reward": np.float64,
+    "terminated": bool,
+    "truncated": bool,
+    "episode": np.int32,
+    "t": np.int32,
+    "behaviour_logp": np.float64,
+    "behaviour_probs": np.float32,
+}
+STEP_KEYS = tuple(STEP_DTYPES)
 EPISODE_KEYS = ("episode_seed", "episode_return", "episode_length")
 
 #: the policy kinds that read a saved model's expected returns
@@ -171,22 +173,20 @@ class Policy:
         top = np.sort(self.q_values(obs), axis=1)[:, -2:]
         return int((top[:, 1] - top[:, 0] < 1e-6 * (1 + np.abs(top[:, 1]))).sum())
 
-    def metadata(self) -> dict:
-        return self.metadata_of(self.spec)
 
-    @staticmethod
-    def metadata_of(spec: PolicySpec) -> dict:
-        """The spec's fields and, for a model, the sha256 of its file (so logs say what acted)."""
-        meta = asdict(spec)
-        if spec.model:
-            meta["model_sha256"] = hashlib.sha256(Path(spec.model).read_bytes()).hexdigest()
-        return meta
+def policy_metadata(spec: PolicySpec) -> dict:
+    """The spec's fields and, for a model, the sha256 of its file (so logs say what acted)."""
+    meta = asdict(spec)
+    if spec.model:
+        meta["model_sha256"] = hashlib.sha256(Path(spec.model).read_bytes()).hexdigest()
+    return meta
 
 
-def sample_actions(log_probs: np.ndarray, rngs: Sequence[np.random.Generator]) -> np.ndarray:
-    """One action per row, drawn with that row's generator by inverting the cumulative probabilities."""
+def sample_actions(log_probs: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
+    """One action per row of [B, A] log-probabilities, by inverting the cumulative probabilities
+    at that row's uniform draw in [0, 1)."""
     cumulative = np.cumsum(np.exp(log_probs), axis=1)
-    draws = np.array([rng.random() for rng in rngs]) * cumulative[:, -1]
+    draws = np.asarray(uniforms) * cumulative[:, -1]
     return np.minimum((cumulative <= draws[:, None]).sum(1), log_probs.shape[1] - 1)
 
 
@@ -240,12 +240,21 @@ def by_episode(episode: np.ndarray, t: np.ndarray, horizon: int | None = None) -
     return rows, rows >= 0
 
 
+def episode_returns(data: dict[str, np.ndarray], gamma: float) -> np.ndarray:
+    """Each logged episode's return, discounted by gamma, in the order of the per-episode arrays."""
+    if gamma == 1:
+        return data["episode_return"].astype(np.float64)
+    rows, mask = by_episode(data["episode"], data["t"])
+    rewards = np.where(mask, data["reward"][np.where(mask, rows, 0)], 0.0)
+    return rewards @ discounts(rewards.shape[1], gamma)
+
+
 def episodes(data: dict[str, np.ndarray], eval_logp: np.ndarray, horizon: int | None = None) -> Episodes:
     """The matrices of the logged data given log pi_e of each logged action."""
     rows, mask = by_episode(data["episode"], data["t"], horizon)
     take = np.where(mask, rows, 0)
     log_ratios = np.where(mask, eval_logp[take] - data["behaviour_logp"][take], 0.0)
-    return Episodes(np.where(mask, data["reward"][take], 0.0), log_ratios, mask, np.where(mask, rows, -1))
+    return Episodes(np.where(mask, data["reward"][take], 0.0), log_ratios, mask, rows)
 
 
 # ---------------------------------------------------------------------------- estimators

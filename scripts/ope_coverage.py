@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import multiprocessing
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
@@ -28,9 +28,9 @@ import torch
 
 from analysis_common import pyplot, run_cli, write_csv
 from ope_collect import collect, resolve_env, save
-from ope_common import Policy, PolicySpec, load_data
+from ope_common import PolicySpec, load_data, policy_metadata
+from ope_is import CSV_COLUMNS, check_args, estimate, evaluation_log_probs, evaluation_policy, mean_return
 from ope_is import Args as EstimateArgs
-from ope_is import check_args, estimate, evaluation_policy, mean_return
 
 TRUTH_SEED = 1_000_000
 TRIAL_SEED = 10_000_000
@@ -96,7 +96,8 @@ def run_trial(job: tuple[int, Args, str]) -> list[dict]:
         hcope_split=args.hcope_split,
         seed=trial,
     )
-    rows, _ = estimate(arrays, meta, evaluation_policy(args.eval, meta, arrays["obs"].shape[1:]), settings)
+    policy = evaluation_policy(args.eval, meta, arrays["obs"].shape[1:])
+    rows, _ = estimate(arrays, meta, evaluation_log_probs(policy, arrays), settings)
     return [dict(row, trial=trial) for row in rows]
 
 
@@ -107,7 +108,7 @@ def cached_truth(path: Path, env_id: str, args: Args) -> dict[str, np.ndarray]:
         arrays, meta = load_data(path)
         if (meta["env_id"], meta["policy"], len(arrays["episode_return"])) == (
             env_id,
-            Policy.metadata_of(args.eval),
+            policy_metadata(args.eval),
             args.truth_episodes,
         ):
             return arrays
@@ -217,25 +218,14 @@ def main(args: Args) -> list[dict]:
         f"({time.time() - start:.0f} s)",
         flush=True,
     )
-    jobs = [(k, replace(args), env_id) for k in range(args.trials)]
+    jobs = [(k, args, env_id) for k in range(args.trials)]
     if args.jobs == 1:
         per_trial = [run_trial(job) for job in jobs]
     else:
         with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
             per_trial = pool.map(run_trial, jobs)
     rows = [row for trial_rows in per_trial for row in trial_rows]
-    columns = [
-        "trial",
-        "estimator",
-        "estimate",
-        "se",
-        "lower_bound_ch",
-        "lower_bound_t",
-        "lower_bound_bca",
-        "ess",
-        "max_weight",
-        "n",
-    ]
+    columns = ["trial", *CSV_COLUMNS]
     write_csv(folder / "ope_coverage.csv", columns, ([row[c] for c in columns] for row in rows))
     summary = summarise(rows, truth, truth_se, args.bounds)
     write_csv(folder / "ope_coverage_summary.csv", SUMMARY_COLUMNS, ([s[c] for c in SUMMARY_COLUMNS] for s in summary))

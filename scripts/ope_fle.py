@@ -55,7 +55,7 @@ import torch
 from torch import nn
 
 from analysis_common import out_dir, pyplot, run_cli, wasserstein_1, write_csv
-from ope_common import STEP_KEYS, Policy, PolicySpec, by_episode, discounts, load_data
+from ope_common import STEP_KEYS, Policy, PolicySpec, episode_returns, load_data, sample_actions
 
 SUMMARY_COLUMNS = ["source", "n", "mean", "std", "q05", "cvar_0.1", "w1", "w1_rel", "ks", "fit_seconds"]
 
@@ -197,13 +197,6 @@ class FleFit:
     seconds: float
 
 
-def draw_actions(log_probs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """One action per row of [B, A] log-probabilities."""
-    cumulative = np.cumsum(np.exp(log_probs), axis=1)
-    draws = rng.random(len(log_probs)) * cumulative[:, -1]
-    return np.minimum((cumulative <= draws[:, None]).sum(1), log_probs.shape[1] - 1)
-
-
 def standardise(features: np.ndarray, next_features: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
     """Both feature arrays shifted and scaled by the logged features' mean and std (constant ones by 1)."""
     mean, std = features.mean(0), features.std(0)
@@ -296,7 +289,7 @@ def fit(
         going_on = ~ends[copies] if h < horizon - 1 else np.zeros(len(copies), bool)
         if going_on.any():
             later = copies[going_on]
-            next_action = draw_actions(next_eval_logp[later], rng)
+            next_action = sample_actions(next_eval_logp[later], rng.random(len(later)))
             with torch.no_grad():
                 out = network(next_features[later])[torch.arange(len(later)), torch.as_tensor(next_action)]
                 future[going_on] = density.sample(h + 1, out, generator)
@@ -322,7 +315,7 @@ def fit(
 
     # the network now holds f_0: draw from it at the logged initial states, a ~ pi_e
     initial = np.repeat(np.flatnonzero(step == 0), math.ceil(samples / max(1, int((step == 0).sum()))))
-    first_action = draw_actions(eval_logp[initial], rng)
+    first_action = sample_actions(eval_logp[initial], rng.random(len(initial)))
     with torch.no_grad():
         out = network(features[initial])[torch.arange(len(initial)), torch.as_tensor(first_action)]
         returns = density.sample(0, out, generator)
@@ -373,15 +366,6 @@ def check_data(data: dict[str, np.ndarray], path: str, fle_state: str, env: gym.
         raise SystemExit(
             f"error: {path!r} logs {data['behaviour_probs'].shape[1]} actions, the evaluation policy has {policy.n_actions}"
         )
-
-
-def episode_returns(data: dict[str, np.ndarray], gamma: float) -> np.ndarray:
-    """Each logged episode's discounted return."""
-    if gamma == 1:
-        return data["episode_return"].astype(np.float64)
-    rows, mask = by_episode(data["episode"], data["t"])
-    rewards = np.where(mask, data["reward"][np.where(mask, rows, 0)], 0.0)
-    return rewards @ discounts(rewards.shape[1], gamma)
 
 
 def statistics(values: np.ndarray) -> dict[str, float]:

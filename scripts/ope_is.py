@@ -45,10 +45,10 @@ from ope_common import (
     Policy,
     PolicySpec,
     bca_lower_bound,
-    by_episode,
     ch_confidence,
     ch_lower_bound,
     discounts,
+    episode_returns,
     episodes,
     epsilon_mixture,
     load_data,
@@ -114,6 +114,11 @@ class Bounded:
 
     name: str
     x: np.ndarray
+    g_min: float
+    g_max: float
+
+    def in_return_units(self, normalised: float) -> float:
+        return self.g_min + (self.g_max - self.g_min) * normalised
 
 
 def concentration_terms(
@@ -123,14 +128,14 @@ def concentration_terms(
     X = sum_t gamma^t rho_{0:t} (r_t - r_min)/(G_max - G_min), with G_min = r_min sum_t gamma^t."""
     low, high = g_range
     log_w = np.cumsum(e.log_ratios, axis=1)
-    terms = [Bounded("IS", np.exp(log_w[:, -1]) * (returns(e, gamma) - low) / (high - low))]
+    terms = [Bounded("IS", np.exp(log_w[:, -1]) * (returns(e, gamma) - low) / (high - low), low, high)]
     if reward_range is not None:
         discount = discounts(e.rewards.shape[1], gamma)
         r_min = reward_range[0]
         g_min, g_max = r_min * discount.sum(), reward_range[1] * discount.sum()
         # past an episode's end r = 0 and rho stays: r - r_min >= 0 there too, and E X stays exact
         x = (np.exp(log_w) * (e.rewards - r_min)) @ discount / (g_max - g_min)
-        terms.append(Bounded("PDIS", x))
+        terms.append(Bounded("PDIS", x, g_min, g_max))
     return terms
 
 
@@ -164,9 +169,7 @@ def evaluation_policy(spec: PolicySpec, meta: dict, obs_shape: tuple) -> Policy:
 
 def mean_return(data: dict[str, np.ndarray], gamma: float) -> tuple[float, float]:
     """The mean discounted return of logged episodes and its standard error."""
-    rows, mask = by_episode(data["episode"], data["t"])
-    rewards = np.where(mask, data["reward"][np.where(mask, rows, 0)], 0.0)
-    values = rewards @ discounts(rewards.shape[1], gamma)
+    values = episode_returns(data, gamma)
     return float(values.mean()), float(values.std(ddof=1) / math.sqrt(len(values)))
 
 
@@ -179,10 +182,14 @@ def evaluation_log_probs(policy: Policy, data: dict[str, np.ndarray]) -> np.ndar
 
 
 def estimate(
-    data: dict[str, np.ndarray], meta: dict, policy: Policy, args: Args, truth: tuple[float, float] = (math.nan, math.nan)
+    data: dict[str, np.ndarray],
+    meta: dict,
+    eval_log_probs: np.ndarray,
+    args: Args,
+    truth: tuple[float, float] = (math.nan, math.nan),
 ) -> tuple[list[dict], Episodes]:
-    """One row per estimator (the CSV's columns) and the episodes' matrices."""
-    eval_log_probs = evaluation_log_probs(policy, data)
+    """One row per estimator (the CSV's columns) and the episodes' matrices, given log pi_e [N, A]
+    of the logged steps (`evaluation_log_probs`)."""
     e = episodes(data, eval_log_probs[np.arange(len(data["action"])), data["action"]], meta.get("max_episode_steps"))
     if args.clip is not None:
         # truncate each episode's cumulative weight, step by step, at the clip
@@ -204,23 +211,20 @@ def estimate(
     estimates = point_estimates(e, args.gamma, dr_q, dr_v, seed=args.seed)
     diagnostics = weight_diagnostics(e)
     rng = np.random.default_rng(args.seed)
-    total = discounts(e.rewards.shape[1], args.gamma).sum()
     bounds: dict[str, dict[str, float]] = {}
     for terms in concentration_terms(e, args.gamma, g_range, reward_range):
-        low, scale = g_range[0], g_range[1] - g_range[0]
-        if terms.name == "PDIS":
-            low, scale = reward_range[0] * total, (reward_range[1] - reward_range[0]) * total
         found = {}
         if "ch" in args.bounds:
             hc = ch_lower_bound(terms.x, args.delta, args.hcope_split, rng)
-            found["ch"] = low + scale * max(hc.lower, 0.0)
+            found["ch"] = terms.in_return_units(max(hc.lower, 0.0))
             if args.threshold_return is not None:
-                confidence = ch_confidence(hc.post, hc.c, (args.threshold_return - low) / scale)
+                threshold = (args.threshold_return - terms.g_min) / (terms.g_max - terms.g_min)
+                confidence = ch_confidence(hc.post, hc.c, threshold)
                 print(f"{terms.name}-CH: J(pi_e) >= {args.threshold_return:g} with confidence {confidence:.4f}")
         if "t" in args.bounds:
-            found["t"] = low + scale * t_lower_bound(terms.x, args.delta)
+            found["t"] = terms.in_return_units(t_lower_bound(terms.x, args.delta))
         if "bca" in args.bounds:
-            found["bca"] = low + scale * bca_lower_bound(terms.x, args.delta, args.seed)
+            found["bca"] = terms.in_return_units(bca_lower_bound(terms.x, args.delta, args.seed))
         bounds[terms.name] = found
     rows = []
     for name, (value, se) in estimates.items():
@@ -251,12 +255,13 @@ def main(args: Args) -> list[dict]:
     data, meta = load_data(args.data)
     policy = evaluation_policy(args.eval, meta, data["obs"].shape[1:])
     truth = mean_return(load_data(args.truth)[0], args.gamma) if args.truth else (math.nan, math.nan)
-    rows, e = estimate(data, meta, policy, args, truth)
+    eval_log_probs = evaluation_log_probs(policy, data)
+    rows, e = estimate(data, meta, eval_log_probs, args, truth)
     folder = Path(args.out_dir) if args.out_dir else Path(args.data).resolve().parent
     folder.mkdir(parents=True, exist_ok=True)
     write_csv(folder / "ope_is.csv", CSV_COLUMNS, ([row[c] for c in CSV_COLUMNS] for row in rows))
     diagnostics = weight_diagnostics(e)
-    agreement = float((evaluation_log_probs(policy, data).argmax(1) == data["behaviour_probs"].argmax(1)).mean())
+    agreement = float((eval_log_probs.argmax(1) == data["behaviour_probs"].argmax(1)).mean())
     print(
         f"{meta['env_id']}: {e.n} episodes of {meta['policy']['kind']}, evaluating {args.eval.describe()}; "
         f"ESS {diagnostics['ess']:.1f}, max weight {diagnostics['max_weight']:.3g}, top 1 % hold "

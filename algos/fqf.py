@@ -553,6 +553,9 @@ def main(args: Args) -> None:
     np.random.seed(args.seed)
     torch.manual_seed(args.seed)
     torch.backends.cudnn.deterministic = args.torch_deterministic
+    # Adam's moments for weights that get no gradient (the outputs of actions not taken) decay into denormal
+    # floats, on which a CPU computes many times slower: an update of the pump's 24 actions took 2 ms longer
+    torch.set_flush_denormal(True)
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
 
     # Autoreset disabled: the observation a step returns is always the one that step produced (the

@@ -226,13 +226,17 @@ class QNetwork(nn.Module):
             nn.Linear(84, n_actions * n_atoms),
         )
 
+    def logits(self, x: torch.Tensor) -> torch.Tensor:
+        """Unnormalised log-probabilities [batch, n_actions, n_atoms]."""
+        return self.network(x).view(len(x), self.n_actions, self.n_atoms)
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Log-probabilities [batch, n_actions, n_atoms]."""
-        return F.log_softmax(self.network(x).view(len(x), self.n_actions, self.n_atoms), dim=-1)
+        return F.log_softmax(self.logits(x), dim=-1)
 
     def q_values(self, x: torch.Tensor) -> torch.Tensor:
         """Expected returns [batch, n_actions]."""
-        return (self(x).exp() * self.atoms).sum(-1)
+        return torch.softmax(self.logits(x), dim=-1) @ self.atoms
 
     def return_distribution(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Atoms and their probabilities, both [batch, n_actions, n_atoms]."""
@@ -490,6 +494,9 @@ def main(args: Args) -> None:
     np.random.seed(args.seed)
     torch.manual_seed(args.seed)
     torch.backends.cudnn.deterministic = args.torch_deterministic
+    # Adam's moments for weights that get no gradient (the outputs of actions not taken) decay into denormal
+    # floats, on which a CPU computes many times slower: an update of the pump's 24 actions took 2 ms longer
+    torch.set_flush_denormal(True)
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
 
     # Autoreset disabled: the observation a step returns is always the one that step produced (the
@@ -668,16 +675,17 @@ def main(args: Args) -> None:
             for _ in range(n_updates * args.gradient_steps):
                 data = rb.sample(args.batch_size)
                 with torch.no_grad():
-                    next_probs = target_network(data.next_obs).exp()
-                    next_actions = (next_probs * target_network.atoms).sum(-1).argmax(1)
+                    next_probs = torch.softmax(target_network.logits(data.next_obs), dim=-1)
+                    next_actions = (next_probs @ target_network.atoms).argmax(1)
                     target_probs = target_distribution(
                         data.rewards, data.discounts, next_probs[batch_idx, next_actions], target_network.atoms
                     )
-                all_log_probs = q_network(data.obs)
-                log_probs = all_log_probs[batch_idx, data.actions]
+                # normalised over the taken action's atoms only: a 1/n_actions share of the softmax's work
+                all_logits = q_network.logits(data.obs)
+                log_probs = F.log_softmax(all_logits[batch_idx, data.actions], dim=-1)
                 loss = -(target_probs * log_probs).sum(-1).mean()  # cross-entropy
                 if args.demo_margin > 0:
-                    q_values = (all_log_probs.exp() * q_network.atoms).sum(-1)
+                    q_values = torch.softmax(all_logits, dim=-1) @ q_network.atoms
                     loss = loss + margin_loss(q_values, data.actions, data.demos, args.demo_margin)
 
                 optimizer.zero_grad()

@@ -6,24 +6,31 @@
    runs in a virtual environment of its own that this script builds under ``.bench/sb3`` on
    first use (``scripts/sb3_qrdqn_driver.py``), with the same torch and this project installed.
 2. Each of the five scripts with its Table 7.1 settings on ``BlowOut-v0``.
+3. Each of the five scripts with its defaults (the fast settings) on ``BlowOut-v0`` and
+   ``PumpStartUp-v0``, against the rates recorded before the updates were made cheaper
+   (``BASELINE_SPS``) or, with ``--baseline-algos-dir``, against another copy of the scripts
+   timed in the same run; ``--profile`` adds where an update's time goes (cProfile).
 
-Every run trains from ``--learning-starts`` on (Table 7.1's later starts would leave a short
-run without a single update), so the rates are those of training, not of collection alone.
-The scripts' rate is their own ``charts/SPS`` at the end of the run; SB3's is the steps of
-``model.learn`` over its time.
+Every run of 1 and 2 trains from ``--learning-starts`` on (Table 7.1's later starts would leave
+a short run without a single update), so the rates are those of training, not of collection
+alone. The scripts' rate is their own ``charts/SPS`` at the end of the run; SB3's is the steps
+of ``model.learn`` over its time.
 
     python scripts/benchmark_training.py
+    python scripts/benchmark_training.py --sb3-env-ids --algos --profile   # only 3, with the split
 """
 
 from __future__ import annotations
 
 import json
 import os
+import pstats
 import subprocess
 import sys
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Optional
 
 import tyro
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
@@ -47,30 +54,51 @@ class Args:
     """scripts to time with their Table 7.1 settings on BlowOut-v0"""
     seed: int = 1
     """seed of every run"""
+    fast_env_ids: list[str] = field(default_factory=lambda: list(BASELINE_SPS))
+    """environments on which every script of --fast-algos runs with its defaults (empty: skip it)"""
+    fast_algos: list[str] = field(default_factory=lambda: list(ALGOS))
+    """scripts to time with their defaults"""
+    baseline_algos_dir: Optional[str] = None
+    """a folder with other copies of the five scripts (say, a checkout of an older commit) to time beside these"""
+    profile: bool = False
+    """also run each default-settings run under cProfile and print the time per update of its parts"""
+
+
+#: charts/SPS of the scripts with their defaults, 10,000 steps, one at a time on the idle 2-core machine of
+#: BENCHMARKS.md, at commit 6534c97 (2026-12-16), before flushing denormals and the C51 softmax changes
+BASELINE_SPS = {
+    "BlowOut-v0": {"c51": 1412, "os_c51": 1397, "qrdqn": 975, "iqn": 373, "fqf": 267},
+    "PumpStartUp-v0": {"c51": 465, "os_c51": 474, "qrdqn": 712, "iqn": 361, "fqf": 270},
+}
+#: where an update's time goes, by the cProfile entries that hold it
+PROFILE_PARTS = {
+    "backward": lambda file, name: name == "<method 'run_backward' of 'torch._C._EngineBase' objects>",
+    "optimizer": lambda file, name: file.endswith("torch/optim/optimizer.py") and name in ("wrapper", "zero_grad"),
+    "loss": lambda file, name: "/algos/" in file and name in ("quantile_huber_loss", "fraction_loss", "target_distribution"),
+    "networks": lambda file, name: file.endswith("torch/nn/modules/module.py") and name == "_wrapped_call_impl",
+    "environment": lambda file, name: file.endswith("sync_vector_env.py") and name in ("step", "reset"),
+}
 
 
 def one_thread() -> dict:
     return {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
-def script_sps(algo: str, env_id: str, args: Args) -> float:
-    """The final charts/SPS of one run of algos/{algo}.py with its Table 7.1 settings (training from --learning-starts)."""
-    flags = {**settings(algo, THESIS_TIMESTEPS, fqf_table_settings=True), "learning-starts": args.learning_starts}
+def run_sps(script: Path, env_id: str, flags: list[str], args: Args, profile: Optional[Path] = None) -> float:
+    """The final charts/SPS of one run of `script` on `env_id` with `flags` (under cProfile into `profile`)."""
+    profiler = ["-m", "cProfile", "-o", str(profile)] if profile else []
     with tempfile.TemporaryDirectory() as directory:
         command = [
             sys.executable,
-            str(ROOT / "algos" / f"{algo}.py"),
+            *profiler,
+            str(script),
             "--env-id",
             env_id,
             "--seed",
             str(args.seed),
             "--total-timesteps",
             str(args.total_timesteps),
-            "--eval-interval",
-            "0",
-            "--distribution-log-interval",
-            str(args.total_timesteps),
-            *as_flags(flags),
+            *flags,
         ]
         result = subprocess.run(command, cwd=directory, env=one_thread(), capture_output=True, text=True)
         if result.returncode != 0:
@@ -79,6 +107,27 @@ def script_sps(algo: str, env_id: str, args: Args) -> float:
         events = EventAccumulator(str(run))
         events.Reload()
         return events.Scalars("charts/SPS")[-1].value
+
+
+def script_sps(algo: str, env_id: str, args: Args) -> float:
+    """The final charts/SPS of one run of algos/{algo}.py with its Table 7.1 settings (training from --learning-starts)."""
+    flags = {**settings(algo, THESIS_TIMESTEPS, fqf_table_settings=True), "learning-starts": args.learning_starts}
+    quiet = ["--eval-interval", "0", "--distribution-log-interval", str(args.total_timesteps)]
+    return run_sps(ROOT / "algos" / f"{algo}.py", env_id, quiet + as_flags(flags), args)
+
+
+def update_split(profile: Path) -> dict[str, float]:
+    """Milliseconds per update of each part of PROFILE_PARTS (networks: every forward pass, acting included)."""
+    stats = pstats.Stats(str(profile)).stats  # {(file, line, name): (calls, primitive calls, tottime, cumtime, callers)}
+    # every script steps one Adam per update (FQF a second optimizer for its fractions as well)
+    updates = sum(
+        entry[1] for (file, _, name), entry in stats.items() if file.endswith("torch/optim/adam.py") and name == "step"
+    )
+    split = {"updates": updates}
+    for part, matches in PROFILE_PARTS.items():
+        seconds = sum(entry[3] for (file, _, name), entry in stats.items() if matches(file, name))
+        split[part] = 1000 * seconds / max(updates, 1)
+    return split
 
 
 def sb3_python() -> Path:
@@ -110,9 +159,12 @@ def sb3_sps(env_id: str, args: Args) -> float:
 
 
 def main(args: Args) -> None:
-    unknown = sorted(set(args.algos) - set(ALGOS))
-    if unknown:
-        raise SystemExit(f"error: unknown --algos {unknown}; the scripts are {ALGOS}")
+    for flag, algos in (("--algos", args.algos), ("--fast-algos", args.fast_algos)):
+        unknown = sorted(set(algos) - set(ALGOS))
+        if unknown:
+            raise SystemExit(f"error: unknown {flag} {unknown}; the scripts are {ALGOS}")
+    if args.baseline_algos_dir and not all(Path(args.baseline_algos_dir, f"{a}.py").is_file() for a in args.fast_algos):
+        raise SystemExit(f"error: --baseline-algos-dir {args.baseline_algos_dir} lacks some of {args.fast_algos} as .py files")
     if not 0 < args.learning_starts < args.total_timesteps:
         raise SystemExit("error: --learning-starts must lie between 0 and --total-timesteps")
     print(f"{args.total_timesteps} steps per run, training from step {args.learning_starts}, CPU, one thread")
@@ -127,6 +179,34 @@ def main(args: Args) -> None:
         print(f"{'script':<12}{'SPS':>8}")
         for algo in args.algos:
             print(f"{algo + '.py':<12}{script_sps(algo, 'BlowOut-v0', args):8.0f}", flush=True)
+    if args.fast_env_ids and args.fast_algos:
+        fast_settings(args)
+
+
+def fast_settings(args: Args) -> None:
+    """Part 3: the scripts with their defaults against the baseline, and optionally the update's split."""
+    baseline = "in this run" if args.baseline_algos_dir else "recorded (BASELINE_SPS)"
+    print(f"\nthe scripts with their defaults: SPS now and before ({baseline})")
+    print(f"{'environment':<16}{'script':<12}{'SPS':>8}{'before':>8}{'ratio':>7}{'1M steps (min)':>16}")
+    splits = []
+    for env_id in args.fast_env_ids:
+        for algo in args.fast_algos:
+            with tempfile.TemporaryDirectory() as directory:
+                profile = Path(directory, "profile") if args.profile else None
+                sps = run_sps(ROOT / "algos" / f"{algo}.py", env_id, [], args)
+                if args.baseline_algos_dir:
+                    before = run_sps(Path(args.baseline_algos_dir, f"{algo}.py"), env_id, [], args)
+                else:
+                    before = BASELINE_SPS.get(env_id, {}).get(algo, float("nan"))
+                print(f"{env_id:<16}{algo:<12}{sps:8.0f}{before:8.0f}{sps / before:7.2f}{1e6 / sps / 60:16.0f}", flush=True)
+                if profile:
+                    run_sps(ROOT / "algos" / f"{algo}.py", env_id, [], args, profile)
+                    splits.append((env_id, algo, update_split(profile)))
+    if splits:
+        print("\nms per update under cProfile (networks: all forward passes, acting included; environment: its steps)")
+        print(f"{'environment':<16}{'script':<12}{'updates':>8}" + "".join(f"{part:>12}" for part in PROFILE_PARTS))
+        for env_id, algo, split in splits:
+            print(f"{env_id:<16}{algo:<12}{split['updates']:8d}" + "".join(f"{split[part]:12.2f}" for part in PROFILE_PARTS))
 
 
 if __name__ == "__main__":

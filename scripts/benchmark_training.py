@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import os
 import pstats
+import shlex
 import subprocess
 import sys
 import tempfile
@@ -60,6 +61,8 @@ class Args:
     """scripts to time with their defaults"""
     baseline_algos_dir: Optional[str] = None
     """a folder with other copies of the five scripts (say, a checkout of an older commit) to time beside these"""
+    fast_flags: str = ""
+    """flags added to every run with the defaults, as one string: `--fast-flags="--eval-interval 0"`"""
     profile: bool = False
     """also run each default-settings run under cProfile and print the time per update of its parts"""
 
@@ -193,14 +196,14 @@ def fast_settings(args: Args) -> None:
         for algo in args.fast_algos:
             with tempfile.TemporaryDirectory() as directory:
                 profile = Path(directory, "profile") if args.profile else None
-                sps = run_sps(ROOT / "algos" / f"{algo}.py", env_id, [], args)
+                sps = run_sps(ROOT / "algos" / f"{algo}.py", env_id, shlex.split(args.fast_flags), args)
                 if args.baseline_algos_dir:
-                    before = run_sps(Path(args.baseline_algos_dir, f"{algo}.py"), env_id, [], args)
+                    before = run_sps(Path(args.baseline_algos_dir, f"{algo}.py"), env_id, shlex.split(args.fast_flags), args)
                 else:
                     before = BASELINE_SPS.get(env_id, {}).get(algo, float("nan"))
                 print(f"{env_id:<16}{algo:<12}{sps:8.0f}{before:8.0f}{sps / before:7.2f}{1e6 / sps / 60:16.0f}", flush=True)
                 if profile:
-                    run_sps(ROOT / "algos" / f"{algo}.py", env_id, [], args, profile)
+                    run_sps(ROOT / "algos" / f"{algo}.py", env_id, shlex.split(args.fast_flags), args, profile)
                     splits.append((env_id, algo, update_split(profile)))
     if splits:
         print("\nms per update under cProfile (networks: all forward passes, acting included; environment: its steps)")

@@ -314,10 +314,12 @@ def test_bad_flag_exits_nonzero_from_the_command_line(tmp_path):
 
 # --- end to end: TensorBoard tags, saved model, evaluation ------------------------------------
 
-E2E_CASES = [(env_id, 1, []) for env_id in ENV_IDS] + [("CartPole-v1", 3, ["--risk-measure", "cvar"])]
+E2E_CASES = [pytest.param(env_id, 1, [], id=env_id) for env_id in ENV_IDS] + [
+    pytest.param("CartPole-v1", 3, ["--risk-measure", "cvar"], id="CartPole-v1-3envs-cvar")
+]
 
 
-@pytest.mark.parametrize("env_id, num_envs, extra", E2E_CASES, ids=ENV_IDS + ["CartPole-v1-3envs-cvar"])
+@pytest.mark.parametrize("env_id, num_envs, extra", E2E_CASES)
 def test_end_to_end(tmp_path, env_id, num_envs, extra):
     run_dir, events = check_end_to_end("fqf", tmp_path, env_id, num_envs, "--num-fractions", "16", *extra)
     assert FRACTION_TAGS <= set(events.Tags()["scalars"])

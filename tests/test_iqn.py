@@ -240,10 +240,12 @@ def test_bad_flag_exits_nonzero_from_the_command_line(tmp_path):
 # --- end to end: TensorBoard tags, saved model, evaluation ------------------------------------
 
 SMOKE_EXTRA = ["--num-tau-samples", "16", "--num-tau-prime-samples", "16", "--num-quantile-samples", "16"]
-E2E_CASES = [(env_id, 1, []) for env_id in ENV_IDS] + [("CartPole-v1", 3, ["--risk-measure", "wang"])]
+E2E_CASES = [pytest.param(env_id, 1, [], id=env_id) for env_id in ENV_IDS] + [
+    pytest.param("CartPole-v1", 3, ["--risk-measure", "wang"], id="CartPole-v1-3envs-wang")
+]
 
 
-@pytest.mark.parametrize("env_id, num_envs, extra", E2E_CASES, ids=ENV_IDS + ["CartPole-v1-3envs-wang"])
+@pytest.mark.parametrize("env_id, num_envs, extra", E2E_CASES)
 def test_end_to_end(tmp_path, env_id, num_envs, extra):
     run_dir, events = check_end_to_end("iqn", tmp_path, env_id, num_envs, *SMOKE_EXTRA, *extra)
     assert events.Histograms(HISTOGRAM_TAG)[-1].histogram_value.num == 1000  # the quantiles at 1000 midpoint levels

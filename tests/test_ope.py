@@ -85,7 +85,9 @@ def enumerated(deterministic_plant: bool = False, horizon: int = 3):
     return episodes, repeat(states).astype(int), repeat(actions).astype(int)
 
 
-@pytest.mark.parametrize("deterministic_plant", [False, True], ids=["stochastic_plant", "deterministic_plant"])
+@pytest.mark.parametrize(
+    "deterministic_plant", [pytest.param(False, id="stochastic_plant"), pytest.param(True, id="deterministic_plant")]
+)
 def test_importance_sampling_is_exact_on_an_enumerated_toy(deterministic_plant):
     gamma = 0.9
     q_true, j = true_values(gamma, deterministic_plant)

@@ -129,7 +129,8 @@ def test_bad_flag_exits_nonzero_from_the_command_line(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "env_id, num_envs", [(env_id, 1) for env_id in ENV_IDS] + [("CartPole-v1", 3)], ids=ENV_IDS + ["CartPole-v1-3envs"]
+    "env_id, num_envs",
+    [pytest.param(env_id, 1, id=env_id) for env_id in ENV_IDS] + [pytest.param("CartPole-v1", 3, id="CartPole-v1-3envs")],
 )
 def test_end_to_end(tmp_path, env_id, num_envs):
     run_dir, events = check_end_to_end("qrdqn", tmp_path, env_id, num_envs)

@@ -31,14 +31,19 @@ SHARED = [
 FAMILIES = {("c51", "os_c51"): ["default_support", "project"], ("iqn", "fqf"): ["distort", "midpoints"]}
 #: stretches of main() that do not depend on the algorithm: (first line, the line that ends them)
 MAIN_STRETCHES = [
-    ("    reward_term_sums = defaultdict", "    def save_model(path: str) -> None:"),
-    ("    def save_checkpoint(step: int) -> None:", "        # ALGO LOGIC: ε-greedy"),
-    ("        next_obs, rewards, terminations, truncations, infos = envs.step(actions)", "        # ALGO LOGIC: training"),
-    (
+    pytest.param("    reward_term_sums = defaultdict", "    def save_model(path: str) -> None:", id="setup"),
+    pytest.param("    def save_checkpoint(step: int) -> None:", "        # ALGO LOGIC: ε-greedy", id="checkpoint"),
+    pytest.param(
+        "        next_obs, rewards, terminations, truncations, infos = envs.step(actions)",
+        "        # ALGO LOGIC: training",
+        id="logging",
+    ),
+    pytest.param(
         '            writer.add_scalar("eval/greedy_return"',
         "        if n_multiples(global_step, args.num_envs, args.distribution_log_interval):",
+        id="evaluation",
     ),
-    ("        steps_done = global_step + args.num_envs", "\n\nif __name__"),
+    pytest.param("        steps_done = global_step + args.num_envs", "\n\nif __name__", id="end"),
 ]
 
 
@@ -72,7 +77,7 @@ def test_each_family_shares_its_own_pieces(family, name):
     assert len({definitions(script)[name] for script in family}) == 1
 
 
-@pytest.mark.parametrize("first, end", MAIN_STRETCHES, ids=["setup", "checkpoint", "logging", "evaluation", "end"])
+@pytest.mark.parametrize("first, end", MAIN_STRETCHES)
 def test_the_training_loop_logs_checkpoints_and_ends_in_the_same_words(first, end):
     texts = {script: stretch(script, first, end) for script in SCRIPTS}
     assert len(set(texts.values())) == 1, [script for script in SCRIPTS if texts[script] != texts["qrdqn"]]

@@ -43,7 +43,8 @@ MODELS_DIR = Path(__file__).parent / "fmus"
 COMMON_DIR = MODELS_DIR / "common"
 FMI_HEADERS_DIR = Path(fmpy.__file__).parent / "c-code"
 CFLAGS = ["-O2", "-std=c99", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra"]
-#: the FMI layer of each FMI version; a build compiles its own and leaves the others out
+#: the FMI layer of each FMI version; a build compiles its own and leaves the others out,
+#: and compiles everything else in common/ (the layers' shared core fmu_core.c too) into both
 FMI_LAYERS = {2: "fmi2_cosimulation.c", 3: "fmi3_cosimulation.c"}
 
 

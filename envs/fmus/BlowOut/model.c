@@ -12,13 +12,6 @@
 #include "model.h"
 #include "solver.h"
 
-#define NAME_OF(vr, name, kind, start) name,
-#define KIND_OF(vr, name, kind, start) kind,
-#define START_OF(vr, name, kind, start) start,
-const char *const model_variable_name[N_REALS] = {MODEL_VARIABLES(NAME_OF)};
-const VariableKind model_variable_kind[N_REALS] = {MODEL_VARIABLES(KIND_OF)};
-static const double start_values[N_REALS] = {MODEL_VARIABLES(START_OF)};
-
 /* the integrator may take at most this many steps (accepted or rejected) per doStep */
 #define MAX_SOLVER_STEPS 100000
 
@@ -27,16 +20,6 @@ typedef struct {
     double tau_valve;
     double valve_command;
 } StepContext;
-
-static AirCushionParams air_cushion_params(const double *r) {
-    return (AirCushionParams){
-        .rho_water = r[VR_RHO_WATER], .g = r[VR_G], .R_air = r[VR_R_AIR],
-        .T_air = r[VR_T_AIR], .T_ref = r[VR_T_REF], .rho_ref = r[VR_RHO_REF],
-        .p_atm = r[VR_P_ATM], .w_max = r[VR_W_MAX], .A_dt = r[VR_A_DT], .V_0 = r[VR_V_0],
-        .z_tw = r[VR_Z_TW], .V_vessel = r[VR_V_VESSEL], .C_valve = r[VR_C_VALVE],
-        .b_valve = r[VR_B_VALVE], .k_leak = r[VR_K_LEAK], .w_esc = r[VR_W_ESC],
-        .tau_esc = r[VR_TAU_ESC]};
-}
 
 /* the plant during one step: the parameters, disturbed by the inputs valve_flow_share (the valve's
  * flow is proportional to its conductance) and tailwater_wave (the submergence of the moment) */
@@ -87,17 +70,9 @@ static void update_outputs(ModelData *d, const AirCushionParams *air) {
     r[VR_LEVEL_SWITCH_MIN] = level < r[VR_LEVEL_MIN_RATIO] ? 1.0 : 0.0;
 }
 
-void model_set_start_values(ModelData *d) {
-    for (int i = 0; i < N_REALS; i++) d->r[i] = start_values[i];
-}
-
 static const char *check_parameters(const double *r, const AirCushionParams *air) {
-    const char *problem = air_cushion_check(air);
+    const char *problem = air_cushion_check_variables(r, air);
     if (problem) return problem;
-    if (!(r[VR_TAU_VALVE] > 0)) return "tau_valve must be positive";
-    if (!(r[VR_P_VESSEL_0] > 0)) return "p_vessel_0 must be positive";
-    if (!(r[VR_W_START] >= 0 && r[VR_W_START] <= r[VR_W_MAX]))
-        return "w_start must lie in [0, w_max]";
     if (!(r[VR_SOLVER_TOLERANCE] > 0 && r[VR_SOLVER_TOLERANCE] < 1))
         return "solver_tolerance must lie in (0, 1)";
     return NULL;
@@ -114,7 +89,7 @@ fmi2Status model_initialize(ModelInstance *m) {
     }
     d->s.x[X_W] = r[VR_W_START];
     d->s.x[X_Y] = 0.0;
-    d->s.x[X_M_VESSEL] = r[VR_P_VESSEL_0] * r[VR_V_VESSEL] / (r[VR_R_AIR] * r[VR_T_AIR]);
+    d->s.x[X_M_VESSEL] = air_cushion_vessel_mass(r);
     d->s.x[X_M_AIR] = 0.0;
     d->s.step_size = 0.0;
     r[VR_PREV_AIR_VALVE_CMD] = 0.0;

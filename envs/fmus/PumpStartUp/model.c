@@ -66,13 +66,6 @@
 #include "air_cushion.h"
 #include "model.h"
 
-#define NAME_OF(vr, name, kind, start) name,
-#define KIND_OF(vr, name, kind, start) kind,
-#define START_OF(vr, name, kind, start) start,
-const char *const model_variable_name[N_REALS] = {MODEL_VARIABLES(NAME_OF)};
-const VariableKind model_variable_kind[N_REALS] = {MODEL_VARIABLES(KIND_OF)};
-static const double start_values[N_REALS] = {MODEL_VARIABLES(START_OF)};
-
 #define PI 3.14159265358979323846
 #define RPM_PER_RAD_S (60.0 / (2.0 * PI))
 /* slack of the timer comparisons: timers add up substeps in floating point */
@@ -292,27 +285,13 @@ static void substep(Context *c, ModelState *x, double h) {
 
 /* ------------------------------------------------------------------ FMU wiring */
 
-static AirCushionParams air_cushion_params(const double *r) {
-    return (AirCushionParams){
-        .rho_water = r[VR_RHO_WATER], .g = r[VR_G], .R_air = r[VR_R_AIR],
-        .T_air = r[VR_T_AIR], .T_ref = r[VR_T_REF], .rho_ref = r[VR_RHO_REF],
-        .p_atm = r[VR_P_ATM], .w_max = r[VR_W_MAX], .A_dt = r[VR_A_DT], .V_0 = r[VR_V_0],
-        .z_tw = r[VR_Z_TW], .V_vessel = r[VR_V_VESSEL], .C_valve = r[VR_C_VALVE],
-        .b_valve = r[VR_B_VALVE], .k_leak = r[VR_K_LEAK], .w_esc = r[VR_W_ESC],
-        .tau_esc = r[VR_TAU_ESC]};
-}
-
 static double rated_power(const double *r) {
     return r[VR_RHO_WATER] * r[VR_G] * r[VR_Q_R] * r[VR_H_R] / r[VR_ETA_R];
 }
 
 static const char *check_parameters(const double *r, const AirCushionParams *air) {
-    const char *problem = air_cushion_check(air);
+    const char *problem = air_cushion_check_variables(r, air);
     if (problem) return problem;
-    if (!(r[VR_TAU_VALVE] > 0)) return "tau_valve must be positive";
-    if (!(r[VR_P_VESSEL_0] > 0)) return "p_vessel_0 must be positive";
-    if (!(r[VR_W_START] >= 0 && r[VR_W_START] <= r[VR_W_MAX]))
-        return "w_start must lie in [0, w_max]";
     if (!(r[VR_LEVEL_MAX_RATIO] >= 0 && r[VR_LEVEL_MAX_RATIO] <= 1 && r[VR_LEVEL_MIN_RATIO] >= 0 &&
           r[VR_LEVEL_MIN_RATIO] <= 1))
         return "level_max_ratio and level_min_ratio must lie in [0, 1]";
@@ -413,10 +392,6 @@ static void update_outputs(ModelData *d, const Context *c) {
     r[VR_AIR_MASS_FLOW_VENT] = f.m_dot_extra;
 }
 
-void model_set_start_values(ModelData *d) {
-    for (int i = 0; i < N_REALS; i++) d->r[i] = start_values[i];
-}
-
 fmi2Status model_initialize(ModelInstance *m) {
     ModelData *d = &m->data;
     double *r = d->r;
@@ -430,7 +405,7 @@ fmi2Status model_initialize(ModelInstance *m) {
     ModelState *x = &d->s;
     memset(x, 0, sizeof *x);
     x->w = r[VR_W_START];
-    x->m_vessel = r[VR_P_VESSEL_0] * r[VR_V_VESSEL] / (r[VR_R_AIR] * r[VR_T_AIR]);
+    x->m_vessel = air_cushion_vessel_mass(r);
     /* the plant at rest: air valve closed, guide vanes held, SFC off, ball valve closed */
     for (int i = 0; i < 4; i++) x->prev_cmd[i] = 0.0;
     Context c;

@@ -19,6 +19,7 @@
     providesDirectionalDerivative="false">
     <SourceFiles>
       <File name="fmi2_cosimulation.c"/>
+      <File name="fmu_core.c"/>
       <File name="solver.c"/>
       <File name="air_cushion.c"/>
       <File name="model.c"/>

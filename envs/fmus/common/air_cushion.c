@@ -2,6 +2,7 @@
 #include <stddef.h>
 
 #include "air_cushion.h"
+#include "config.h"
 
 double iso6358_flow_function(double r, double b) {
     if (r <= b) return 1.0;      /* choked */
@@ -52,4 +53,30 @@ const char *air_cushion_check(const AirCushionParams *p) {
     if (!(p->w_esc >= 0 && p->w_esc < p->w_max)) return "w_esc must lie in [0, w_max)";
     if (!(p->tau_esc > 0)) return "tau_esc must be positive";
     return NULL;
+}
+
+/* ------------------------------------------------------------------ FMU variables */
+
+AirCushionParams air_cushion_params(const double *r) {
+    return (AirCushionParams){
+        .rho_water = r[VR_RHO_WATER], .g = r[VR_G], .R_air = r[VR_R_AIR],
+        .T_air = r[VR_T_AIR], .T_ref = r[VR_T_REF], .rho_ref = r[VR_RHO_REF],
+        .p_atm = r[VR_P_ATM], .w_max = r[VR_W_MAX], .A_dt = r[VR_A_DT], .V_0 = r[VR_V_0],
+        .z_tw = r[VR_Z_TW], .V_vessel = r[VR_V_VESSEL], .C_valve = r[VR_C_VALVE],
+        .b_valve = r[VR_B_VALVE], .k_leak = r[VR_K_LEAK], .w_esc = r[VR_W_ESC],
+        .tau_esc = r[VR_TAU_ESC]};
+}
+
+const char *air_cushion_check_variables(const double *r, const AirCushionParams *air) {
+    const char *problem = air_cushion_check(air);
+    if (problem) return problem;
+    if (!(r[VR_TAU_VALVE] > 0)) return "tau_valve must be positive";
+    if (!(r[VR_P_VESSEL_0] > 0)) return "p_vessel_0 must be positive";
+    if (!(r[VR_W_START] >= 0 && r[VR_W_START] <= r[VR_W_MAX]))
+        return "w_start must lie in [0, w_max]";
+    return NULL;
+}
+
+double air_cushion_vessel_mass(const double *r) {
+    return r[VR_P_VESSEL_0] * r[VR_V_VESSEL] / (r[VR_R_AIR] * r[VR_T_AIR]);
 }

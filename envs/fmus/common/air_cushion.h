@@ -48,4 +48,14 @@ double iso6358_flow_function(double pressure_ratio, double b);
 /* Returns an error message for implausible parameters, or NULL when they are fine. */
 const char *air_cushion_check(const AirCushionParams *p);
 
+/* The air cushion's FMU variables, in the array r of a model whose config.h declares them
+ * (rho_water ... tau_esc, the air valve's tau_valve, p_vessel_0 and w_start) under the same
+ * value reference names. */
+AirCushionParams air_cushion_params(const double *r);
+/* air_cushion_check of air (the parameters of r, as the model disturbs them), then the
+ * valve, vessel and start level variables of r. */
+const char *air_cushion_check_variables(const double *r, const AirCushionParams *air);
+/* kg, the air in the vessel at its initial pressure p_vessel_0 */
+double air_cushion_vessel_mass(const double *r);
+
 #endif

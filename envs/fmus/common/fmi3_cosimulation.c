@@ -1,23 +1,20 @@
-/* The FMI 3.0 co-simulation interface over the model interface of model.h: instance
- * life cycle, argument and phase checks, Float64 access, FMU state snapshots, the
- * terminate request at the stop time, and logging. It behaves like fmi2_cosimulation.c;
- * the FMI 3.0 functions of features the models do not have (other variable types,
- * clocks, event mode, model exchange, scheduled execution, derivatives, configuration
- * mode) are exported too, because importers load them all, and they fail with a log
- * message that says why. */
-#include <math.h>
-#include <stdarg.h>
-#include <stdio.h>
+/* The FMI 3.0 co-simulation interface over the model interface of model.h: what FMI 3.0
+ * alone decides (signatures, the log message callback, the terminate request at the stop
+ * time) on top of fmu_core.c, which does the phase and argument checks, Float64 access and
+ * FMU state snapshots for both FMI versions. The FMI 3.0 functions of features the models
+ * do not have (other variable types, clocks, event mode, model exchange, scheduled
+ * execution, derivatives, configuration mode) are exported too, because importers load
+ * them all, and they fail with a log message that says why. */
 #include <stdlib.h>
 #include <string.h>
 
 #include "fmi3Functions.h"
-#include "model.h"
+#include "fmu_core.h"
 
 /* model.h's ModelInstance, which the model sees, plus what only FMI 3.0 needs. Its
  * fmi2 callbacks stay empty: messages go to log_message. */
 typedef struct {
-    ModelInstance model;     /* first, so that model_log can cast back to the Instance */
+    ModelInstance model;     /* first, so that fmu_log_message can cast back to the Instance */
     fmi3InstanceEnvironment environment;
     fmi3LogMessageCallback log_message; /* may be NULL: no logging */
     bool stop_time_defined;
@@ -28,53 +25,20 @@ typedef struct {
     if ((instance) == NULL) return fmi3Error;                                            \
     ModelInstance *m = &((Instance *)(instance))->model
 
-static const char *phase_name(Phase phase) {
-    switch (phase) {
-    case PHASE_INSTANTIATED: return "instantiated";
-    case PHASE_INITIALIZATION: return "initialization mode";
-    case PHASE_STEPPING: return "step mode";
-    case PHASE_DISCARDED: return "discarded";
-    case PHASE_TERMINATED: return "terminated";
-    case PHASE_ERROR: return "error";
-    }
-    return "unknown";
-}
-
-/* The model reports FMI 2.0 status codes; FMI 3.0 numbers OK to Fatal alike. */
+/* The model and the core report FMI 2.0 status codes; FMI 3.0 numbers OK to Fatal alike. */
 static fmi3Status fmi3_status(fmi2Status status) {
     return status <= fmi2Fatal ? (fmi3Status)status : fmi3Error;
 }
 
-void model_log(const ModelInstance *m, fmi2Status status, const char *category,
-               const char *format, ...) {
+void fmu_log_message(const ModelInstance *m, fmi2Status status, const char *category,
+                     const char *message) {
     const Instance *instance = (const Instance *)m;
-    if (instance->log_message == NULL || (status == fmi2OK && !m->logging_on)) return;
-    char message[1024];
-    va_list args;
-    va_start(args, format);
-    vsnprintf(message, sizeof message, format, args);
-    va_end(args);
+    if (instance->log_message == NULL) return;
     instance->log_message(instance->environment, fmi3_status(status), category, message);
 }
 
-static fmi3Status fail(ModelInstance *m, const char *function, const char *format, ...) {
-    char message[768];
-    va_list args;
-    va_start(args, format);
-    vsnprintf(message, sizeof message, format, args);
-    va_end(args);
-    model_log(m, fmi2Error, "logStatusError", "%s: %s", function, message);
-    return fmi3Error;
-}
-
-static bool phase_allows(const ModelInstance *m, const char *function, unsigned allowed) {
-    if (allowed & (1u << m->data.phase)) return true;
-    model_log(m, fmi2Error, "logStatusError", "%s must not be called in %s", function,
-              phase_name(m->data.phase));
-    return false;
-}
-
-#define IN(phase) (1u << (phase))
+/* fmu_fail with the FMI 3.0 status */
+#define fail(...) fmi3_status(fmu_fail(__VA_ARGS__))
 
 const char *fmi3GetVersion(void) { return fmi3Version; }
 
@@ -114,19 +78,12 @@ fmi3Instance fmi3InstantiateCoSimulation(
     }
     Instance *instance = calloc(1, sizeof(Instance));
     if (instance == NULL) return NULL;
-    ModelInstance *m = &instance->model;
-    const char *name = instanceName ? instanceName : "";
-    m->instance_name = malloc(strlen(name) + 1);
-    if (m->instance_name == NULL) {
+    instance->environment = instanceEnvironment;
+    instance->log_message = logMessage;
+    if (!fmu_init_instance(&instance->model, instanceName, loggingOn)) {
         free(instance);
         return NULL;
     }
-    strcpy(m->instance_name, name);
-    m->logging_on = loggingOn;
-    instance->environment = instanceEnvironment;
-    instance->log_message = logMessage;
-    model_set_start_values(&m->data);
-    m->data.phase = PHASE_INSTANTIATED;
     return instance;
 }
 
@@ -141,7 +98,7 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
                                        fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
     CHECK_INSTANCE(instance);
     (void)toleranceDefined; (void)tolerance;
-    if (!phase_allows(m, "fmi3EnterInitializationMode", IN(PHASE_INSTANTIATED)))
+    if (!fmu_phase_allows(m, "fmi3EnterInitializationMode", IN(PHASE_INSTANTIATED)))
         return fmi3Error;
     Instance *self = instance;
     self->stop_time_defined = stopTimeDefined;
@@ -154,121 +111,56 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
 
 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
     CHECK_INSTANCE(instance);
-    if (!phase_allows(m, "fmi3ExitInitializationMode", IN(PHASE_INITIALIZATION)))
-        return fmi3Error;
-    fmi2Status status = model_initialize(m);
-    m->data.phase = (status <= fmi2Warning) ? PHASE_STEPPING : PHASE_ERROR;
-    return fmi3_status(status);
+    return fmi3_status(fmu_exit_initialization_mode(m, "fmi3ExitInitializationMode"));
 }
 
 fmi3Status fmi3Terminate(fmi3Instance instance) {
     CHECK_INSTANCE(instance);
-    if (!phase_allows(m, "fmi3Terminate", IN(PHASE_STEPPING) | IN(PHASE_DISCARDED)))
-        return fmi3Error;
-    m->data.phase = PHASE_TERMINATED;
-    return fmi3OK;
+    return fmi3_status(fmu_terminate(m, "fmi3Terminate"));
 }
 
 fmi3Status fmi3Reset(fmi3Instance instance) {
     CHECK_INSTANCE(instance);
     ((Instance *)instance)->stop_time_defined = false;
-    memset(&m->data, 0, sizeof m->data);
-    model_set_start_values(&m->data);
-    m->data.phase = PHASE_INSTANTIATED;
+    fmu_reset(m);
     return fmi3OK;
-}
-
-/* Every variable is a scalar Float64, so there is one value per value reference. */
-static bool valid_references(ModelInstance *m, const char *function,
-                             const fmi3ValueReference vr[], size_t nvr, size_t nValues) {
-    if (nvr > 0 && vr == NULL) {
-        fail(m, function, "valueReferences is NULL");
-        return false;
-    }
-    if (nValues != nvr) {
-        fail(m, function, "%u values for %u scalar variables", (unsigned)nValues, (unsigned)nvr);
-        return false;
-    }
-    for (size_t i = 0; i < nvr; i++)
-        if (vr[i] >= N_REALS) {
-            fail(m, function, "no Float64 variable has value reference %u", (unsigned)vr[i]);
-            return false;
-        }
-    return true;
 }
 
 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, fmi3Float64 values[], size_t nValues) {
     CHECK_INSTANCE(instance);
-    if (!valid_references(m, "fmi3GetFloat64", valueReferences, nValueReferences, nValues))
+    if (!fmu_valid_references(m, "fmi3GetFloat64", "valueReferences", "Float64", valueReferences,
+                              nValueReferences, nValues))
         return fmi3Error;
-    for (size_t i = 0; i < nValueReferences; i++) {
-        fmi3ValueReference vr = valueReferences[i];
-        values[i] = (vr == VR_TIME) ? m->data.time : m->data.r[vr];
-    }
+    fmu_get_reals(m, valueReferences, nValueReferences, values);
     return fmi3OK;
 }
 
 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, const fmi3Float64 values[], size_t nValues) {
     CHECK_INSTANCE(instance);
-    if (!valid_references(m, "fmi3SetFloat64", valueReferences, nValueReferences, nValues))
+    if (!fmu_valid_references(m, "fmi3SetFloat64", "valueReferences", "Float64", valueReferences,
+                              nValueReferences, nValues))
         return fmi3Error;
-    Phase phase = m->data.phase;
-    bool before_stepping = phase == PHASE_INSTANTIATED || phase == PHASE_INITIALIZATION;
-    for (size_t i = 0; i < nValueReferences; i++) {
-        const char *name = model_variable_name[valueReferences[i]];
-        switch (model_variable_kind[valueReferences[i]]) {
-        case KIND_INPUT:
-            if (!before_stepping && phase != PHASE_STEPPING)
-                return fail(m, "fmi3SetFloat64", "input %s cannot be set in %s", name,
-                            phase_name(phase));
-            break;
-        case KIND_PARAMETER_TUNABLE:
-            if (!before_stepping && phase != PHASE_STEPPING)
-                return fail(m, "fmi3SetFloat64", "parameter %s cannot be set in %s", name,
-                            phase_name(phase));
-            break;
-        case KIND_PARAMETER_FIXED:
-            if (!before_stepping)
-                return fail(m, "fmi3SetFloat64",
-                            "fixed parameter %s can only be set before initialization ends",
-                            name);
-            break;
-        default:
-            return fail(m, "fmi3SetFloat64", "%s is not an input or a parameter", name);
-        }
-    }
-    for (size_t i = 0; i < nValueReferences; i++) m->data.r[valueReferences[i]] = values[i];
-    return fmi3OK;
+    return fmi3_status(fmu_set_reals(m, "fmi3SetFloat64", valueReferences, nValueReferences,
+                                     values));
 }
 
-/* FMU state: a heap copy of ModelData, which holds everything that evolves. */
+/* FMU state */
 
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
     CHECK_INSTANCE(instance);
-    if (FMUState == NULL) return fail(m, "fmi3GetFMUState", "FMUState is NULL");
-    if (*FMUState == NULL) {
-        *FMUState = malloc(sizeof(ModelData));
-        if (*FMUState == NULL) return fail(m, "fmi3GetFMUState", "out of memory");
-    }
-    memcpy(*FMUState, &m->data, sizeof(ModelData));
-    return fmi3OK;
+    return fmi3_status(fmu_get_state(m, "fmi3GetFMUState", "FMUState", FMUState));
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
     CHECK_INSTANCE(instance);
-    if (FMUState == NULL) return fail(m, "fmi3SetFMUState", "FMUState is NULL");
-    memcpy(&m->data, FMUState, sizeof(ModelData));
-    return fmi3OK;
+    return fmi3_status(fmu_set_state(m, "fmi3SetFMUState", "FMUState", FMUState));
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
     if (instance == NULL) return fmi3Error;
-    if (FMUState != NULL) {
-        free(*FMUState);
-        *FMUState = NULL;
-    }
+    fmu_free_state(FMUState);
     return fmi3OK;
 }
 
@@ -284,25 +176,15 @@ fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUSta
 fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState,
                                  fmi3Byte serializedState[], size_t size) {
     CHECK_INSTANCE(instance);
-    if (FMUState == NULL || size < sizeof(ModelData))
-        return fail(m, "fmi3SerializeFMUState", "need a state and %u bytes",
-                    (unsigned)sizeof(ModelData));
-    memcpy(serializedState, FMUState, sizeof(ModelData));
-    return fmi3OK;
+    return fmi3_status(
+        fmu_serialize_state(m, "fmi3SerializeFMUState", FMUState, serializedState, size));
 }
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[],
                                    size_t size, fmi3FMUState *FMUState) {
     CHECK_INSTANCE(instance);
-    if (size != sizeof(ModelData))
-        return fail(m, "fmi3DeserializeFMUState", "expected %u bytes, got %u",
-                    (unsigned)sizeof(ModelData), (unsigned)size);
-    if (*FMUState == NULL) {
-        *FMUState = malloc(sizeof(ModelData));
-        if (*FMUState == NULL) return fail(m, "fmi3DeserializeFMUState", "out of memory");
-    }
-    memcpy(*FMUState, serializedState, sizeof(ModelData));
-    return fmi3OK;
+    return fmi3_status(
+        fmu_deserialize_state(m, "fmi3DeserializeFMUState", serializedState, size, FMUState));
 }
 
 /* Co-simulation */
@@ -320,26 +202,17 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     *terminateSimulation = fmi3False;
     *earlyReturn = fmi3False;
     *lastSuccessfulTime = m->data.last_successful_time;
-    if (!phase_allows(m, "fmi3DoStep", IN(PHASE_STEPPING))) return fmi3Error;
-    if (!(communicationStepSize > 0))
-        return fail(m, "fmi3DoStep", "communication step size %g must be positive",
-                    communicationStepSize);
-    /* relative: the model's time is a running sum that drifts by round-off */
-    double tolerance = 1e-9 * fmax(1.0, fabs(currentCommunicationPoint));
-    double drift = currentCommunicationPoint - m->data.time;
-    if (fabs(drift) > tolerance)
-        return fail(m, "fmi3DoStep", "communication point %.17g differs from the model time %.17g",
-                    currentCommunicationPoint, m->data.time);
-    m->data.time = currentCommunicationPoint;
+    if (fmu_begin_step(m, "fmi3DoStep", currentCommunicationPoint, communicationStepSize) !=
+        fmi2OK)
+        return fmi3Error;
+    double tolerance = fmu_time_tolerance(currentCommunicationPoint);
     const Instance *self = instance;
     /* the standard makes computing past a defined stop time an error */
     if (self->stop_time_defined &&
         m->data.time + communicationStepSize > self->stop_time + tolerance)
         return fail(m, "fmi3DoStep", "a step to t = %.17g s passes the stop time %.17g s",
                     m->data.time + communicationStepSize, self->stop_time);
-    fmi2Status status = model_do_step(m, communicationStepSize);
-    if (status == fmi2Discard) m->data.phase = PHASE_DISCARDED;
-    if (status >= fmi2Error) m->data.phase = PHASE_ERROR;
+    fmi2Status status = fmu_step(m, communicationStepSize);
     *lastSuccessfulTime = m->data.last_successful_time;
     if (status <= fmi2Warning && self->stop_time_defined &&
         m->data.time >= self->stop_time - tolerance) {

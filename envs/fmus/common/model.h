@@ -1,7 +1,7 @@
 /* The interface between the generic FMI co-simulation layers (fmi2_cosimulation.c,
- * fmi3_cosimulation.c; a build links one of them) and one model (the model's config.h and
- * model.c). Statuses are FMI 2.0's; the FMI 3.0 layer passes them on as the equal fmi3
- * codes.
+ * fmi3_cosimulation.c; a build links one of them, over their shared core fmu_core.c) and
+ * one model (the model's config.h and model.c). Statuses are FMI 2.0's; the FMI 3.0 layer
+ * passes them on as the equal fmi3 codes.
  *
  * Every model variable is a Real addressed by its value reference, so one array
  * `r` holds inputs, outputs and parameters; `ModelState` (defined by the model's
@@ -49,16 +49,14 @@ typedef struct {
     ModelData data;
 } ModelInstance;
 
-/* Provided by the model (model.c). */
-extern const char *const model_variable_name[N_REALS];
-extern const VariableKind model_variable_kind[N_REALS];
-void model_set_start_values(ModelData *d);
+/* Provided by the model (model.c); fmu_core.c sets the start values of config.h's
+ * MODEL_VARIABLES. */
 /* Checks the parameters, sets the initial state and the outputs at the start time. */
 fmi2Status model_initialize(ModelInstance *m);
 /* Advances the state from d->time to d->time + h and updates the outputs. */
 fmi2Status model_do_step(ModelInstance *m, double h);
 
-/* Provided by the FMI layer: reports through the importer's logger.
+/* Provided by fmu_core.c: reports through the importer's logger.
  * Messages with status fmi2OK are sent only when debug logging is on. */
 void model_log(const ModelInstance *m, fmi2Status status, const char *category,
                const char *format, ...);

@@ -119,7 +119,9 @@ def test_fmu_validates_and_runs_in_fmpy(fmu):
 
 
 def test_model_description_matches_config_and_documents_every_variable():
-    config = (MODEL_DIR / "config.h").read_text()
+    # the air cushion's rows are the list both models include from common/, in its place
+    shared = (MODEL_DIR.parent / "common" / "air_cushion_variables.h").read_text().split("#define AIR_CUSHION_VARIABLES(X)")[1]
+    config = (MODEL_DIR / "config.h").read_text().replace("    AIR_CUSHION_VARIABLES(X)", shared)
     entries = re.findall(r'X\((VR_\w+), "([^"]+)", (KIND_\w+), ([^)]+)\)', config)
     root = ET.parse(MODEL_DIR / "modelDescription.xml").getroot()
     variables = root.findall("ModelVariables/ScalarVariable")

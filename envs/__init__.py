@@ -17,9 +17,10 @@ import gymnasium as gym
 
 from envs.blow_out import NOISY_DISTURBANCES as _BLOW_OUT_NOISY
 from envs.blow_out import STOCHASTIC_PARAMETERS as _BLOW_OUT_STOCHASTIC
-from envs.fmu_env import BoxActions, DiscreteActions, FMUEnv, FMUEnvError, MultiDiscreteActions, Observation, Uniform
+from envs.fmu_env import FMUEnv
 from envs.pump_start_up import NOISY_DISTURBANCES as _PUMP_START_UP_NOISY
 from envs.pump_start_up import STOCHASTIC_PARAMETERS as _PUMP_START_UP_STOCHASTIC
+from envs.specs import BoxActions, DiscreteActions, FMUEnvError, MultiDiscreteActions, Observation, Uniform
 from envs.wrappers import ActionRepeat
 
 __all__ = [

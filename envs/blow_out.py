@@ -7,7 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from envs.fmu_env import DiscreteActions, FMUEnv, Observation, ParameterValue, Uniform
+from envs.fmu_env import FMUEnv
+from envs.specs import DiscreteActions, Observation, ParameterValue, Uniform
 
 #: Plant parameters drawn at every reset by ``BlowOutStochastic-v0``
 #: (envs/fmus/BlowOut/readme.md): leakage ±30 %, valve conductance ±20 %, vessel charge

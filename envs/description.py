@@ -42,16 +42,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from envs.fmu_env import (
-    BoxActions,
-    DiscreteActions,
-    FMUEnv,
-    FMUEnvError,
-    MultiDiscreteActions,
-    Observation,
-    Uniform,
-    closest_matches,
-)
+from envs.fmu_env import FMUEnv
+from envs.specs import BoxActions, DiscreteActions, FMUEnvError, MultiDiscreteActions, Observation, Uniform, closest_matches
 
 if sys.version_info >= (3, 11):
     import tomllib

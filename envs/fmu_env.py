@@ -9,6 +9,8 @@ which may be drawn anew from seeded distributions.
 Every instance works on its own extracted copy of the FMU, because Simulink Compiler
 exports keep global state: two instances loaded from one folder corrupt each other. The
 copy is removed on `close()` or, failing that, when the environment is garbage collected.
+The FMI calls go through `envs.fmi_instance` (one class per FMI version), the specs of
+observations, actions and parameters are in `envs.specs`.
 
 Failures never crash a training run: a Discard from ``doStep`` (or an FMI 3 terminate
 request) ends the episode as ``terminated``; an Error ends it as ``truncated`` (the state
@@ -21,92 +23,36 @@ step by FMU variable name, in SI units.
 
 from __future__ import annotations
 
-import ctypes
-import difflib
-import functools
-import itertools
 import logging
 import math
 import os
-import shutil
-import tempfile
 import weakref
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Union
+from typing import Any
 
-import fmpy
 import gymnasium as gym
 import numpy as np
-from fmpy import fmi2, fmi3
+from fmpy import fmi2
 from fmpy.fmi1 import FMICallException
-from fmpy.logging import addLoggerProxy
-from fmpy.model_description import ModelDescription, ScalarVariable
+from fmpy.model_description import ScalarVariable
+
+from envs.fmi_instance import STATUS_LEVELS, STATUS_NAMES, FMUInstance, open_instance
+from envs.specs import (
+    ActionSpec,
+    BoxActions,
+    DiscreteActions,
+    FMUEnvError,
+    MultiDiscreteActions,
+    Observation,
+    ParameterValue,
+    Uniform,
+    closest_matches,
+    read_model_description,
+)
 
 logger = logging.getLogger(__name__)
-
-_STATUS_LEVELS = [logging.DEBUG, logging.WARNING, logging.WARNING, logging.ERROR, logging.CRITICAL, logging.INFO]
-_STATUS_NAMES = ["ok", "warning", "discard", "error", "fatal", "pending"]
-
-
-class FMUEnvError(ValueError):
-    """The FMU or the environment description is not usable; the message says why."""
-
-
-@dataclass(frozen=True)
-class Uniform:
-    """A parameter drawn uniformly from [low, high] at every reset."""
-
-    low: float
-    high: float
-
-    def __post_init__(self):
-        if not self.low <= self.high:
-            raise FMUEnvError(f"Uniform({self.low}, {self.high}): low must not exceed high")
-
-    def __call__(self, rng: np.random.Generator) -> float:
-        return float(rng.uniform(self.low, self.high))
-
-
-ParameterValue = Union[float, Callable[[np.random.Generator], float]]
-
-
-@dataclass(frozen=True)
-class Observation:
-    """An FMU variable observed after each step; bounds default to the FMU's min/max."""
-
-    name: str
-    low: float | None = None
-    high: float | None = None
-
-
-@dataclass(frozen=True)
-class DiscreteActions:
-    """``Discrete(len(values))``: action ``k`` writes ``values[k]`` to ``inputs``."""
-
-    inputs: Sequence[str]
-    values: Sequence[Sequence[float]]
-
-
-@dataclass(frozen=True)
-class MultiDiscreteActions:
-    """``MultiDiscrete``: component ``i`` chooses one of ``choices[i]`` for ``inputs[i]``."""
-
-    inputs: Sequence[str]
-    choices: Sequence[Sequence[float]]
-
-
-@dataclass(frozen=True)
-class BoxActions:
-    """``Box(low, high)``: the action vector is written, clipped, to ``inputs``."""
-
-    inputs: Sequence[str]
-    low: Sequence[float]
-    high: Sequence[float]
-
-
-ActionSpec = Union[DiscreteActions, MultiDiscreteActions, BoxActions]
 
 
 @dataclass(eq=False)
@@ -123,113 +69,8 @@ class Snapshot:
     instance: Any
 
 
-@functools.lru_cache(maxsize=32)
-def _read_model_description(path: str, mtime_ns: int, size: int) -> ModelDescription:
-    return fmpy.read_model_description(path, validate=False)
-
-
-def read_model_description(fmu: str | os.PathLike) -> ModelDescription:
-    path = Path(fmu)
-    if not path.exists():
-        raise FMUEnvError(f"FMU file {str(path)!r} does not exist")
-    try:
-        stat = path.stat()
-        return _read_model_description(str(path.resolve()), stat.st_mtime_ns, stat.st_size)
-    except FMUEnvError:
-        raise
-    except Exception as error:
-        raise FMUEnvError(f"{str(path)!r} is not a readable FMU: {error}") from error
-
-
-def closest_matches(name: str, names: Sequence[str]) -> str:
-    matches = difflib.get_close_matches(name, names, n=3, cutoff=0.4)
-    return ("; closest: " + ", ".join(repr(m) for m in matches)) if matches else ""
-
-
 def _float_or_none(value: Any) -> float | None:
     return None if value in (None, "") else float(value)
-
-
-def _dispatch_fmi2_log(environment, instance, status, category, message):
-    target = _log_targets.get(environment)
-    text = (message or b"").decode(errors="replace")
-    if target is not None:
-        target(status, (category or b"").decode(errors="replace"), text)
-    else:
-        logger.log(_STATUS_LEVELS[min(max(status, 0), 5)], "%s", text)
-
-
-_log_keys = itertools.count(1)
-_log_targets: dict[int, Callable[[int, str, str], None]] = {}
-_FMI2_LOGGER = fmi2.fmi2CallbackLoggerTYPE(_dispatch_fmi2_log)
-
-
-class _Instance:
-    """One FMU instance on its own extracted copy; released exactly once."""
-
-    def __init__(
-        self, fmu_path: str, md: ModelDescription, name: str, debug_logging: bool, log_message: Callable[[int, str, str], None]
-    ):
-        self.directory = tempfile.mkdtemp(prefix=f"fmuenv-{md.modelName}-")
-        self.fmu = None
-        self.states: set[int] = set()  # FMU states handed out and not yet freed
-        try:
-            fmpy.extract(fmu_path, unzipdir=self.directory)
-            self._instantiate(md, name, debug_logging, log_message)
-        except BaseException:
-            self.release()
-            raise
-
-    def _instantiate(self, md, name, debug_logging, log_message):
-        identifier = md.coSimulation.modelIdentifier
-        if md.fmiVersion.startswith("3"):
-
-            def fmi3_logger(env, status, category, message):
-                log_message(status, (category or b"").decode(errors="replace"), (message or b"").decode(errors="replace"))
-
-            self.fmu = fmi3.FMU3Slave(
-                guid=md.guid, unzipDirectory=self.directory, modelIdentifier=identifier, instanceName=name
-            )
-            self.fmu.instantiate(loggingOn=debug_logging, logMessage=fmi3_logger)
-        else:
-            self.callbacks = fmi2.fmi2CallbackFunctions()
-            self.callbacks.logger = _FMI2_LOGGER
-            self.callbacks.allocateMemory = fmi2.fmi2CallbackAllocateMemoryTYPE(fmpy.calloc)
-            self.callbacks.freeMemory = fmi2.fmi2CallbackFreeMemoryTYPE(fmpy.free)
-            self.callbacks.componentEnvironment = self.log_key = next(_log_keys)
-            _log_targets[self.log_key] = log_message
-            # a native proxy formats printf-style messages, whose variadic arguments ctypes
-            # cannot see; it keeps one logger for the process, hence the dispatch by key
-            addLoggerProxy(ctypes.byref(self.callbacks))
-            self.fmu = fmi2.FMU2Slave(
-                guid=md.guid, unzipDirectory=self.directory, modelIdentifier=identifier, instanceName=name
-            )
-            self.fmu.instantiate(callbacks=self.callbacks, loggingOn=debug_logging)
-
-    def save_state(self):
-        state = self.fmu.getFMUState() if hasattr(self.fmu, "getFMUState") else self.fmu.getFMUstate()
-        self.states.add(state.value)
-        return state
-
-    def free_state(self, state) -> None:
-        if self.fmu is not None and state.value in self.states:
-            self.states.discard(state.value)
-            if hasattr(self.fmu, "freeFMUState"):
-                self.fmu.freeFMUState(state)
-            else:
-                self.fmu.freeFMUstate(state)
-
-    def release(self):
-        _log_targets.pop(getattr(self, "log_key", None), None)
-        for value in list(self.states):  # before the library that allocated them goes
-            self.free_state(ctypes.c_void_p(value))
-        fmu, self.fmu = self.fmu, None
-        if fmu is not None:
-            try:
-                fmu.freeInstance()
-            except Exception:  # an FMU in error may refuse; the library is unloaded anyway
-                logger.debug("freeInstance failed", exc_info=True)
-        shutil.rmtree(self.directory, ignore_errors=True)
 
 
 class FMUEnv(gym.Env):
@@ -294,7 +135,6 @@ class FMUEnv(gym.Env):
         self.fmu_path = str(Path(fmu))
         md = read_model_description(self.fmu_path)
         self.model_description = md
-        self._fmi3 = md.fmiVersion.startswith("3")
         if md.coSimulation is None:
             raise FMUEnvError(
                 f"{self.fmu_path!r} supports only model exchange; FMUEnv drives co-simulation "
@@ -363,7 +203,7 @@ class FMUEnv(gym.Env):
                     f"(its causality is {variable.causality!r})"
                 )
 
-        self._instance: _Instance | None = None
+        self._instance: FMUInstance | None = None
         self._finalizer = None
         self._needs_fresh_instance = True
         self._last_message = ""
@@ -491,16 +331,20 @@ class FMUEnv(gym.Env):
     def _log(self, status: int, category: str, message: str) -> None:
         if status >= fmi2.fmi2Discard:
             self._last_message = message
-        status = status if 0 <= status < len(_STATUS_LEVELS) else 3
-        logger.log(_STATUS_LEVELS[status], "%s [%s] %s", self.model_description.modelName, category, message)
+        status = status if 0 <= status < len(STATUS_LEVELS) else 3
+        logger.log(STATUS_LEVELS[status], "%s [%s] %s", self.model_description.modelName, category, message)
 
     def _new_instance(self) -> None:
         self._release_instance()
         md = self.model_description
-        instance = _Instance(self.fmu_path, md, f"{md.modelName}-{id(self):x}", self.debug_logging, self._weak_log())
+        instance = open_instance(self.fmu_path, md, f"{md.modelName}-{id(self):x}", self.debug_logging, self._weak_log())
         self._instance = instance
         self._finalizer = weakref.finalize(self, instance.release)
-        self._bind_fast_calls(instance.fmu)
+        inputs = [*self.action_spec.inputs, *self.disturbances]
+        instance.bind(
+            [self._variables[n].valueReference for n in inputs], [self._variables[n].valueReference for n in self._read_names]
+        )
+        self._in_values, self._out_values = instance.inputs, instance.outputs
 
     def _weak_log(self):
         # the instance's callbacks must not keep the environment alive
@@ -511,62 +355,9 @@ class FMUEnv(gym.Env):
             if env is not None:
                 env._log(status, category, message)
             else:
-                logger.log(_STATUS_LEVELS[min(max(status, 0), 5)], "[%s] %s", category, message)
+                logger.log(STATUS_LEVELS[min(max(status, 0), 5)], "[%s] %s", category, message)
 
         return log
-
-    def _bind_fast_calls(self, fmu) -> None:
-        """Preallocated buffers, argument tuples and raw C functions for the per-step
-        calls: fmpy's high-level calls rebuild their ctypes arrays on every call."""
-        vr_type = fmi3.fmi3ValueReference if self._fmi3 else fmi2.fmi2ValueReference
-        inputs = [*self.action_spec.inputs, *self.disturbances]
-        component = ctypes.c_void_p(fmu.component)
-        in_vr = (vr_type * len(inputs))(*[self._variables[n].valueReference for n in inputs])
-        self._in_buffer = (ctypes.c_double * len(inputs))()
-        self._in_values = np.ctypeslib.as_array(self._in_buffer)
-        out_vr = (vr_type * len(self._read_names))(*[self._variables[n].valueReference for n in self._read_names])
-        self._out_buffer = (ctypes.c_double * len(self._read_names))()
-        self._out_values = np.ctypeslib.as_array(self._out_buffer)
-        n_in, n_out = ctypes.c_size_t(len(inputs)), ctypes.c_size_t(len(self._read_names))
-        # FMI 3 takes the number of values as well as the number of value references
-        self._set_args = (component, in_vr, n_in, self._in_buffer) + ((n_in,) if self._fmi3 else ())
-        self._get_args = (component, out_vr, n_out, self._out_buffer) + ((n_out,) if self._fmi3 else ())
-        prefix = "fmi3" if self._fmi3 else "fmi2"
-        # our own function pointers (indexing makes new ones; attribute access returns the
-        # cached ones fmpy calls), so that their argtypes leave fmpy's calls as fmpy set them
-        self._set = fmu.dll[prefix + ("SetFloat64" if self._fmi3 else "SetReal")]
-        self._get = fmu.dll[prefix + ("GetFloat64" if self._fmi3 else "GetReal")]
-        self._do_step = fmu.dll[prefix + "DoStep"]
-        self._component = component
-        if self._fmi3:
-            b = ctypes.c_bool
-            self._terminate = b()
-            self._step_refs = (
-                ctypes.byref(b()),
-                ctypes.byref(self._terminate),
-                ctypes.byref(b()),
-                ctypes.byref(ctypes.c_double()),
-            )
-            self._do_step.argtypes = [
-                ctypes.c_void_p,
-                ctypes.c_double,
-                ctypes.c_double,
-                b,
-                ctypes.c_void_p,
-                ctypes.c_void_p,
-                ctypes.c_void_p,
-                ctypes.c_void_p,
-            ]
-        else:
-            self._do_step.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
-        for f in (self._set, self._get, self._do_step):
-            f.restype = ctypes.c_int
-
-    def _set_inputs(self) -> int:
-        return self._set(*self._set_args)
-
-    def _read(self) -> int:
-        return self._get(*self._get_args)
 
     def _outputs_si(self) -> np.ndarray:
         if self._si_factor is None:
@@ -590,27 +381,14 @@ class FMUEnv(gym.Env):
         return dict(zip(self.output_names, values[: len(self.output_names)].tolist()))
 
     def _initialize(self, values: dict[str, float]) -> None:
-        fmu = self._instance.fmu
-        names = list(values)
-        vrs = [self._variables[n].valueReference for n in names]
-        numbers = [values[n] for n in names]
-        if self._fmi3:
-            if names:
-                fmu.setFloat64(vrs, numbers)
-            fmu.enterInitializationMode(startTime=self.start_time, stopTime=self.stop_time)
-            fmu.exitInitializationMode()
-        else:
-            fmu.setupExperiment(startTime=self.start_time, stopTime=self.stop_time)
-            if names:
-                fmu.setReal(vrs, numbers)
-            fmu.enterInitializationMode()
-            fmu.exitInitializationMode()
+        references = [self._variables[n].valueReference for n in values]
+        self._instance.initialize(references, list(values.values()), self.start_time, self.stop_time)
 
     def _restart(self, values: dict[str, float]) -> None:
         """Bring the FMU to its start with ``values`` set: reset if possible, else anew."""
         if not self._needs_fresh_instance:
             try:
-                self._instance.fmu.reset()
+                self._instance.reset()
                 self._initialize(values)
                 return
             except FMICallException:
@@ -638,8 +416,7 @@ class FMUEnv(gym.Env):
             raise FMUEnvError(
                 "this snapshot belongs to an FMU instance that is gone (a failure or close() replaced it); save a new one"
             )
-        fmu = self._instance.fmu
-        (fmu.setFMUState if self._fmi3 else fmu.setFMUstate)(snapshot.fmu_state)
+        self._instance.restore_state(snapshot.fmu_state)
         self._time, self._elapsed_steps = snapshot.time, snapshot.elapsed_steps
         self._last_obs = snapshot.last_obs.copy()
         self.restore_task_state(snapshot.task_state)
@@ -660,10 +437,7 @@ class FMUEnv(gym.Env):
         vrs = [self._settable(n, "value").valueReference for n in names]
         numbers = [float(values[n]) for n in names]
         try:
-            if self._fmi3:
-                self._instance.fmu.setFloat64(vrs, numbers)
-            else:
-                self._instance.fmu.setReal(vrs, numbers)
+            self._instance.set_reals(vrs, numbers)
         except FMICallException as error:
             raise FMUEnvError(f"setting {names} failed: {self._last_message or error}") from error
 
@@ -704,7 +478,7 @@ class FMUEnv(gym.Env):
         self._needs_fresh_instance = False
         self._time = self.start_time
         self._elapsed_steps = 0
-        if self._read() > fmi2.fmi2Warning:
+        if self._instance.read() > fmi2.fmi2Warning:
             self._needs_fresh_instance = True
             raise FMUEnvError(f"{self.model_description.modelName}: reading the outputs failed: {self._last_message}")
         outputs = self._outputs_si()
@@ -732,21 +506,18 @@ class FMUEnv(gym.Env):
         if self.disturbances:
             disturbances = self._draw(self.disturbances)
             self._in_values[self._n_action_inputs :] = list(disturbances.values())
-        h = self.step_size
-        status = self._set_inputs()
+        h, instance = self.step_size, self._instance
+        status = instance.set_inputs()
         if status <= fmi2.fmi2Warning:
-            if self._fmi3:
-                status = self._do_step(self._component, self._time, h, True, *self._step_refs)
-            else:
-                status = self._do_step(self._component, self._time, h, 1)
+            status = instance.do_step(self._time, h)
         self._elapsed_steps += 1
         self._time = self.start_time + self._elapsed_steps * h
 
         if status > fmi2.fmi2Discard:
             return self._failed(status)
-        if self._read() > fmi2.fmi2Warning:  # outputs stay readable after a Discard
+        if instance.read() > fmi2.fmi2Warning:  # outputs stay readable after a Discard
             return self._failed(fmi2.fmi2Error)
-        stop_request = status == fmi2.fmi2Discard or (self._fmi3 and self._terminate.value)
+        stop_request = status == fmi2.fmi2Discard or instance.stop_requested
 
         values = self._outputs_si()
         outputs = self._outputs_dict(values)
@@ -766,7 +537,7 @@ class FMUEnv(gym.Env):
     def _failed(self, status: int):
         """End the episode after an FMU error; the next reset starts a fresh instance."""
         self._needs_fresh_instance = True
-        name = _STATUS_NAMES[status] if 0 <= status < len(_STATUS_NAMES) else str(status)
+        name = STATUS_NAMES[status] if 0 <= status < len(STATUS_NAMES) else str(status)
         message = self._last_message or f"the FMU returned status {name} without a message"
         logger.warning(
             "%s: episode ended by an FMU %s at t = %g s: %s", self.model_description.modelName, name, self._time, message

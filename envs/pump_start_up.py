@@ -12,7 +12,8 @@ import gymnasium as gym
 import numpy as np
 
 from envs.blow_out import ValveFlow
-from envs.fmu_env import DiscreteActions, FMUEnv, MultiDiscreteActions, Observation, ParameterValue, Uniform
+from envs.fmu_env import FMUEnv
+from envs.specs import DiscreteActions, MultiDiscreteActions, Observation, ParameterValue, Uniform
 
 #: The 19 observed FMU outputs, in the order of the thesis's Table 6.1.
 OBSERVATIONS: tuple[str, ...] = (

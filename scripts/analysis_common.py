@@ -23,7 +23,8 @@ import torch
 import tyro
 
 from envs import ActionRepeat  # importing envs registers the project's environments
-from envs.fmu_env import FMUEnv, closest_matches
+from envs.fmu_env import FMUEnv
+from envs.specs import closest_matches
 
 REPO = Path(__file__).resolve().parents[1]
 ALGOS_DIR = REPO / "algos"

@@ -33,8 +33,8 @@ import numpy as np
 
 from analysis_common import check_fits, greedy_actions, load_saved_model, make_env, run_cli
 from envs.blow_out import BlowOutEnv
-from envs.fmu_env import closest_matches
 from envs.pump_start_up import PumpStartUpEnv
+from envs.specs import closest_matches
 
 
 @dataclass

@@ -33,7 +33,7 @@ import numpy as np
 
 from analysis_common import REPO, load_saved_model, run_cli, write_csv
 from envs import ActionRepeat
-from envs.fmu_env import closest_matches
+from envs.specs import closest_matches
 from ope_common import STEP_DTYPES, STEP_KEYS, Policy, PolicySpec, policy_metadata, sample_actions
 
 

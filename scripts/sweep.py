@@ -59,7 +59,7 @@ from pathlib import Path
 from typing import Literal
 
 from analysis_common import ALGOS_DIR, import_script, pyplot, run_cli
-from envs.fmu_env import closest_matches
+from envs.specs import closest_matches
 
 try:
     import tomllib

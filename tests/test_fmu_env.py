@@ -304,7 +304,7 @@ def test_one_do_step_per_environment_step_and_cheap_steps(blow_out_fmu):
     assert results[-1][4]["outputs"]["prev_air_valve_cmd"] == 1.0
     # the fast path calls its own function pointers: fmpy's keep the argtypes fmpy gave them
     fmpy_do_step = env._instance.fmu.dll.fmi2DoStep
-    assert env._do_step is not fmpy_do_step and env._set is not env._instance.fmu.dll.fmi2SetReal
+    assert env._instance._do_step is not fmpy_do_step and env._instance._set is not env._instance.fmu.dll.fmi2SetReal
     env.close()
 
 

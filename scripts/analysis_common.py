@@ -64,10 +64,11 @@ def pyplot():
 
 
 @functools.lru_cache(maxsize=None)
-def import_script(path: str):
-    """Import a training script as a module without running it (its ``main`` stays idle)."""
+def import_script(path: str | Path, name: str | None = None):
+    """Import a script as a module without running it (its ``main`` stays idle), registered as
+    ``name``: by default one that no other import of the script uses."""
     file = Path(path)
-    name = f"_analysis_algo_{file.stem}"  # not the name a test or another import of the script uses
+    name = name or f"_analysis_algo_{file.stem}"
     spec = importlib.util.spec_from_file_location(name, file)
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module  # dataclasses look their module up while being defined

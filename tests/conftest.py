@@ -5,6 +5,7 @@ import pytest
 
 TESTS_DIR = Path(__file__).parent
 sys.path.insert(0, str(TESTS_DIR))  # for the reference models next to the tests
+sys.path.insert(0, str(TESTS_DIR.parent / "scripts"))  # as the scripts import each other
 
 DATA_DIR = TESTS_DIR / "data"
 
@@ -22,13 +23,9 @@ def simulink_fmu() -> Path:
 
 
 def load_script(relative_path: str):
-    """Import a script (``scripts/x.py``, ``algos/x.py``) as a module, without running it."""
-    import importlib.util
+    """Import a script (``scripts/x.py``, ``algos/x.py``) as a module named ``x``, without running
+    it, so that the scripts that import ``x`` get this very module."""
+    from analysis_common import import_script
 
     path = TESTS_DIR.parent / relative_path
-    name = path.stem
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module  # dataclasses look their module up while being defined
-    spec.loader.exec_module(module)
-    return module
+    return import_script(path, name=path.stem)

@@ -87,6 +87,9 @@ class FMUInstance:
     def read(self) -> int:
         return self._get(*self._get_args)
 
+    def reset(self) -> None:
+        self.fmu.reset()
+
     def release(self) -> None:
         _log_targets.pop(getattr(self, "log_key", None), None)
         for value in list(self.states):  # before the library that allocated them goes
@@ -134,9 +137,6 @@ class FMI2Instance(FMUInstance):
             self.fmu.setReal(references, values)
         self.fmu.enterInitializationMode()
         self.fmu.exitInitializationMode()
-
-    def reset(self) -> None:
-        self.fmu.reset()
 
     def set_reals(self, references: Sequence[int], values: Sequence[float]) -> None:
         self.fmu.setReal(references, values)
@@ -194,9 +194,6 @@ class FMI3Instance(FMUInstance):
             self.fmu.setFloat64(references, values)
         self.fmu.enterInitializationMode(startTime=start_time, stopTime=stop_time)
         self.fmu.exitInitializationMode()
-
-    def reset(self) -> None:
-        self.fmu.reset()
 
     def set_reals(self, references: Sequence[int], values: Sequence[float]) -> None:
         self.fmu.setFloat64(references, values)

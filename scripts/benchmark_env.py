@@ -218,7 +218,8 @@ def main(args: Args) -> None:
     )
     for env_id in args.env_ids:
         env = gym.make(env_id)
-        length = env.spec.max_episode_steps
+        # the pump start-up ends at its max_time by itself (no TimeLimit): its own step count
+        length = env.spec.max_episode_steps or env.unwrapped.episode_steps
         plans = random_plans(env, args.episodes, length, args.seed)
         warm = plans[: max(1, args.episodes // 10)]
         rows = []

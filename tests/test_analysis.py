@@ -305,7 +305,8 @@ def test_distribution_analysis(trained, tmp_path, key, capsys):
     model, _ = common.load_saved_model(trained[key])
     obs = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0]], dtype=np.float32)  # levels 0 and 1, previous action 1
     v, w = common.return_distributions(model, obs)
-    assert w1[0, 4] == pytest.approx(common.wasserstein_1(v[0, 1], w[0, 1], v[1, 1], w[1, 1]), rel=1e-6)
+    # float32 networks evaluated in a batch of 5 there and of 2 here agree to rounding, not bit for bit
+    assert w1[0, 4] == pytest.approx(common.wasserstein_1(v[0, 1], w[0, 1], v[1, 1], w[1, 1]), rel=1e-5)
 
 
 def test_learnt_against_true(trained, tmp_path, capsys):

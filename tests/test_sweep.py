@@ -167,6 +167,8 @@ def test_ctrl_c_stops_the_sweep_cleanly_and_the_study_stays_valid(tmp_path):
         stderr=subprocess.STDOUT,
         text=True,
         start_new_session=True,
+        # a shell that starts pytest in the background leaves SIGINT ignored, and children inherit that
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     for line in process.stdout:
         if line.startswith("trial 0: python"):

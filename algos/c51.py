@@ -693,7 +693,7 @@ def main(args: Args) -> None:
 
             if n_updates and n_multiples(global_step, args.num_envs, 100):
                 writer.add_scalar("losses/loss", loss.item(), global_step)
-                old_q_values = (log_probs.detach().exp() * q_network.atoms).sum(-1)
+                old_q_values = log_probs.detach().exp() @ q_network.atoms
                 writer.add_scalar("losses/q_values", old_q_values.mean().item(), global_step)
 
             if n_multiples(global_step, args.num_envs, args.target_network_frequency):

@@ -191,19 +191,20 @@ def fast_settings(args: Args) -> None:
     baseline = "in this run" if args.baseline_algos_dir else "recorded (BASELINE_SPS)"
     print(f"\nthe scripts with their defaults: SPS now and before ({baseline})")
     print(f"{'environment':<16}{'script':<12}{'SPS':>8}{'before':>8}{'ratio':>7}{'1M steps (min)':>16}")
-    splits = []
+    flags, splits = shlex.split(args.fast_flags), []
     for env_id in args.fast_env_ids:
         for algo in args.fast_algos:
-            with tempfile.TemporaryDirectory() as directory:
-                profile = Path(directory, "profile") if args.profile else None
-                sps = run_sps(ROOT / "algos" / f"{algo}.py", env_id, shlex.split(args.fast_flags), args)
-                if args.baseline_algos_dir:
-                    before = run_sps(Path(args.baseline_algos_dir, f"{algo}.py"), env_id, shlex.split(args.fast_flags), args)
-                else:
-                    before = BASELINE_SPS.get(env_id, {}).get(algo, float("nan"))
-                print(f"{env_id:<16}{algo:<12}{sps:8.0f}{before:8.0f}{sps / before:7.2f}{1e6 / sps / 60:16.0f}", flush=True)
-                if profile:
-                    run_sps(ROOT / "algos" / f"{algo}.py", env_id, shlex.split(args.fast_flags), args, profile)
+            script = ROOT / "algos" / f"{algo}.py"
+            sps = run_sps(script, env_id, flags, args)
+            if args.baseline_algos_dir:
+                before = run_sps(Path(args.baseline_algos_dir, f"{algo}.py"), env_id, flags, args)
+            else:
+                before = BASELINE_SPS.get(env_id, {}).get(algo, float("nan"))
+            print(f"{env_id:<16}{algo:<12}{sps:8.0f}{before:8.0f}{sps / before:7.2f}{1e6 / sps / 60:16.0f}", flush=True)
+            if args.profile:
+                with tempfile.TemporaryDirectory() as directory:
+                    profile = Path(directory, "profile")
+                    run_sps(script, env_id, flags, args, profile)
                     splits.append((env_id, algo, update_split(profile)))
     if splits:
         print("\nms per update under cProfile (networks: all forward passes, acting included; environment: its steps)")

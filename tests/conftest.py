@@ -5,7 +5,7 @@ import pytest
 
 TESTS_DIR = Path(__file__).parent
 sys.path.insert(0, str(TESTS_DIR))  # for the reference models next to the tests
-sys.path.insert(0, str(TESTS_DIR.parent / "scripts"))  # as the scripts import each other
+sys.path.insert(0, str(TESTS_DIR.parent / "scripts"))  # the scripts import each other, and tests import them
 
 DATA_DIR = TESTS_DIR / "data"
 

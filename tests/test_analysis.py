@@ -17,7 +17,6 @@ import tyro
 from conftest import load_script
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "scripts"))  # the scripts import their shared module, and reproduce_thesis two scripts
 
 common = load_script("scripts/analysis_common.py")
 curves = load_script("scripts/plot_learning_curves.py")

@@ -1,7 +1,6 @@
 """scripts/benchmark_risk.py on two tiny real IQN runs: the table, the files, and a second call
 that evaluates the saved models without training them again."""
 
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +9,6 @@ import pytest
 from conftest import load_script
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "scripts"))
 
 risk = load_script("scripts/benchmark_risk.py")
 

@@ -1,7 +1,6 @@
 """Tests of scripts/evaluate_policy.py: the expert's start-up, a trained model, the JSON, bad input."""
 
 import json
-import sys
 from pathlib import Path
 
 import pytest
@@ -9,7 +8,6 @@ import pytest
 from algo_contract import run_script
 from conftest import load_script
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))  # the scripts import their shared module
 evaluate_policy = load_script("scripts/evaluate_policy.py")
 
 

@@ -16,7 +16,6 @@ import tyro
 from conftest import load_script
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "scripts"))  # the scripts import their shared modules
 
 ope = load_script("scripts/ope_common.py")
 ope_collect = load_script("scripts/ope_collect.py")

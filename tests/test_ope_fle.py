@@ -19,7 +19,6 @@ import torch
 from conftest import load_script
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "scripts"))  # the scripts import their shared modules
 
 fle = load_script("scripts/ope_fle.py")
 ope_collect = load_script("scripts/ope_collect.py")

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+import gymnasium as gym
 import numpy as np
 
 from envs.fmu_env import FMUEnv
@@ -64,6 +65,7 @@ class BlowOutEnv(FMUEnv):
     | 0 | ``water_level`` | water level w above the cone lip | [0, 0.5] m |
     | 1 | ``air_mass_total`` | air blown in since the start | [0, 0.25] kg |
     | 2 | ``prev_air_valve_cmd`` | the previous action | {0, 1} |
+    | 3 | time since the start, only with ``max_time=T`` | | [0, T] s |
 
     Action, ``Discrete(2)``: the air valve command (``air_valve_cmd``) for the next
     second, 0 closed or 1 open. The valve strokes with a 0.3 s time constant.
@@ -84,7 +86,12 @@ class BlowOutEnv(FMUEnv):
     ``valve_flow_share`` and ``tailwater_wave``), so that the plant stays Markov.
 
     End: truncation after 120 steps of 1 s (the registered ``TimeLimit``); the task has
-    no terminal state. An FMU failure ends the episode early (see `FMUEnv`).
+    no terminal state. The agents bootstrap through the truncation, so what they learn is the
+    return of holding the level on past 120 s, in states no episode reached. With
+    ``max_time=T`` the episode instead ends at T seconds as a terminal state and the time is
+    appended to the observation (scaled by [0, T]): a finite-horizon task, whose return from
+    any observation is that of the seconds left (pass T equal to the time limit, or raise the
+    limit with ``max_episode_steps``). An FMU failure ends the episode early (see `FMUEnv`).
 
     Args:
         fmu: an FMU to drive instead of the project's own (e.g. a Simulink export of the
@@ -99,6 +106,8 @@ class BlowOutEnv(FMUEnv):
         variable_names: our variable name -> the FMU's, for FMUs that name them otherwise.
         observation_bounds: our observation name -> (low, high) in SI units, where the
             FMU declares no min/max.
+        max_time: end the episode at this time (s) as a terminal state and observe the time
+            (None: no end of its own).
         normalize_obs, step_size, observe_parameters: see `FMUEnv`.
     """
 
@@ -119,6 +128,7 @@ class BlowOutEnv(FMUEnv):
         step_size: float = 1.0,
         disturbances: Mapping[str, ParameterValue] | None = None,
         observe_parameters: bool = False,
+        max_time: float | None = None,
     ):
         names = dict(variable_names or {})
 
@@ -154,11 +164,31 @@ class BlowOutEnv(FMUEnv):
         # per-step bounds of each weighted term, for algorithms that size a support
         terms = [sorted((-w1, w1)), sorted((-w2, 0.0)), sorted((-w3, 0.0))]
         self.reward_range = (sum(t[0] for t in terms), sum(t[1] for t in terms))
+        self.max_time = max_time
+        if max_time is not None:
+            self.episode_steps = round(max_time / step_size)
+            if self.episode_steps < 1 or abs(self.episode_steps * step_size - max_time) > 1e-9 * max_time:
+                raise ValueError(f"max_time {max_time} s must be a positive whole number of steps of {step_size} s")
+            space = self.observation_space
+            low, high = (0.0, 1.0) if normalize_obs else (0.0, max_time)
+            self.observation_space = gym.spaces.Box(
+                np.append(space.low, low).astype(np.float32), np.append(space.high, high).astype(np.float32)
+            )
 
     def reset(self, *, seed=None, options=None):
         obs, info = super().reset(seed=seed, options=options)
         self._previous_action = int(round(info["outputs"].get(self._prev_action_name, 0.0)))
         return obs, info
+
+    def _observe(self, values):
+        obs = super()._observe(values)
+        if self.max_time is None:
+            return obs
+        elapsed = self.time - self.start_time
+        return np.append(obs, np.float32(elapsed / self.max_time if self.normalize_obs else elapsed))
+
+    def is_terminated(self, outputs):
+        return self.max_time is not None and self._elapsed_steps >= self.episode_steps
 
     def task_state(self):
         return self._previous_action

@@ -162,6 +162,29 @@ def test_noisy_variant_disturbs_every_step_reproducibly_and_leaves_the_others_al
     assert NOISY_DISTURBANCES["valve_flow_share"].p_stuck == 0.25
 
 
+@pytest.mark.parametrize("normalize_obs", [True, False])
+def test_max_time_ends_the_episode_as_terminal_and_observes_the_time(normalize_obs):
+    schedule = [1] * 40 + [0] * 20
+    plain = gym.make("BlowOutNoisy-v0", normalize_obs=normalize_obs)
+    timed = gym.make("BlowOutNoisy-v0", normalize_obs=normalize_obs, max_time=60.0)
+    assert timed.observation_space.shape == (4,)
+    obs, _ = timed.reset(seed=3)
+    plain_obs, _ = plain.reset(seed=3)
+    np.testing.assert_array_equal(obs, np.append(plain_obs, 0.0).astype(np.float32))
+    scale = 60.0 if not normalize_obs else 1.0
+    for t, action in enumerate(schedule, start=1):
+        obs, reward, terminated, truncated, _ = timed.step(action)
+        plain_obs, plain_reward, *_ = plain.step(action)
+        # the plant and its draws are the same; the time is the fourth value, and the end is terminal
+        np.testing.assert_array_equal(obs[:3], plain_obs)
+        assert reward == plain_reward and obs[3] == pytest.approx(t / 60.0 * scale)
+        assert terminated == (t == 60) and not truncated
+        assert timed.observation_space.contains(obs)
+    check_env(timed.unwrapped, skip_render_check=True)
+    with pytest.raises(ValueError, match="whole number of steps"):
+        gym.make("BlowOut-v0", max_time=60.5)
+
+
 def test_the_disturbance_inputs_act_on_the_plant():
     """No valve flow, no air; the nominal inputs change nothing; a wave up pushes back on the cushion."""
     without_flow = run([1] * 10, disturbances={"valve_flow_share": 0.0})

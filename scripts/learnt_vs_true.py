@@ -48,8 +48,14 @@ shares, with their returns: the check for a model that observes the plant it was
 (``--env-kwargs observe_parameters True`` on ``BlowOutStochastic-v0``), where each start
 observation names one plant.
 
-``--json PATH`` writes the numbers: ``w1``, ``w1_over_range``, ``range``, and ``true`` and
-``learnt`` each with ``mean``, ``std`` and ``quantiles`` (5, 25, 50, 75 and 95 %).
+How finely the check can see: two Monte-Carlo estimates of one truth are themselves some W1
+apart, so the script also prints the W1 between the true returns of the first and the second
+half of the episodes. A learnt distribution nearer the truth than that cannot be told from
+it with these episodes; take more (``--episodes``) to resolve a smaller W1.
+
+``--json PATH`` writes the numbers: ``w1``, ``w1_over_range``, ``range``,
+``w1_between_halves`` and ``w1_between_halves_over_range``, and ``true`` and ``learnt`` each
+with ``mean``, ``std`` and ``quantiles`` (5, 25, 50, 75 and 95 %).
 
 Writes ``learnt_vs_true.png``, ``learnt_vs_true.csv`` (``source`` true/learnt, ``index``
 episode or atom, ``seed``, ``value`` the discounted return, ``weight``,
@@ -231,6 +237,7 @@ def main(args: Args) -> dict:
                     )
         if not running.any():
             break
+    ended_by_themselves = not running.any()  # e.g. a plant with a terminal max_time: no return is left after them
     for episode_env in episode_envs:
         episode_env.close()
     left_out = int(failed.sum())
@@ -246,6 +253,9 @@ def main(args: Args) -> dict:
     else:
         reward_bound, bound_source = float(np.abs(rewards[kept]).max()), "seen"
     tail = gamma**steps * reward_bound / (1 - gamma) if gamma < 1 else float("inf")
+    # two Monte-Carlo estimates of the same truth differ by about this much: the resolution of the check
+    half = len(returns) // 2
+    w1_halves = wasserstein_1(returns[:half], None, returns[half : 2 * half], None)
 
     if args.mixture:  # each kept episode's learnt distribution at its own start, in equal shares
         starts = start_observations[kept]
@@ -306,15 +316,25 @@ def main(args: Args) -> dict:
             + (f" from {before * decision_seconds:g} s" if before else "")
             + f"): {', '.join(noise) or 'nothing'}"
         )
+    if ended_by_themselves:
+        length = f"episodes, each of which ended by itself within {t + 1} steps"
+    else:
+        length = (
+            f"episodes of {steps} steps; the return after them is at most {tail:.3g} in size, "
+            f"with |r| <= {reward_bound:.3g} {bound_source}"
+        )
     print(
-        f"true (Monte Carlo, {len(returns)} episodes of {steps} steps, gamma {gamma:g}; the return after them is "
-        f"at most {tail:.3g} in size, with |r| <= {reward_bound:.3g} {bound_source}): mean {returns.mean():.4f}, "
+        f"true (Monte Carlo, {len(returns)} {length}; gamma {gamma:g}): mean {returns.mean():.4f}, "
         f"std {returns.std():.4f}, range [{returns.min():.4f}, {returns.max():.4f}]"
     )
     print(f"learnt ({len(values)} atoms): mean {mean_learnt:.4f}, std {np.sqrt(var_learnt):.4f}")
     print(
         f"W1(learnt, true) = {w1:.6g}; relative to the range of the true returns ({spread:.6g}): "
         + (f"{relative:.4g}" if spread > 0 else "n/a (the true returns are all equal)")
+    )
+    print(
+        f"the resolution of this check: the true returns of the first and the second {half} episodes are "
+        f"W1 = {w1_halves:.6g} apart" + (f" ({w1_halves / spread:.4g} of the range)" if spread > 0 else "")
     )
 
     fig, (ax_hist, ax_cdf) = plt.subplots(1, 2, figsize=(12, 4.5))
@@ -354,6 +374,8 @@ def main(args: Args) -> dict:
             "w1": w1,
             "w1_over_range": relative,
             "range": spread,
+            "w1_between_halves": w1_halves,
+            "w1_between_halves_over_range": w1_halves / spread if spread > 0 else float("nan"),
             "state_after": before * decision_seconds,
             "true": {
                 "mean": float(returns.mean()),

@@ -356,7 +356,16 @@ def test_learnt_against_true_on_the_noisy_plant_after_10_seconds_as_json(trained
         )
     )
     numbers = json.loads(path.read_text())
-    assert set(numbers) == {"w1", "w1_over_range", "range", "state_after", "true", "learnt"}
+    assert set(numbers) == {
+        "w1",
+        "w1_over_range",
+        "range",
+        "w1_between_halves",
+        "w1_between_halves_over_range",
+        "state_after",
+        "true",
+        "learnt",
+    }
     assert numbers["state_after"] == 10.0
     _, rows = read_csv(tmp_path / "learnt_vs_true.csv")
     true = np.array([float(r["value"]) for r in rows if r["source"] == "true"])
@@ -365,6 +374,9 @@ def test_learnt_against_true_on_the_noisy_plant_after_10_seconds_as_json(trained
     assert numbers["w1"] == pytest.approx(wasserstein_distance(values, true, weights, None), rel=1e-6)
     assert numbers["range"] == pytest.approx(true.max() - true.min()) and len(set(true)) == 5  # the noise differs
     assert numbers["w1_over_range"] == pytest.approx(numbers["w1"] / numbers["range"])
+    # the resolution: the first two episodes' true returns against the next two (five episodes: the fifth is left over)
+    assert numbers["w1_between_halves"] == pytest.approx(wasserstein_distance(true[:2], true[2:4]), rel=1e-9)
+    assert numbers["w1_between_halves_over_range"] == pytest.approx(numbers["w1_between_halves"] / numbers["range"])
     for source, sample in (("true", true), ("learnt", values)):
         assert set(numbers[source]) == {"mean", "std", "quantiles"}
         quantiles = list(numbers[source]["quantiles"].values())

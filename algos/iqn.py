@@ -70,6 +70,8 @@ class Args:
     """total timesteps of the experiments (Table 7.1: 305,000)"""
     learning_rate: float = 1e-3
     """the learning rate of the optimizer (Table 7.1: 4e-4)"""
+    anneal_lr: bool = False
+    """if toggled, the learning rate falls linearly to 0 over the run, so that the learnt distributions settle at the end instead of moving by a constant step"""
     num_envs: int = 1
     """the number of parallel environments feeding the replay buffer"""
     num_tau_samples: int = 32
@@ -677,6 +679,9 @@ def main(args: Args) -> None:
 
         # ALGO LOGIC: training
         if global_step > learning_starts:
+            if args.anneal_lr:
+                remaining = 1.0 - global_step / args.total_timesteps
+                optimizer.param_groups[0]["lr"] = args.learning_rate * remaining
             # with several envs an iteration spans several steps, so it may owe more than one update
             n_updates = n_multiples(global_step, args.num_envs, args.train_frequency)
             for _ in range(n_updates * args.gradient_steps):

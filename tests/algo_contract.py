@@ -166,6 +166,36 @@ def check_collection(module, tmp_path: Path, monkeypatch, **size_args) -> None:
     assert [e.value for e in events.Scalars("reward_terms/bonus")] == [0.5 * n for n in lengths]
 
 
+def check_anneal_lr(module, tmp_path: Path, monkeypatch, **size_args) -> None:
+    """--anneal-lr: each update's learning rate falls linearly to 0 at the last step (the last one, at step 199 of
+    200, is 1/200 of --learning-rate), for every optimizer of the script; without it the rate stays."""
+    monkeypatch.chdir(tmp_path)
+    for anneal in (True, False):
+        module.main(
+            module.Args(
+                env_id="CounterEnv-v0",
+                exp_name=f"anneal_{anneal}",
+                total_timesteps=200,
+                learning_starts=10,
+                batch_size=8,
+                buffer_size=200,
+                checkpoint_interval=200,
+                eval_interval=0,
+                cuda=False,
+                anneal_lr=anneal,
+                **size_args,
+            )
+        )
+        (run_dir,) = (tmp_path / "runs").glob(f"*anneal_{anneal}*")
+        checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=False)
+        rates = {"optimizer": checkpoint["args"]["learning_rate"]}
+        if "fraction_optimizer" in checkpoint:
+            rates["fraction_optimizer"] = checkpoint["args"]["fraction_lr"]
+        for name, rate in rates.items():
+            expected = rate * (1 - 199 / 200) if anneal else rate
+            assert checkpoint[name]["param_groups"][0]["lr"] == pytest.approx(expected, rel=1e-9), name
+
+
 def record_transitions(module, monkeypatch) -> list[tuple]:
     """Every transition the script's replay buffer stores from now on: (obs, next_obs, reward, discount)."""
     stored = []

@@ -9,6 +9,7 @@ from algo_contract import (
     COMMON_BAD_FLAGS,
     ENV_IDS,
     HISTOGRAM_TAG,
+    check_anneal_lr,
     check_bad_flags,
     check_bad_resume_and_run_directory,
     check_collection,
@@ -104,6 +105,10 @@ def test_default_support_covers_the_discounted_returns(categorical):
 
 def test_collection_stores_true_next_states_and_sums_reward_terms(categorical, tmp_path, monkeypatch):
     check_collection(categorical, tmp_path, monkeypatch, n_atoms=11, v_min=-10.0, v_max=10.0)
+
+
+def test_anneal_lr_falls_linearly_to_zero(categorical, tmp_path, monkeypatch):
+    check_anneal_lr(categorical, tmp_path, monkeypatch, n_atoms=11, v_min=-10.0, v_max=10.0)
 
 
 def test_n_step_transitions_sum_the_discounted_rewards_and_stop_at_the_episode_end(categorical, tmp_path, monkeypatch):

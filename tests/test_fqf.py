@@ -9,6 +9,7 @@ from algo_contract import (
     COMMON_BAD_FLAGS,
     ENV_IDS,
     HISTOGRAM_TAG,
+    check_anneal_lr,
     check_bad_flags,
     check_bad_resume_and_run_directory,
     check_collection,
@@ -277,6 +278,10 @@ def test_prediction_and_target_share_the_detached_tau_hats(tmp_path, monkeypatch
 
 def test_collection_stores_true_next_states_and_sums_reward_terms(tmp_path, monkeypatch):
     check_collection(fqf, tmp_path, monkeypatch, num_fractions=5)
+
+
+def test_anneal_lr_falls_linearly_to_zero(tmp_path, monkeypatch):
+    check_anneal_lr(fqf, tmp_path, monkeypatch, num_fractions=5)
 
 
 def test_n_step_transitions_sum_the_discounted_rewards_and_stop_at_the_episode_end(tmp_path, monkeypatch):

@@ -9,6 +9,7 @@ from algo_contract import (
     COMMON_BAD_FLAGS,
     ENV_IDS,
     HISTOGRAM_TAG,
+    check_anneal_lr,
     check_bad_flags,
     check_bad_resume_and_run_directory,
     check_collection,
@@ -200,6 +201,10 @@ def test_the_loss_weights_with_the_embedded_levels_and_only_actions_are_distorte
 
 def test_collection_stores_true_next_states_and_sums_reward_terms(tmp_path, monkeypatch):
     check_collection(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7)
+
+
+def test_anneal_lr_falls_linearly_to_zero(tmp_path, monkeypatch):
+    check_anneal_lr(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7)
 
 
 def test_n_step_transitions_sum_the_discounted_rewards_and_stop_at_the_episode_end(tmp_path, monkeypatch):

@@ -28,8 +28,11 @@ bootstrap through it, so what they learn is the discounted return of running on.
 Monte-Carlo episodes therefore run past the time limit by default, for ``--steps`` =
 the first N with gamma^N <= 1e-3 (13,813 steps at gamma 0.9995), so that the rest of the
 return is bounded by 1e-3 max|r| / (1 - gamma), which is printed; ``--steps 120`` gives
-the training episode's returns instead. The episodes run side by side, one batched
-forward pass per step for all of them.
+the training episode's returns instead. On a plant that ends by itself, such as
+``BlowOutNoisy-v0`` with ``--env-kwargs max_time 120`` (the time observed and the end terminal),
+every episode stops at its end and the truth is the return of the seconds left, which is
+what such an agent learns. The episodes run side by side, one batched forward pass per step
+for all of them.
 
 It prints the 1-Wasserstein distance between the two (``scipy.stats.wasserstein_distance``
 with the weights above) and that distance relative to the range (max - min) of the true

@@ -65,7 +65,7 @@ class BlowOutEnv(FMUEnv):
     | 0 | ``water_level`` | water level w above the cone lip | [0, 0.5] m |
     | 1 | ``air_mass_total`` | air blown in since the start | [0, 0.25] kg |
     | 2 | ``prev_air_valve_cmd`` | the previous action | {0, 1} |
-    | 3 | time since the start, only with ``max_time=T`` | | [0, T] s |
+    | last | time since the start, only with ``max_time=T`` (after any parameters) | | [0, T] s |
 
     Action, ``Discrete(2)``: the air valve command (``air_valve_cmd``) for the next
     second, 0 closed or 1 open. The valve strokes with a 0.3 s time constant.

@@ -225,6 +225,7 @@ def main(args: Args) -> dict:
     start_observations = observations.copy()
     rewards = np.zeros((args.episodes, steps))
     running, failed = np.ones(args.episodes, dtype=bool), np.zeros(args.episodes, dtype=bool)
+    terminal = np.zeros(args.episodes, dtype=bool)  # ended in a terminal state, not cut by the step count
     for t in range(steps):
         # all running episodes in one forward pass: the policy is deterministic, so batching changes nothing
         actions = greedy_actions(model, observations[running])
@@ -232,7 +233,7 @@ def main(args: Args) -> dict:
             obs, rewards[i, t], terminated, truncated, info = episode_envs[i].step(int(action))
             observations[i] = obs
             if terminated or truncated:
-                running[i], failed[i] = False, "fmu_error" in info
+                running[i], failed[i], terminal[i] = False, "fmu_error" in info, terminated
                 if failed[i]:
                     print(
                         f"warning: episode {i} (seed {args.seed + i}) was cut short by an FMU error and is left "
@@ -240,13 +241,14 @@ def main(args: Args) -> dict:
                     )
         if not running.any():
             break
-    ended_by_themselves = not running.any()  # e.g. a plant with a terminal max_time: no return is left after them
     for episode_env in episode_envs:
         episode_env.close()
     left_out = int(failed.sum())
     if args.episodes - left_out < 2:
         raise SystemExit(f"error: only {args.episodes - left_out} of {args.episodes} episodes ended without an FMU error")
     kept = ~failed
+    # e.g. a plant with a terminal max_time: no return is left after the episodes
+    ended_by_themselves = bool(terminal[kept].all())
     returns = rewards[kept] @ gamma ** np.arange(steps)
     undiscounted = rewards[kept].sum(1)
     seeds = list(args.seed + np.flatnonzero(kept))
@@ -320,7 +322,7 @@ def main(args: Args) -> dict:
             + f"): {', '.join(noise) or 'nothing'}"
         )
     if ended_by_themselves:
-        length = f"episodes, each of which ended by itself within {t + 1} steps"
+        length = f"episodes, each of which ended in a terminal state within {t + 1} steps"
     else:
         length = (
             f"episodes of {steps} steps; the return after them is at most {tail:.3g} in size, "

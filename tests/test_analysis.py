@@ -389,6 +389,25 @@ def test_learnt_against_true_on_the_noisy_plant_after_10_seconds_as_json(trained
     assert "drawn at every step (seeds 0..4 from 10 s): tailwater_wave, valve_flow_share" in out
 
 
+def test_learnt_against_true_stops_where_a_timed_plant_ends(tmp_path, capsys):
+    """On BlowOutNoisy-v0 with max_time 120 (the shipped model of BENCHMARKS.md §5) the truth from 100 s is the
+    return of the 20 s left: every episode ends there in a terminal state, so no return can exceed
+    sum_k<20 gamma^k (a reward is at most 1), where running on for 688 steps would give about 50."""
+    summary = learnt_vs_true.main(
+        learnt_vs_true.Args(
+            model=str(REPO / "models" / "blow_out_noisy_timed" / "qrdqn_seed1.pt"),
+            episodes=4,
+            state_after=100.0,
+            out_dir=str(tmp_path),
+        )
+    )
+    _, rows = read_csv(tmp_path / "learnt_vs_true.csv")
+    true = np.array([float(r["value"]) for r in rows if r["source"] == "true"])
+    assert len(true) == 4 and np.all(true <= (1 - 0.99**20) / (1 - 0.99))
+    assert summary["env_id"] == "BlowOutNoisy-v0"
+    assert "4 episodes, each of which ended in a terminal state within 20 steps" in capsys.readouterr().out
+
+
 def test_learnt_against_true_as_a_mixture_over_drawn_starts(trained, tmp_path, capsys):
     """Every episode draws its own plant and start; the learnt side is each start's learnt
     distribution (greedy action) in equal shares."""

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
-from envs.fmu_env import FMUEnv
+from envs.fmu_env import FMUEnv, whole_steps
 from envs.specs import DiscreteActions, Observation, ParameterValue, Uniform
 
 #: Plant parameters drawn at every reset by ``BlowOutStochastic-v0``
@@ -146,6 +146,7 @@ class BlowOutEnv(FMUEnv):
             from envs.build import fmu_path
 
             fmu = fmu_path("BlowOut")
+        episode_steps = None if max_time is None else whole_steps(max_time, step_size)
         super().__init__(
             fmu,
             observations=observations,
@@ -166,9 +167,7 @@ class BlowOutEnv(FMUEnv):
         self.reward_range = (sum(t[0] for t in terms), sum(t[1] for t in terms))
         self.max_time = max_time
         if max_time is not None:
-            self.episode_steps = round(max_time / step_size)
-            if self.episode_steps < 1 or abs(self.episode_steps * step_size - max_time) > 1e-9 * max_time:
-                raise ValueError(f"max_time {max_time} s must be a positive whole number of steps of {step_size} s")
+            self.episode_steps = episode_steps
             space = self.observation_space
             low, high = (0.0, 1.0) if normalize_obs else (0.0, max_time)
             self.observation_space = gym.spaces.Box(

@@ -55,6 +55,15 @@ from envs.specs import (
 logger = logging.getLogger(__name__)
 
 
+def whole_steps(duration: float, step_size: float) -> int:
+    """The number of steps of ``step_size`` seconds in ``duration`` seconds (an episode's length);
+    a ValueError unless that is a positive whole number."""
+    steps = round(duration / step_size) if duration > 0 and math.isfinite(duration) else 0
+    if steps < 1 or abs(steps * step_size - duration) > 1e-9 * duration:
+        raise ValueError(f"max_time {duration} s must be a positive whole number of steps of {step_size} s")
+    return steps
+
+
 @dataclass(eq=False)
 class Snapshot:
     """A moment of an episode (`FMUEnv.save_state`): the FMU's own state and the

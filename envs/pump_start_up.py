@@ -12,7 +12,7 @@ import gymnasium as gym
 import numpy as np
 
 from envs.blow_out import ValveFlow
-from envs.fmu_env import FMUEnv
+from envs.fmu_env import FMUEnv, whole_steps
 from envs.specs import DiscreteActions, MultiDiscreteActions, Observation, ParameterValue, Uniform
 
 #: The 19 observed FMU outputs, in the order of the thesis's Table 6.1.
@@ -356,9 +356,7 @@ class PumpStartUpEnv(FMUEnv):
             from envs.build import fmu_path
 
             fmu = fmu_path("PumpStartUp")
-        n_steps = round(max_time / step_size)
-        if n_steps < 1 or abs(n_steps * step_size - max_time) > 1e-9 * max_time:
-            raise ValueError(f"max_time {max_time} s must be a whole number of steps of {step_size} s")
+        n_steps = whole_steps(max_time, step_size)
         super().__init__(
             fmu,
             observations=observations,

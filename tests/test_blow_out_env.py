@@ -181,8 +181,9 @@ def test_max_time_ends_the_episode_as_terminal_and_observes_the_time(normalize_o
         assert terminated == (t == 60) and not truncated
         assert timed.observation_space.contains(obs)
     check_env(timed.unwrapped, skip_render_check=True)
-    with pytest.raises(ValueError, match="whole number of steps"):
-        gym.make("BlowOut-v0", max_time=60.5)
+    for bad in (60.5, 0.0, float("nan")):
+        with pytest.raises(ValueError, match="positive whole number of steps"):
+            gym.make("BlowOut-v0", max_time=bad)
 
 
 def test_the_disturbance_inputs_act_on_the_plant():

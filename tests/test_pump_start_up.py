@@ -426,6 +426,12 @@ def test_any_step_size_and_max_time_end_where_they_say(step_size, max_time):
     env.close()
 
 
+@pytest.mark.parametrize("max_time", [150.1, 0.0, -10.0, float("nan")])
+def test_a_max_time_of_no_whole_number_of_steps_is_refused(max_time):
+    with pytest.raises(ValueError, match="positive whole number of steps of 0.2 s"):
+        PumpStartUpEnv(max_time=max_time)
+
+
 def test_the_return_range_bounds_the_returns_of_random_and_expert_policies():
     env = gym.make("PumpStartUpStochastic-v0")
     low, high = env.unwrapped.return_range

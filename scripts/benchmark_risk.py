@@ -102,7 +102,7 @@ def train(risk: str, seed: int, args: Args, folder: Path) -> Path:
     if eta is not None:
         command += ["--risk-eta", str(eta)]
     command += shlex.split(args.extra_flags)
-    print(f"{risk} seed {seed}: {shlex.join(command[1:])}", flush=True)
+    print(f"{risk} seed {seed}: {shlex.join(command[1:])}\n", end="", flush=True)  # one write: runs start in parallel
     with open(run_dir / "log.txt", "w") as log:
         code = subprocess.run(
             command, cwd=run_dir, stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "OMP_NUM_THREADS": "1"}

@@ -58,7 +58,8 @@ it with these episodes; take more (``--episodes``) to resolve a smaller W1.
 
 ``--json PATH`` writes the numbers: ``w1``, ``w1_over_range``, ``range``,
 ``w1_between_halves`` and ``w1_between_halves_over_range``, and ``true`` and ``learnt`` each
-with ``mean``, ``std`` and ``quantiles`` (5, 25, 50, 75 and 95 %).
+with ``mean``, ``std`` and ``quantiles`` (5, 25, 50, 75 and 95 %); the two ratios are
+``null`` where every true return is the same.
 
 Writes ``learnt_vs_true.png``, ``learnt_vs_true.csv`` (``source`` true/learnt, ``index``
 episode or atom, ``seed``, ``value`` the discounted return, ``weight``,
@@ -377,10 +378,11 @@ def main(args: Args) -> dict:
         levels = [0.05, 0.25, 0.5, 0.75, 0.95]
         numbers = {
             "w1": w1,
-            "w1_over_range": relative,
+            # null where every true return is the same (no range to divide by): JSON has no NaN
+            "w1_over_range": relative if spread > 0 else None,
             "range": spread,
             "w1_between_halves": w1_halves,
-            "w1_between_halves_over_range": w1_halves / spread if spread > 0 else float("nan"),
+            "w1_between_halves_over_range": w1_halves / spread if spread > 0 else None,
             "state_after": before * decision_seconds,
             "true": {
                 "mean": float(returns.mean()),
@@ -393,7 +395,7 @@ def main(args: Args) -> dict:
                 "quantiles": dict(zip(map(str, levels), weighted_quantiles(values, weights, levels))),
             },
         }
-        Path(args.json).write_text(json.dumps(numbers, indent=2))
+        Path(args.json).write_text(json.dumps(numbers, indent=2, allow_nan=False))
         print(f"wrote {args.json}")
     return summary
 

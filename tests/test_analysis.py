@@ -1,6 +1,7 @@
 """The analysis scripts of scripts/, end to end on tiny real training runs made here."""
 
 import csv
+import json
 import os
 import re
 import shutil
@@ -338,7 +339,6 @@ def test_learnt_against_true_on_the_noisy_plant_after_10_seconds_as_json(trained
     """From half a runner every episode follows the greedy policy for 10 s on the same noise, then draws its own
     (the waves move the level even with the valve closed); the JSON holds
     every number, W1 as scipy.stats.wasserstein_distance computes it."""
-    import json
 
     from scipy.stats import wasserstein_distance
 
@@ -406,6 +406,28 @@ def test_learnt_against_true_stops_where_a_timed_plant_ends(tmp_path, capsys):
     assert len(true) == 4 and np.all(true <= (1 - 0.99**20) / (1 - 0.99))
     assert summary["env_id"] == "BlowOutNoisy-v0"
     assert "4 episodes, each of which ended in a terminal state within 20 steps" in capsys.readouterr().out
+
+
+def test_learnt_against_true_writes_null_ratios_where_the_truth_has_no_range(tmp_path):
+    """The shipped IQN model of BENCHMARKS.md §5 holds the level in the band with the valve shut for the
+    last 10 s, whatever the noise: every true return is the same, so there is no range to divide by, and
+    the JSON says null (strict JSON has no NaN)."""
+    learnt_vs_true.main(
+        learnt_vs_true.Args(
+            model=str(REPO / "models" / "blow_out_noisy_timed" / "iqn_seed1.pt"),
+            episodes=4,
+            state_after=110.0,
+            out_dir=str(tmp_path),
+            json=str(tmp_path / "numbers.json"),
+        )
+    )
+
+    def refuse(constant):
+        raise AssertionError(f"{constant} in the JSON")
+
+    numbers = json.loads((tmp_path / "numbers.json").read_text(), parse_constant=refuse)
+    assert numbers["range"] == 0 and numbers["true"]["std"] == 0 and numbers["w1"] > 0
+    assert numbers["w1_over_range"] is None and numbers["w1_between_halves_over_range"] is None
 
 
 def test_learnt_against_true_as_a_mixture_over_drawn_starts(trained, tmp_path, capsys):

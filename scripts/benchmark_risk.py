@@ -8,9 +8,11 @@ For each risk measure (``--risks``, ``measure`` or ``measure:eta``; the IQN scri
 settings and ``--extra-flags``, saving its model; the measure is saved with the model, so
 the greedy policy that is evaluated (and ``scripts/evaluate_policy.py``) acts on the same
 distorted expectation as in training. Each final model then runs ``--episodes`` greedy
-episodes from seeds kept apart from training's, and the table gives the mean return, its
-standard deviation, the 5 % quantile and the 5 % lower-tail mean CVaR_0.05 (the mean of the
-worst 5 % of the episodes), per run and pooled over the seeds of a measure. A model already
+episodes from seeds kept apart from training's, judged by ``scripts/evaluate_policy.py``,
+and the table gives the mean return, its standard deviation, the 5 % quantile, the 5 %
+lower-tail mean CVaR_0.05 (the mean of the worst 5 % of the episodes) and the episodes that
+ended in a trip (the pump start-up's level switch or maximum pressure; the blow-out has no
+trips), per run and pooled over the seeds of a measure. A model already
 in ``--models-dir`` is evaluated without training again (``--retrain`` trains anew).
 
 Writes ``risk.csv`` (per run), ``risk_returns.csv`` (every episode's return) and
@@ -32,11 +34,10 @@ from pathlib import Path
 
 import numpy as np
 
+import evaluate_policy
 from analysis_common import ALGOS_DIR, pyplot, run_cli, write_csv
-from ope_collect import collect
-from ope_common import PolicySpec
 
-COLUMNS = ["risk", "seed", "episodes", "mean", "std", "q05", "cvar_0.05", "min", "model"]
+COLUMNS = ["risk", "seed", "episodes", "mean", "std", "q05", "cvar_0.05", "min", "trips", "model"]
 
 
 @dataclass
@@ -63,7 +64,7 @@ class Args:
     """where the runs, the CSV files and the figure go"""
     models_dir: str | None = None
     """where each run's final model is looked for and copied to, as {risk}__seed{seed}.pt (default: --out-dir);
-    models/risk_blow_out_noisy holds the ones of BENCHMARKS.md"""
+    models/risk_blow_out_noisy and models/risk_blow_out_noisy_timed hold the ones of BENCHMARKS.md"""
 
 
 def parse_risk(risk: str) -> tuple[str, float | None]:
@@ -140,24 +141,29 @@ def main(args: Args) -> list[dict]:
     with ThreadPoolExecutor(args.jobs) as pool:
         models = dict(zip(runs, pool.map(lambda run: train(*run, args, folder), runs)))
     print(f"trained in {time.time() - start:.0f} s; evaluating {args.episodes} episodes per model", flush=True)
-    rows, returns = [], {}
+    rows, returns, trips = [], {}, {}
     for (risk, seed), model in models.items():
-        arrays, _ = collect(
-            args.env_id, PolicySpec(kind="greedy", model=str(model)), args.episodes, args.eval_seed, log_outputs=False
+        summary = evaluate_policy.main(
+            evaluate_policy.Args(model=str(model), env_id=args.env_id, episodes=args.episodes, seed=args.eval_seed, quiet=True)
         )
-        returns[risk, seed] = arrays["episode_return"]
+        returns[risk, seed] = np.array(summary["returns"])
+        trips[risk, seed] = summary["trips"]
         rows.append(
             {
                 "risk": risk,
                 "seed": seed,
                 "episodes": len(returns[risk, seed]),
                 **tail_statistics(returns[risk, seed]),
+                "trips": trips[risk, seed],
                 "model": str(model),
             }
         )
     for risk in args.risks:
         pooled = np.concatenate([returns[risk, seed] for seed in args.seeds])
-        rows.append({"risk": risk, "seed": "all", "episodes": len(pooled), **tail_statistics(pooled), "model": ""})
+        tripped = sum(trips[risk, seed] for seed in args.seeds)
+        rows.append(
+            {"risk": risk, "seed": "all", "episodes": len(pooled), **tail_statistics(pooled), "trips": tripped, "model": ""}
+        )
     write_csv(folder / "risk.csv", COLUMNS, ([row[c] for c in COLUMNS] for row in rows))
     write_csv(
         folder / "risk_returns.csv",
@@ -169,11 +175,11 @@ def main(args: Args) -> list[dict]:
         f"{args.env_id}: IQN, {args.total_timesteps} steps, {args.episodes} greedy episodes per model from seed "
         f"{args.eval_seed}"
     )
-    print("| risk measure | seed | mean | std | q05 | CVaR 0.05 | min |\n|---|---|---|---|---|---|---|")
+    print("| risk measure | seed | mean | std | q05 | CVaR 0.05 | min | trips |\n|---|---|---|---|---|---|---|---|")
     for row in rows:
         print(
             f"| {row['risk']} | {row['seed']} | {row['mean']:.2f} | {row['std']:.2f} | {row['q05']:.2f} | "
-            f"{row['cvar_0.05']:.2f} | {row['min']:.2f} |"
+            f"{row['cvar_0.05']:.2f} | {row['min']:.2f} | {row['trips']} |"
         )
     print(f"wrote {folder / 'risk.csv'} and {folder / 'risk.png'} in {time.time() - start:.0f} s")
     return rows

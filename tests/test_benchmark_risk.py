@@ -1,6 +1,7 @@
 """scripts/benchmark_risk.py on two tiny real IQN runs: the table, the files, and a second call
 that evaluates the saved models without training them again."""
 
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,7 @@ from conftest import load_script
 REPO = Path(__file__).resolve().parents[1]
 
 risk = load_script("scripts/benchmark_risk.py")
+evaluate_policy = load_script("scripts/evaluate_policy.py")
 
 TINY = dict(seeds=(1,), total_timesteps=1500, extra_flags="--learning-starts 500 --eval-episodes 1", episodes=20)
 
@@ -42,6 +44,28 @@ def test_risk_benchmark_trains_evaluates_and_reuses_its_models(tmp_path, capsys)
     )
     assert not (tmp_path / "again/neutral__seed1").exists()
     assert [row["mean"] for row in again] == [row["mean"] for row in rows]
+
+
+def test_on_the_pump_start_up_the_table_counts_the_trips_as_evaluate_policy_does(tmp_path):
+    """The shipped pump IQN model (BENCHMARKS.md §6) as the neutral run, on the Markov pump variant."""
+    models = tmp_path / "models"
+    models.mkdir()
+    shutil.copyfile(REPO / "models" / "pump_start_up_iqn.pt", models / "neutral__seed1.pt")
+    (row, _) = risk.main(
+        risk.Args(
+            env_id="PumpStartUpNoisy-v0",
+            risks=("neutral",),
+            seeds=(1,),
+            episodes=3,
+            out_dir=str(tmp_path),
+            models_dir=str(models),
+        )
+    )
+    judged = evaluate_policy.main(
+        evaluate_policy.Args(model=str(models / "neutral__seed1.pt"), episodes=3, seed=100_000, env_id="PumpStartUpNoisy-v0")
+    )
+    assert row["trips"] == judged["trips"] and row["mean"] == pytest.approx(np.mean(judged["returns"]))
+    assert not (tmp_path / "neutral__seed1").exists()  # evaluated, not trained
 
 
 def test_a_risk_measure_must_be_known(tmp_path):

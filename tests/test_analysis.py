@@ -339,7 +339,6 @@ def test_learnt_against_true_on_the_noisy_plant_after_10_seconds_as_json(trained
     """From half a runner every episode follows the greedy policy for 10 s on the same noise, then draws its own
     (the waves move the level even with the valve closed); the JSON holds
     every number, W1 as scipy.stats.wasserstein_distance computes it."""
-
     from scipy.stats import wasserstein_distance
 
     path = tmp_path / "numbers.json"

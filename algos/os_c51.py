@@ -26,6 +26,7 @@ import tyro
 from torch.utils.tensorboard import SummaryWriter
 
 from envs import ActionRepeat  # importing envs registers the project's environments
+from envs.recipes import recipe_words
 
 
 @dataclass
@@ -50,6 +51,8 @@ class Args:
     """whether checkpoints hold the replay buffer (--no-checkpoint-buffer for huge buffers: a run resumed without it collects --learning-starts steps into an empty buffer before it trains again)"""
     resume: Optional[str] = None
     """continue the run of this checkpoint (`runs/{run_name}/checkpoint.pt`) in its run directory, with the flags it was started with"""
+    recipe: Optional[str] = None
+    """a TOML file of tuned flags (e.g. recipes/pump_start_up.toml); the flags given on the command line override it"""
     progress_interval: float = 10.0
     """every this many seconds, print the step, SPS, time left, ε, the last greedy evaluation and the FMU failures (0: never)"""
     eval_episodes: int = 10
@@ -108,6 +111,12 @@ class Args:
     """pre-fill the replay buffer with this many episodes of the environment's expert (its `expert_policy()`), as in DQfD; they stay while the buffer holds them"""
     demo_margin: float = 0.0
     """DQfD's large-margin loss on the expert's transitions: each other action's expected return is pushed this far (in reward units) below the expert's (0: off)"""
+    demo_batch_share: Optional[float] = None
+    """the share of every batch drawn from the demonstrations, e.g. 0.25 (DQfD keeps them in every batch); None: uniform over the whole buffer, where their share falls as the agent's own steps fill it"""
+    n_step_stop_at_exploration: bool = False
+    """if toggled, an n-step return stops before the first random (ε) action after its first step and bootstraps from the state there (Watkins's Q(λ)), so that it is the greedy policy's return, not the exploring one's"""
+    max_grad_norm: float = 0.0
+    """clip the norm of each update's gradient to this (0: no clipping)"""
 
 
 def check_args(args: Args) -> None:
@@ -157,6 +166,13 @@ def check_args(args: Args) -> None:
             f"--action-repeat ({args.action_repeat}) and --n-step ({args.n_step}) must be >= 1, "
             f"--demo-episodes ({args.demo_episodes}) >= 0."
         )
+    if args.demo_batch_share is not None and not (0 <= args.demo_batch_share <= 1 and args.demo_episodes):
+        errors.append(
+            f"--demo-batch-share ({args.demo_batch_share}) must lie in [0, 1], and needs --demo-episodes "
+            f"({args.demo_episodes}) to put demonstrations in the buffer."
+        )
+    if args.max_grad_norm < 0:
+        errors.append(f"--max-grad-norm ({args.max_grad_norm}) must be >= 0 (0: no clipping).")
     if errors:
         raise SystemExit("error: " + "\n       ".join(errors))
 
@@ -287,11 +303,21 @@ class ReplayBuffer:
 
     Each stored transition is (s_t, a_t, s_t+k, sum_{i<k} γ^i r_t+i, γ^k), with k = n_step, or fewer where the episode
     ends first; the discount is 0 where it ended in a terminal state, so that the target is r + discount Z(s').
+    With `stop_at_exploration`, k also ends before the first random action after s_t (Watkins's Q(λ)).
     A step that ended with an FMU error is no transition: it is dropped, and the steps before it bootstrap from the
-    last state the FMU computed.
+    last state the FMU computed. The demonstrations, stored first, stay for good: the ring overwrites only what follows.
     """
 
-    def __init__(self, capacity: int, obs_dim: int, device: torch.device, num_envs: int, n_step: int, gamma: float):
+    def __init__(
+        self,
+        capacity: int,
+        obs_dim: int,
+        device: torch.device,
+        num_envs: int,
+        n_step: int,
+        gamma: float,
+        stop_at_exploration: bool = False,
+    ):
         self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
         self.actions = np.zeros(capacity, dtype=np.int64)
         self.next_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
@@ -300,15 +326,20 @@ class ReplayBuffer:
         self.demos = np.zeros(capacity, dtype=np.float32)
         self.capacity, self.device, self.pos, self.size = capacity, device, 0, 0
         self.n_step, self.discount_powers = n_step, gamma ** np.arange(n_step + 1)  # γ^0 .. γ^n
-        self.pending = [deque() for _ in range(num_envs)]  # per env: the last < n_step (obs, action, reward)
+        self.stop_at_exploration = stop_at_exploration
+        self.demo_size = 0  # the demonstrations fill [0, demo_size), which the ring never overwrites
+        self.pending = [deque() for _ in range(num_envs)]  # per env: the last < n_step (obs, action, reward, explored)
 
-    def add(self, obs, actions, next_obs, rewards, terminations, truncations, fmu_errors, demo: bool = False) -> None:
-        """Record one step of every environment (arrays with a leading env axis); `demo`: the expert's steps."""
+    def add(
+        self, obs, actions, next_obs, rewards, terminations, truncations, fmu_errors, explored=None, demo: bool = False
+    ) -> None:
+        """Record one step of every environment (arrays with a leading env axis); `explored`: which actions were
+        random (ε), None for none; `demo`: the expert's steps."""
         for i, pending in enumerate(self.pending):
             if fmu_errors[i]:
                 self._flush(pending, obs[i], False, demo)
                 continue
-            pending.append((obs[i], actions[i], rewards[i]))
+            pending.append((obs[i], actions[i], rewards[i], explored is not None and bool(explored[i])))
             if terminations[i] or truncations[i]:
                 self._flush(pending, next_obs[i], bool(terminations[i]), demo)
             elif len(pending) == self.n_step:
@@ -321,30 +352,62 @@ class ReplayBuffer:
             pending.popleft()
 
     def _store(self, pending: deque, last_obs, terminated: bool, demo: bool) -> None:
-        """The transition from the oldest pending step to `last_obs`."""
+        """The transition from the oldest pending step to `last_obs`, or to the state before the first random action
+        after it."""
+        steps = len(pending)
+        if self.stop_at_exploration:
+            steps = next((k for k in range(1, len(pending)) if pending[k][3]), steps)
+            if steps < len(pending):
+                last_obs, terminated = pending[steps][0], False
         self.obs[self.pos], self.actions[self.pos] = pending[0][0], pending[0][1]
         self.next_obs[self.pos] = last_obs
-        self.rewards[self.pos] = sum(reward * discount for (_, _, reward), discount in zip(pending, self.discount_powers))
-        self.discounts[self.pos] = 0.0 if terminated else self.discount_powers[len(pending)]
+        self.rewards[self.pos] = sum(step[2] * discount for step, discount in zip(list(pending)[:steps], self.discount_powers))
+        self.discounts[self.pos] = 0.0 if terminated else self.discount_powers[steps]
         self.demos[self.pos] = demo
-        self.pos = (self.pos + 1) % self.capacity
+        self.pos = self.pos + 1 if self.pos + 1 < self.capacity else self.demo_size
         self.size = min(self.size + 1, self.capacity)
 
-    def sample(self, batch_size: int) -> Batch:
-        idx = np.random.randint(0, self.size, size=batch_size)
+    def keep_demonstrations(self) -> None:
+        """What the buffer holds now (the demonstrations) stays for good."""
+        if self.size >= self.capacity:
+            raise SystemExit(
+                f"error: the demonstrations ({self.size} transitions) fill the whole buffer: enlarge --buffer-size."
+            )
+        self.demo_size = self.size
+
+    def sample(self, batch_size: int, demo_share: Optional[float] = None) -> Batch:
+        """A batch drawn uniformly, or with a `demo_share` of it from the demonstrations and the rest from the
+        agent's own transitions."""
+        if demo_share is None or not 0 < self.demo_size < self.size:
+            idx = np.random.randint(0, self.size, size=batch_size)
+        else:
+            n_demos = round(demo_share * batch_size)
+            idx = np.concatenate(
+                [
+                    np.random.randint(0, self.demo_size, size=n_demos),
+                    np.random.randint(self.demo_size, self.size, size=batch_size - n_demos),
+                ]
+            )
         arrays = (self.obs, self.actions, self.next_obs, self.rewards, self.discounts, self.demos)
         return Batch(*(torch.from_numpy(array[idx]).to(self.device) for array in arrays))
 
     def state_dict(self) -> dict:
         """The stored transitions, the write position and the steps still pending, for a checkpoint."""
         arrays = {name: getattr(self, name)[: self.size] for name in Batch._fields}
-        return {**arrays, "pos": self.pos, "size": self.size, "pending": [list(pending) for pending in self.pending]}
+        return {
+            **arrays,
+            "pos": self.pos,
+            "size": self.size,
+            "demo_size": self.demo_size,
+            "pending": [list(pending) for pending in self.pending],
+        }
 
     def load_state_dict(self, state: dict) -> None:
         for name in Batch._fields:
             getattr(self, name)[: state["size"]] = state[name]
-        self.pos, self.size = state["pos"], state["size"]
-        self.pending = [deque(pending) for pending in state["pending"]]
+        self.pos, self.size, self.demo_size = state["pos"], state["size"], state.get("demo_size", 0)
+        # checkpoints written before the explored flag: every pending step taken as greedy
+        self.pending = [deque(tuple(step) + (False,) * (4 - len(step)) for step in pending) for pending in state["pending"]]
 
 
 def add_demonstrations(rb: ReplayBuffer, env: gym.Env, policy, episodes: int, seed: int) -> list[float]:
@@ -369,6 +432,7 @@ def add_demonstrations(rb: ReplayBuffer, env: gym.Env, policy, episodes: int, se
             )
             obs, episodic_return, done = next_obs, episodic_return + float(reward), terminated or truncated
         episodic_returns.append(episodic_return)
+    rb.keep_demonstrations()
     return episodic_returns
 
 
@@ -462,27 +526,30 @@ def load_model(path: str, device: str = "cpu") -> tuple[QNetwork, dict]:
     return model.eval(), saved
 
 
-def greedy_returns(model, env: gym.Env, episodes: int, seed: int, device: str = "cpu") -> list[float]:
-    """Returns of `episodes` greedy (ε = 0) episodes of `model` on `env`, reset with seeds seed, seed + 1, ..."""
-    episodic_returns = []
+def greedy_returns(model, env: gym.Env, episodes: int, seed: int, device: str = "cpu") -> tuple[list[float], list[bool]]:
+    """Returns of `episodes` greedy (ε = 0) episodes of `model` on `env`, reset with seeds seed, seed + 1, ..., and
+    whether each succeeded, where the environment says so (`info["is_success"]` at the end, as in SB3; else [])."""
+    episodic_returns, successes = [], []
     for episode in range(episodes):
         obs, _ = env.reset(seed=seed + episode)
         done, episodic_return = False, 0.0
         while not done:
             with torch.no_grad():
                 action = model.q_values(torch.as_tensor(obs, dtype=torch.float32, device=device)[None]).argmax(1).item()
-            obs, reward, terminated, truncated, _ = env.step(action)
+            obs, reward, terminated, truncated, info = env.step(action)
             episodic_return += float(reward)
             done = terminated or truncated
         episodic_returns.append(episodic_return)
-    return episodic_returns
+        if "is_success" in info:
+            successes.append(bool(info["is_success"]))
+    return episodic_returns, successes
 
 
 def evaluate(model_path: str, eval_episodes: int, seed: int, device: str = "cpu") -> list[float]:
     """Returns of `eval_episodes` greedy episodes of the saved model, on the environment it was trained on."""
     model, saved = load_model(model_path, device)
     env = make_env(saved["args"]["env_id"], saved["args"]["env_kwargs"], saved["args"].get("action_repeat", 1))()
-    episodic_returns = greedy_returns(model, env, eval_episodes, seed, device)
+    episodic_returns, _ = greedy_returns(model, env, eval_episodes, seed, device)
     env.close()
     return episodic_returns
 
@@ -544,7 +611,9 @@ def main(args: Args) -> None:
     optimizer = torch.optim.Adam(q_network.parameters(), lr=args.learning_rate, eps=0.01 / args.batch_size, fused=True)
     target_network = copy.deepcopy(q_network)
     trained = {"q_network": q_network, "target_network": target_network, "optimizer": optimizer}  # what a checkpoint holds
-    rb = ReplayBuffer(args.buffer_size, obs_dim, device, args.num_envs, args.n_step, args.gamma)
+    rb = ReplayBuffer(
+        args.buffer_size, obs_dim, device, args.num_envs, args.n_step, args.gamma, args.n_step_stop_at_exploration
+    )
     eval_env = make_env(args.env_id, args.env_kwargs, args.action_repeat)()
     buffer_restored = checkpoint is not None and checkpoint["replay_buffer"] is not None
     if args.demo_episodes and not buffer_restored:
@@ -644,7 +713,8 @@ def main(args: Args) -> None:
         for i, action in enumerate(actions.tolist()):
             episode_actions[i].append(action)
         # Bootstrapping stops only at a true terminal state, not at a time-limit truncation.
-        rb.add(obs, actions, next_obs, rewards, terminations, truncations, infos.get("_fmu_error", no_fmu_errors))
+        fmu_errors = infos.get("_fmu_error", no_fmu_errors)
+        rb.add(obs, actions, next_obs, rewards, terminations, truncations, fmu_errors, explore)
 
         for name, values in infos.get("reward_terms", {}).items():
             if not name.startswith("_"):  # "_name" masks the envs that reported the term
@@ -678,7 +748,7 @@ def main(args: Args) -> None:
             # with several envs an iteration spans several steps, so it may owe more than one update
             n_updates = n_multiples(global_step, args.num_envs, args.train_frequency)
             for _ in range(n_updates * args.gradient_steps):
-                data = rb.sample(args.batch_size)
+                data = rb.sample(args.batch_size, args.demo_batch_share)
                 with torch.no_grad():
                     next_probs = torch.softmax(target_network.logits(data.next_obs), dim=-1)
                     next_actions = (next_probs @ target_network.atoms).argmax(1)
@@ -688,19 +758,33 @@ def main(args: Args) -> None:
                 # normalised over the taken action's atoms only: a 1/n_actions share of the softmax's work
                 all_logits = q_network.logits(data.obs)
                 log_probs = F.log_softmax(all_logits[batch_idx, data.actions], dim=-1)
-                loss = -(target_probs * log_probs).sum(-1).mean()  # cross-entropy
+                td_loss = -(target_probs * log_probs).sum(-1).mean()  # cross-entropy
+                loss = td_loss
                 if args.demo_margin > 0:
                     q_values = torch.softmax(all_logits, dim=-1) @ q_network.atoms
-                    loss = loss + margin_loss(q_values, data.actions, data.demos, args.demo_margin)
+                    demo_loss = margin_loss(q_values, data.actions, data.demos, args.demo_margin)
+                    loss = loss + demo_loss
 
                 optimizer.zero_grad()
                 loss.backward()
+                if args.max_grad_norm > 0:
+                    nn.utils.clip_grad_norm_(q_network.parameters(), args.max_grad_norm)
                 optimizer.step()
 
             if n_updates and n_multiples(global_step, args.num_envs, 100):
                 writer.add_scalar("losses/loss", loss.item(), global_step)
                 old_q_values = log_probs.detach().exp() @ q_network.atoms
                 writer.add_scalar("losses/q_values", old_q_values.mean().item(), global_step)
+                writer.add_scalar("losses/td_loss", td_loss.item(), global_step)
+                if args.demo_margin > 0:
+                    writer.add_scalar("losses/margin_loss", demo_loss.item(), global_step)
+                writer.add_scalar("charts/demo_share", data.demos.mean().item(), global_step)
+                with torch.no_grad():  # expected returns: the TD error, and how far the online network ran from the target
+                    td_error = (target_probs @ q_network.atoms - old_q_values).abs().mean()
+                    target_probs_taken = torch.softmax(target_network.logits(data.obs)[batch_idx, data.actions], dim=-1)
+                    target_gap = (target_probs_taken @ target_network.atoms - old_q_values).abs().mean()
+                writer.add_scalar("losses/td_error", td_error.item(), global_step)
+                writer.add_scalar("losses/target_gap", target_gap.item(), global_step)
 
             if n_multiples(global_step, args.num_envs, args.target_network_frequency):
                 with torch.no_grad():
@@ -712,8 +796,10 @@ def main(args: Args) -> None:
             writer.add_scalar("charts/epsilon", epsilon, global_step)
         if args.eval_interval and n_multiples(global_step, args.num_envs, args.eval_interval):
             # on an environment of its own, so that the training episodes run on undisturbed
-            returns = greedy_returns(q_network, eval_env, args.eval_episodes, args.seed, str(device))
+            returns, successes = greedy_returns(q_network, eval_env, args.eval_episodes, args.seed, str(device))
             writer.add_scalar("eval/greedy_return", np.mean(returns), global_step)
+            if successes:
+                writer.add_scalar("eval/success_rate", np.mean(successes), global_step)
             print(f"global_step={global_step}, greedy_return={np.mean(returns)}", flush=True)
             last_evaluation = (float(np.mean(returns)), global_step)
             if args.save_model and np.mean(returns) > best_greedy_return:  # greedy returns dip mid-run: keep the best
@@ -723,7 +809,10 @@ def main(args: Args) -> None:
             # one bucket per atom holding that atom's probability: the categorical distribution itself
             with torch.no_grad():
                 probs = q_network(start_obs).exp()[0]
-            probs = probs[(probs * q_network.atoms).sum(1).argmax()]
+            start_q = (probs * q_network.atoms).sum(1)
+            probs = probs[start_q.argmax()]
+            for action, value in enumerate(start_q.tolist()):  # which action the start favours, by how much
+                writer.add_scalar(f"start_q/{action}", value, global_step)
             atoms = q_network.atoms
             writer.add_histogram_raw(
                 "distributions/start_state_return",
@@ -783,5 +872,14 @@ def main(args: Args) -> None:
     writer.close()
 
 
+def parse_args(argv: Optional[list[str]] = None) -> Args:
+    """The command line's flags (sys.argv by default), over those of the --recipe file if it names one."""
+    argv = sys.argv[1:] if argv is None else argv
+    args = tyro.cli(Args, args=argv)
+    if args.recipe is None:
+        return args
+    return tyro.cli(Args, args=recipe_words(args.recipe, os.path.basename(__file__)[: -len(".py")], Args) + argv)
+
+
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    main(parse_args())

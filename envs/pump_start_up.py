@@ -278,7 +278,8 @@ class PumpStartUpEnv(FMUEnv):
     ``max_time`` is a terminal state, not a truncation: the time is observed, so an
     agent must not bootstrap past it (the environment keeps its own limit; the ids
     register no ``TimeLimit``). The observed time is scaled by ``[0, max_time]``. An
-    FMU failure ends the episode early as ``truncated`` (see `FMUEnv`).
+    FMU failure ends the episode early as ``truncated`` (see `FMUEnv`). ``info["is_success"]``
+    (Stable-Baselines3's key) is true once the start-up is done.
 
     Args:
         fmu: an FMU to drive instead of the project's own (e.g. a Simulink export of the
@@ -536,6 +537,8 @@ class PumpStartUpEnv(FMUEnv):
         obs, reward, terminated, truncated, info = super().step(action)
         if info.get("reward_terms", {}).get("timeout"):
             info["timeout"] = True
+        if "outputs" in info:  # SB3's key for a goal reached: the start-up done
+            info["is_success"] = info["outputs"][self._fmu_names["episode_done"]] >= 0.5
         return obs, reward, terminated, truncated, info
 
     def expert_policy(self, **settings) -> "ExpertPolicy":

@@ -1,26 +1,24 @@
-"""The pump start-up learnt: each algorithm and seed trained with one recipe on
-``PumpStartUpStochastic-v0``, then judged greedily on 100 plants that training never saw.
+"""The pump start-up learnt: each algorithm and seed trained with the recipe
+(``recipes/pump_start_up.toml``) on ``PumpStartUpStochastic-v0``, then judged greedily on 100
+plants that training never saw, and on 100 of ``PumpStartUpNoisy-v0``.
 
-The recipe (`RECIPE`, shared by the five scripts, with each script's own sizes in
-`SIZES`): a decision every 0.6 s (``--action-repeat 3``), the flow's deviation from its target observed
-(``--env-kwargs observe_flow_error True``), γ 0.995 a decision (a horizon
-of about two minutes), 10-step returns, 50 episodes of the manual expert in the replay
-buffer with DQfD's large-margin loss on them (margin 1, a second of production), ε from
-0.1 to 0.01, learning rate 5e-4, a target network every 250 decisions, 200,000
-decisions (600,000 environment steps), a greedy evaluation of 10 episodes every 10,000
-decisions whose best snapshot is kept (``best.pt``). ``--ablate NAME`` runs the recipe
-with one lever undone (`ABLATIONS`).
+Every run is ``python algos/<algo>.py --recipe <recipe> [ablation] [--extra-flags] --seed S
+--save-model``. ``--ablate NAME`` undoes one lever of the recipe (`ABLATIONS`);
+``--extra-flags "--demo-batch-share 0.25"`` with ``--variant NAME`` tries another one.
 
 For every run: the greedy evaluation by ``scripts/evaluate_policy.py`` on seeds
-``--eval-seed`` ... + 99 of the best snapshot (the recipe's policy) and of the final
-model (done, trips, time to done mean and p95, air max, return mean), and the
-environment steps and minutes until the first greedy evaluation during training (seeds
---seed ... + 9) that beat the expert's return on the same plants. One CSV row per run in ``--out-dir``
-(``pump_start_up.csv``), a table on stdout. Runs go ``--jobs`` at a time, one torch
-thread each.
+``--eval-seed`` ... + 99 of the final model (what a user gets when the run ends) and of
+``best.pt`` (done, trips, time to done mean and p95, air max, return mean and p05), the
+final model on the noisy plant (done, trips), the environment steps and minutes until the
+first greedy evaluation during training (seeds --seed ... + 9) that beat the expert's
+return on the same plants, and the lowest share of finished start-ups in the evaluations
+after it ("kept" when it stays at 90 % or more). One CSV row per run in ``--out-dir``
+(``pump_start_up.csv``), the greedy evaluations and the training diagnostics of every run
+in ``curves.csv``, a table on stdout. Runs go ``--jobs`` at a time, one torch thread each.
 
     python scripts/benchmark_pump_start_up.py --algos qrdqn iqn --seeds 1 2 3 4 5 6 --jobs 2
     python scripts/benchmark_pump_start_up.py --algos qrdqn --seeds 1 2 --ablate no-demos
+    python scripts/benchmark_pump_start_up.py --algos iqn --seeds 1 --variant share25 --extra-flags="--demo-batch-share 0.25"
 """
 
 from __future__ import annotations
@@ -38,64 +36,62 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+import torch
 import tyro
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 import envs  # noqa: F401  (registers the project's environments)
+from envs.recipes import SCRIPTS, recipe_flags
 
 ROOT = Path(__file__).resolve().parents[1]
-ENV_ID = "PumpStartUpStochastic-v0"
-ACTION_REPEAT = 3
-RECIPE = {
-    "--env-id": ENV_ID,
-    "--env-kwargs": ["observe_flow_error", "True"],
-    "--action-repeat": ACTION_REPEAT,
-    "--gamma": 0.995,
-    "--n-step": 10,
-    "--demo-episodes": 50,
-    "--demo-margin": 1.0,
-    "--learning-rate": 5e-4,
-    "--batch-size": 128,
-    "--train-frequency": 4,
-    "--buffer-size": 300_000,
-    "--learning-starts": 1000,
-    "--target-network-frequency": 250,
-    "--start-e": 0.1,
-    "--end-e": 0.01,
-    "--exploration-fraction": 0.5,
-    "--total-timesteps": 200_000,
-    "--eval-interval": 10_000,
-    "--eval-episodes": 10,
-}
-#: each script's own sizes (C51's support: the returns of start-ups that do not trip lie in it)
-SIZES = {
-    "c51": {"--n-atoms": 101, "--v-min": -400.0, "--v-max": 0.0},
-    "os_c51": {"--n-atoms": 101, "--v-min": -400.0, "--v-max": 0.0},
-    "qrdqn": {"--n-quantiles": 50},
-    "iqn": {"--num-tau-samples": 32, "--num-tau-prime-samples": 32, "--num-quantile-samples": 32},
-    "fqf": {"--num-fractions": 32},
-}
-#: one lever undone at a time (None: the flag left out)
+RECIPE = ROOT / "recipes" / "pump_start_up.toml"
+NOISY_ENV_ID = "PumpStartUpNoisy-v0"
+#: one lever undone at a time: flags that override the recipe's
 ABLATIONS = {
-    "no-flow-error": {"--env-kwargs": None},
-    "no-demos": {
-        "--demo-episodes": 0,
-        "--demo-margin": 0.0,
-        "--start-e": 1.0,
-        "--end-e": 0.01,
-        "--exploration-fraction": 0.3,
-        "--learning-starts": 5000,
-    },
-    "no-margin": {"--demo-margin": 0.0},
-    "one-step": {"--n-step": 1},
-    "no-repeat": {"--action-repeat": 1, "--gamma": 0.999, "--n-step": 30, "--total-timesteps": 600_000},
+    "no-flow-error": ["--env-kwargs"],
+    "no-demos": [
+        "--demo-episodes",
+        "0",
+        "--demo-margin",
+        "0.0",
+        "--demo-batch-share",
+        "None",
+        "--start-e",
+        "1.0",
+        "--end-e",
+        "0.01",
+        "--exploration-fraction",
+        "0.3",
+        "--learning-starts",
+        "5000",
+    ],  # fmt: skip
+    "no-margin": ["--demo-margin", "0.0"],
+    "one-step": ["--n-step", "1"],
+    "no-repeat": ["--action-repeat", "1", "--gamma", "0.999", "--n-step", "30", "--total-timesteps", "600000"],
+    "no-demo-share": ["--demo-batch-share", "None"],
+    "no-stop-at-exploration": ["--no-n-step-stop-at-exploration"],
 }
+#: the training diagnostics kept in curves.csv, every 1,000 decisions (start_q/4: doing nothing at the start,
+#: start_q/16: the expert's first command, the air valve open)
+DIAGNOSTICS = [
+    "eval/greedy_return",
+    "eval/success_rate",
+    "losses/td_loss",
+    "losses/td_error",
+    "losses/margin_loss",
+    "losses/target_gap",
+    "charts/demo_share",
+    "start_q/4",
+    "start_q/16",
+]
 EVALUATED = ["done", "trips", "time_mean", "time_p95", "air_max_g", "return_mean", "return_p05"]
 COLUMNS = (
-    ["algo", "seed", "ablation"]
-    + EVALUATED
+    ["algo", "seed", "variant"]
     + [f"final_{c}" for c in EVALUATED]
-    + ["steps_to_beat_expert", "minutes_to_beat_expert", "minutes", "env_steps", "model"]
+    + ["noisy_done", "noisy_trips"]
+    + [f"best_{c}" for c in EVALUATED]
+    + ["steps_to_beat_expert", "minutes_to_beat_expert", "lowest_success_after_beat", "kept", "goals_met"]
+    + ["minutes", "env_steps", "model"]
 )
 
 
@@ -105,34 +101,32 @@ class Args:
     """the scripts to train (c51, os_c51, qrdqn, iqn, fqf)"""
     seeds: list[int] = field(default_factory=lambda: [1, 2, 3, 4, 5, 6])
     """training seeds"""
+    recipe: str = str(RECIPE)
+    """the recipe file every run trains from"""
     ablate: str | None = None
-    """undo one lever of the recipe: no-flow-error, no-demos, no-margin, one-step, no-repeat"""
+    """undo one lever of the recipe: no-flow-error, no-demos, no-margin, one-step, no-repeat, no-demo-share, no-stop-at-exploration"""
+    extra_flags: str = ""
+    """flags added to every run after the recipe's (and the ablation's), e.g. "--demo-batch-share 0.25" """
+    variant: str | None = None
+    """the name of the runs in the table (default: the ablation's, else "recipe")"""
     eval_seed: int = 100_000
     """the first of the 100 evaluation seeds (training uses seeds near --seed, demonstrations 1,000,001 on)"""
     eval_episodes: int = 100
-    """greedy episodes of the final model"""
+    """greedy episodes of each judged model"""
     jobs: int = 2
     """runs at a time"""
     out_dir: str = "benchmarks/pump_start_up"
-    """where the runs, their evaluations and pump_start_up.csv go"""
+    """where the runs, their evaluations, pump_start_up.csv and curves.csv go"""
 
 
-def flags_of(algo: str, seed: int, ablation: str | None) -> list[str]:
-    flags = {**RECIPE, **SIZES[algo], **(ABLATIONS[ablation] if ablation else {}), "--seed": seed}
-    words = []
-    for key, value in flags.items():
-        if value is not None:
-            words += [key, *map(str, value if isinstance(value, list) else [value])]
-    return words + ["--save-model"]
+def flags_of(algo: str, seed: int, args: Args) -> list[str]:
+    ablation = ABLATIONS[args.ablate] if args.ablate else []
+    return ["--recipe", args.recipe, *ablation, *shlex.split(args.extra_flags), "--seed", str(seed), "--save-model"]
 
 
-def flag_value(flags: list[str], name: str) -> str:
-    return flags[flags.index(name) + 1]
-
-
-def expert_returns(seeds: list[int]) -> float:
+def expert_returns(env_id: str, seeds: list[int]) -> float:
     """The expert's mean return on the plants of the given reset seeds."""
-    env = gym.make(ENV_ID)
+    env = gym.make(env_id)
     expert = env.unwrapped.expert_policy()
     returns = []
     for seed in seeds:
@@ -147,10 +141,33 @@ def expert_returns(seeds: list[int]) -> float:
     return float(np.mean(returns))
 
 
-def run_one(algo: str, seed: int, args: Args, out_dir: Path) -> dict:
-    run_dir = out_dir / f"{algo}_{args.ablate or 'recipe'}_{seed}"
+def evaluation(algo: str, model: Path, env_id: str, args: Args, json_path: Path, env: dict) -> dict:
+    """evaluate_policy.py's summary of `model` on `env_id`, air in grams."""
+    command = [sys.executable, str(ROOT / "scripts" / "evaluate_policy.py"), "--model", str(model)]
+    command += ["--algo-script", str(ROOT / "algos" / f"{algo}.py"), "--env-id", env_id, "--episodes", str(args.eval_episodes)]
+    command += ["--seed", str(args.eval_seed), "--quiet", "--json", str(json_path)]
+    subprocess.run(command, env=env, check=True, stdout=subprocess.DEVNULL)
+    result = json.loads(json_path.read_text())
+    result["air_max_g"] = None if result["air_max"] is None else 1000 * result["air_max"]
+    return result
+
+
+def meets_goals(row: dict) -> bool:
+    """The issue's goals for one run's final model: every start-up of the 100 done, no trip, at most 40 g of air and
+    70 s on average on the randomized plant; at least 98 done and no trip on the noisy one."""
+    final = [row[f"final_{c}"] for c in ("done", "trips", "air_max_g", "time_mean")]
+    if None in final:
+        return False
+    done, trips, air, time_mean = final
+    return done == 100 and trips == 0 and air <= 40 and time_mean <= 70 and row["noisy_done"] >= 98 and row["noisy_trips"] == 0
+
+
+def run_one(algo: str, seed: int, args: Args, out_dir: Path) -> tuple[dict, list[dict]]:
+    variant = args.variant or args.ablate or "recipe"
+    run_dir = out_dir / f"{algo}_{variant}_{seed}"
     run_dir.mkdir(parents=True, exist_ok=True)
-    command = [sys.executable, str(ROOT / "algos" / f"{algo}.py"), *flags_of(algo, seed, args.ablate)]
+    flags = flags_of(algo, seed, args)
+    command = [sys.executable, str(ROOT / "algos" / f"{algo}.py"), *flags]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     print("+ " + shlex.join(command), flush=True)
     start = time.time()
@@ -158,50 +175,44 @@ def run_one(algo: str, seed: int, args: Args, out_dir: Path) -> dict:
         subprocess.run(command, cwd=run_dir, env=env, stdout=log, stderr=subprocess.STDOUT, check=True)
     minutes = (time.time() - start) / 60
     (model,) = (run_dir / "runs").glob(f"*/{algo}.pt")
+    saved = torch.load(model, map_location="cpu", weights_only=False)["args"]  # the flags the run trained with
     events = EventAccumulator(str(model.parent), size_guidance={"scalars": 0})
     events.Reload()
     greedy = events.Scalars("eval/greedy_return")
-    reference = expert_returns(list(range(seed, seed + int(RECIPE["--eval-episodes"]))))
+    success = {e.step: e.value for e in events.Scalars("eval/success_rate")}
+    reference = expert_returns(saved["env_id"], list(range(seed, seed + saved["eval_episodes"])))
     beat = next((e for e in greedy if e.value > reference), None)
     first_wall = events.Scalars("charts/SPS")[0].wall_time if beat else None
-    flags = flags_of(algo, seed, args.ablate)
-    row = {"algo": algo, "seed": seed, "ablation": args.ablate or ""}
-    for prefix, path in (("", model.parent / "best.pt"), ("final_", model)):
-        json_path = run_dir / f"{prefix}evaluation.json"
-        subprocess.run(
-            [
-                sys.executable,
-                str(ROOT / "scripts" / "evaluate_policy.py"),
-                "--model",
-                str(path),
-                "--algo-script",
-                str(ROOT / "algos" / f"{algo}.py"),
-                "--env-id",
-                ENV_ID,
-                "--episodes",
-                str(args.eval_episodes),
-                "--seed",
-                str(args.eval_seed),
-                "--quiet",
-                "--json",
-                str(json_path),
-            ],
-            env=env,
-            check=True,
-            stdout=subprocess.DEVNULL,
-        )
-        result = json.loads(json_path.read_text())
-        result["air_max_g"] = None if result["air_max"] is None else 1000 * result["air_max"]
+    after = [success[e.step] for e in greedy if beat and e.step > beat.step and e.step in success]
+
+    row = {"algo": algo, "seed": seed, "variant": variant}
+    for prefix, path, env_id in (("final_", model, saved["env_id"]), ("best_", model.parent / "best.pt", saved["env_id"])):
+        result = evaluation(algo, path, env_id, args, run_dir / f"{prefix}evaluation.json", env)
         row.update({prefix + c: result[c] for c in EVALUATED})
-    repeat, decisions = int(flag_value(flags, "--action-repeat")), int(flag_value(flags, "--total-timesteps"))
-    return {
-        **row,
-        "steps_to_beat_expert": beat.step * repeat if beat else None,
-        "minutes_to_beat_expert": (beat.wall_time - first_wall) / 60 if beat else None,
-        "minutes": minutes,
-        "env_steps": decisions * repeat,
-        "model": str(model.parent / "best.pt"),
-    }
+    noisy = evaluation(algo, model, NOISY_ENV_ID, args, run_dir / "noisy_evaluation.json", env)
+    row.update({"noisy_done": noisy["done"], "noisy_trips": noisy["trips"]})
+    repeat = saved["action_repeat"]
+    row.update(
+        {
+            "steps_to_beat_expert": beat.step * repeat if beat else None,
+            "minutes_to_beat_expert": (beat.wall_time - first_wall) / 60 if beat else None,
+            "lowest_success_after_beat": min(after) if after else None,
+            "kept": bool(beat) and all(share >= 0.9 for share in after),
+            "minutes": minutes,
+            "env_steps": saved["total_timesteps"] * repeat,
+            "model": str(model.relative_to(out_dir)),
+        }
+    )
+    row["goals_met"] = meets_goals(row) and row["kept"]
+    curves = []
+    for tag in DIAGNOSTICS:
+        if tag in events.Tags()["scalars"]:
+            every = 1 if tag.startswith("eval/") else 1000
+            scalars = [e for e in events.Scalars(tag) if e.step % every < 100 or tag.startswith("eval/")]
+            curves += [
+                {"algo": algo, "seed": seed, "variant": variant, "tag": tag, "step": e.step, "value": e.value} for e in scalars
+            ]
+    return row, curves
 
 
 def fmt(value) -> str:
@@ -211,26 +222,32 @@ def fmt(value) -> str:
 
 
 def main(args: Args) -> Path:
-    unknown = [a for a in args.algos if a not in SIZES]
+    unknown = [a for a in args.algos if a not in SCRIPTS]
     if unknown:
-        raise SystemExit(f"error: unknown --algos {unknown}; the scripts are {list(SIZES)}")
+        raise SystemExit(f"error: unknown --algos {unknown}; the scripts are {list(SCRIPTS)}")
     if args.ablate is not None and args.ablate not in ABLATIONS:
         raise SystemExit(f"error: unknown --ablate {args.ablate!r}; choose from {list(ABLATIONS)}")
+    for algo in args.algos:  # a bad recipe stops here, before any run
+        recipe_flags(args.recipe, algo)
     out_dir = Path(args.out_dir).resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
-    csv_path = out_dir / "pump_start_up.csv"
-    new_file = not csv_path.exists()
+    csv_path, curves_path = out_dir / "pump_start_up.csv", out_dir / "curves.csv"
     jobs = [(algo, seed) for seed in args.seeds for algo in args.algos]
-    with ThreadPoolExecutor(args.jobs) as pool, open(csv_path, "a", newline="") as f:
+    with ThreadPoolExecutor(args.jobs) as pool, open(csv_path, "a", newline="") as f, open(curves_path, "a", newline="") as g:
         writer = csv.DictWriter(f, fieldnames=COLUMNS)
-        if new_file:
+        curve_writer = csv.DictWriter(g, fieldnames=["algo", "seed", "variant", "tag", "step", "value"])
+        if f.tell() == 0:
             writer.writeheader()
+        if g.tell() == 0:
+            curve_writer.writeheader()
         print(" | ".join(COLUMNS[:-1]))
-        for row in pool.map(lambda job: run_one(*job, args, out_dir), jobs):
+        for row, curves in pool.map(lambda job: run_one(*job, args, out_dir), jobs):
             writer.writerow(row)
+            curve_writer.writerows(curves)
             f.flush()  # every finished run is kept, whatever happens to the next
+            g.flush()
             print(" | ".join(fmt(row[c]) for c in COLUMNS[:-1]), flush=True)
-    print(f"wrote {csv_path}")
+    print(f"wrote {csv_path} and {curves_path}")
     return csv_path
 
 

@@ -33,6 +33,13 @@ CLEANRL_TAGS = {
     "eval/episodic_return",
     "eval/greedy_return",
 }
+#: what a run logs to tell why it learns or not (every script, every environment)
+DIAGNOSTIC_TAGS = {"losses/td_loss", "losses/td_error", "losses/target_gap", "charts/demo_share", "start_q/0"}
+#: on the pump start-up, the smoke run trains with the demonstration levers on
+PUMP_DEMO_FLAGS = [
+    "--demo-episodes", "1", "--demo-margin", "1.0", "--demo-batch-share", "0.5",
+    "--n-step", "3", "--n-step-stop-at-exploration", "--max-grad-norm", "10",
+]  # fmt: skip
 HISTOGRAM_TAG = "distributions/start_state_return"
 ENV_IDS = ["CartPole-v1", "BlowOut-v0", "PumpStartUp-v0"]
 #: flags no script accepts, with what its message must say (the scripts' own ones are in their test files)
@@ -54,6 +61,8 @@ COMMON_BAD_FLAGS = [
         "--demo-episodes needs an environment with an expert policy; CartPole-v1 has none",
         id="demo_episodes",
     ),
+    pytest.param(["--demo-batch-share", "0.25"], "needs --demo-episodes (0)", id="demo_batch_share"),
+    pytest.param(["--max-grad-norm", "-1"], "--max-grad-norm (-1.0) must be >= 0", id="max_grad_norm"),
     pytest.param(
         ["--checkpoint-interval", "-1"],
         "--checkpoint-interval (-1) and --progress-interval (10.0) must be >= 0",
@@ -424,14 +433,25 @@ def check_bad_resume_and_run_directory(script: str, module, tmp_path: Path, monk
 
 
 def check_end_to_end(script: str, tmp_path: Path, env_id: str, num_envs: int, *flags: str):
-    """A smoke run: the CleanRL tags, the evaluations, the reward terms of the project's
-    environments and the distribution histograms are there; returns the run folder and events."""
-    result = run_script(script, tmp_path, "--env-id", env_id, "--num-envs", str(num_envs), *SMOKE_FLAGS, *flags)
+    """A smoke run: the CleanRL tags, the diagnostics, the evaluations, the reward terms of the project's
+    environments and the distribution histograms are there; returns the run folder and events. On the pump
+    start-up with an expert in the buffer, a fixed share of it in every batch and the margin loss on it."""
+    pump = env_id.startswith("PumpStartUp")
+    demo_flags = PUMP_DEMO_FLAGS if pump else []
+    result = run_script(script, tmp_path, "--env-id", env_id, "--num-envs", str(num_envs), *SMOKE_FLAGS, *demo_flags, *flags)
     assert result.returncode == 0, result.stderr[-3000:]
     run_dir, events = read_events(tmp_path)
 
     scalars = set(events.Tags()["scalars"])
-    assert CLEANRL_TAGS <= scalars
+    assert CLEANRL_TAGS | DIAGNOSTIC_TAGS <= scalars
+    assert {f"start_q/{action}" for action in range(24 if pump else 2)} <= scalars
+    if pump:  # the environment says which start-ups were done
+        assert [e.step for e in events.Scalars("eval/success_rate")] == [e.step for e in events.Scalars("eval/greedy_return")]
+        assert {e.value for e in events.Scalars("charts/demo_share")} == {0.5}
+        assert "losses/margin_loss" in scalars
+    else:
+        assert "eval/success_rate" not in scalars and "losses/margin_loss" not in scalars
+        assert {e.value for e in events.Scalars("charts/demo_share")} == {0.0}
     assert len(events.Scalars("eval/episodic_return")) == 2
     every_1000 = [0, 999, 1998] if num_envs == 3 else [0, 1000, 2000]
     assert [e.step for e in events.Scalars("eval/greedy_return")] == every_1000

@@ -203,6 +203,33 @@ def test_collection_stores_true_next_states_and_sums_reward_terms(tmp_path, monk
     check_collection(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7)
 
 
+@pytest.mark.parametrize("action_levels", ["sampled", "midpoints"])
+def test_training_chooses_actions_on_the_levels_it_is_told(tmp_path, monkeypatch, action_levels):
+    """Every Q that picks an action in training (ε-greedy and a*) is taken on K fresh levels, or with
+    --action-levels midpoints on the K midpoints (taus None), as the greedy evaluation is."""
+    levels_given = []
+    q_values = iqn.QuantileNetwork.q_values
+
+    def recording_q_values(self, obs, taus=None):
+        levels_given.append(taus)
+        return q_values(self, obs, taus)
+
+    monkeypatch.setattr(iqn.QuantileNetwork, "q_values", recording_q_values)
+    monkeypatch.chdir(tmp_path)
+    iqn.main(
+        iqn.Args(
+            env_id="CounterEnv-v0", total_timesteps=60, learning_starts=10, batch_size=8, buffer_size=64,
+            target_network_frequency=10, distribution_log_interval=1000, eval_interval=0, cuda=False,
+            start_e=0.0, end_e=0.0, num_quantile_samples=7, action_levels=action_levels,
+        )
+    )  # fmt: skip
+    assert len(levels_given) > 60  # every step after learning starts, and every update's a*
+    if action_levels == "midpoints":
+        assert all(taus is None for taus in levels_given)
+    else:
+        assert all(taus is not None and taus.shape[1] == 7 for taus in levels_given[1:])  # the first: the histogram's
+
+
 def test_anneal_lr_falls_linearly_to_zero(tmp_path, monkeypatch):
     check_anneal_lr(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7)
 

@@ -49,7 +49,7 @@ def rollout(policy, env_id="PumpStartUp-v0", seed=0, **kwargs):
     step's outputs (SI) and the time. Returns the per-step outputs, rewards, terms and ends."""
     env = gym.make(env_id, **kwargs)
     _, info = env.reset(seed=seed)
-    out, trace = info["outputs"], {"outputs": [], "reward": [], "terms": []}
+    out, trace = info["outputs"], {"outputs": [], "reward": [], "terms": [], "success": []}
     terminated = truncated = False
     while not (terminated or truncated):
         command = policy(out, out["simulation_time"])
@@ -58,6 +58,7 @@ def rollout(policy, env_id="PumpStartUp-v0", seed=0, **kwargs):
         trace["outputs"].append(out)
         trace["reward"].append(reward)
         trace["terms"].append(info["reward_terms"])
+        trace["success"].append(info["is_success"])
     env.close()
     trace.update(terminated=terminated, truncated=truncated, ret=float(np.sum(trace["reward"])))
     return trace
@@ -403,6 +404,13 @@ def test_doing_nothing_times_out_with_the_timeout_penalty_on_the_last_step():
     assert [t["timeout"] for t in trace["terms"]].count(0.0) == 749
     assert trace["terms"][-1]["timeout"] == pytest.approx(-150.0)
     assert trace["ret"] == pytest.approx(-300.0)
+
+
+def test_info_says_is_success_on_the_step_the_start_up_is_done_and_never_otherwise():
+    done = rollout(ExpertCommands())
+    assert done["success"][-1] and done["outputs"][-1]["episode_done"] == 1 and not any(done["success"][:-1])
+    for failed in (rollout(lambda out, t: (0, 0, 0, 0)), rollout(ExpertCommands(close_bv_at=75.0))):  # time-out, trip
+        assert failed["terminated"] and not any(failed["success"])
 
 
 @pytest.mark.parametrize("step_size, max_time", [(0.1, 150.0), (0.2, 200.0), (0.5, 60.0), (1.0, 150.0)])

@@ -1,0 +1,134 @@
+"""Figures of the pump start-up benchmark, from the ``curves.csv`` that
+``scripts/benchmark_pump_start_up.py`` writes (every greedy evaluation during training, and the
+training diagnostics every 1,000 decisions).
+
+``--figure curves``: per script, the share of the 10 greedy start-ups during training that were
+done, and their mean return beside the expert's, one line per seed, for one ``--variant``.
+
+``--figure diagnosis``: why a run loses the start-up, runs of several variants side by side:
+the greedy return, the learnt value at the start state of the expert's first command (air
+valve open, action 16) and of doing nothing for one decision (action 4), the expected TD
+error, the margin loss on the demonstrations, their share of each batch, and the gap between
+the online and the target network's expected returns.
+
+    python scripts/plot_pump_start_up.py --figure curves --variant recipe
+    python scripts/plot_pump_start_up.py --figure diagnosis --variant baseline recipe --algos qrdqn iqn --seeds 1
+"""
+
+from __future__ import annotations
+
+import csv
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from analysis_common import pyplot, run_cli
+
+#: the expert's mean return on the plants of the training evaluations (seeds 1-10), BENCHMARKS.md §6
+EXPERT_RETURN = -107.4
+DIAGNOSIS_PANELS = [
+    ("eval/greedy_return", "greedy return (10 plants)"),
+    ("start_q", "learnt Q at the start: air valve open (solid), wait (dotted)"),
+    ("losses/td_error", "|expected TD error|"),
+    ("losses/margin_loss", "margin loss on the demonstrations"),
+    ("charts/demo_share", "demonstrations' share of a batch"),
+    ("losses/target_gap", "|Q online − Q target|"),
+]
+
+
+@dataclass
+class Args:
+    curves: str = "benchmarks/pump_start_up/curves.csv"
+    """the curves.csv of a benchmark run"""
+    figure: Literal["curves", "diagnosis"] = "curves"
+    """the learning curves of one variant, or the diagnosis of several"""
+    variant: list[str] = field(default_factory=lambda: ["recipe"])
+    """the variants (the benchmark's --variant) to draw; curves draws the first"""
+    algos: list[str] = field(default_factory=lambda: ["c51", "os_c51", "qrdqn", "iqn", "fqf"])
+    """the scripts to draw (those without rows are left out)"""
+    seeds: list[int] = field(default_factory=lambda: [1, 2, 3, 4, 5, 6])
+    """the seeds to draw"""
+    out: str | None = None
+    """the PNG to write (default: next to the CSV, pump_start_up_{figure}.png)"""
+
+
+def read_curves(path: str) -> dict[tuple[str, int, str], dict[str, tuple[list[int], list[float]]]]:
+    """(algo, seed, variant) -> tag -> (steps, values), in step order."""
+    if not Path(path).is_file():
+        raise SystemExit(f"error: --curves {path}: no such file (scripts/benchmark_pump_start_up.py writes it)")
+    series = defaultdict(lambda: defaultdict(list))
+    with open(path, newline="") as f:
+        for row in csv.DictReader(f):
+            series[(row["algo"], int(row["seed"]), row["variant"])][row["tag"]].append((int(row["step"]), float(row["value"])))
+    return {run: {tag: tuple(map(list, zip(*sorted(points)))) for tag, points in tags.items()} for run, tags in series.items()}
+
+
+def plot_curves(series, args: Args, plt):
+    variant = args.variant[0]
+    algos = [a for a in args.algos if any(run[0] == a and run[2] == variant for run in series)]
+    if not algos:
+        raise SystemExit(f"error: no runs of --variant {variant} for {args.algos} in {args.curves}")
+    fig, axes = plt.subplots(2, len(algos), figsize=(3.2 * len(algos), 5.2), sharex=True, squeeze=False)
+    for column, algo in enumerate(algos):
+        top, bottom = axes[0, column], axes[1, column]
+        for (run_algo, seed, run_variant), tags in sorted(series.items()):
+            if run_algo != algo or run_variant != variant or seed not in args.seeds:
+                continue
+            for axis, tag in ((top, "eval/success_rate"), (bottom, "eval/greedy_return")):
+                if tag in tags:
+                    steps, values = tags[tag]
+                    axis.plot([3 * s / 1000 for s in steps], values, lw=1, label=f"seed {seed}")
+        top.set_title(algo)
+        top.set_ylim(-0.05, 1.05)
+        top.axhline(0.9, color="grey", ls=":", lw=0.8)
+        bottom.axhline(EXPERT_RETURN, color="k", ls="--", lw=0.8, label="expert")
+        bottom.set_ylim(-450, -60)
+        bottom.set_xlabel("FMU steps (thousands)")
+    axes[0, 0].set_ylabel("start-ups done")
+    axes[1, 0].set_ylabel("greedy return")
+    axes[1, -1].legend(fontsize=7)
+    fig.suptitle(f"PumpStartUpStochastic-v0, {variant}: greedy evaluations during training (10 plants each)")
+    return fig
+
+
+def plot_diagnosis(series, args: Args, plt):
+    runs = [run for run in sorted(series) if run[0] in args.algos and run[1] in args.seeds and run[2] in args.variant]
+    if not runs:
+        raise SystemExit(f"error: no runs of --variant {args.variant} for {args.algos} in {args.curves}")
+    fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), sharex=True)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for (tag, title), axis in zip(DIAGNOSIS_PANELS, axes.flat):
+        for color, run in zip(colors, runs):
+            tags, name = series[run], f"{run[0]} seed {run[1]}, {run[2]}"
+            if tag == "start_q":
+                for action, style in (("start_q/16", "-"), ("start_q/4", ":")):
+                    if action in tags:
+                        steps, values = tags[action]
+                        axis.plot([3 * s / 1000 for s in steps], values, style, color=color, lw=1.2)
+            elif tag in tags:
+                steps, values = tags[tag]
+                axis.plot([3 * s / 1000 for s in steps], values, color=color, lw=1.2, label=name)
+        axis.set_title(title, fontsize=9)
+    axes[0, 0].axhline(EXPERT_RETURN, color="k", ls="--", lw=0.8, label="expert")
+    axes[0, 0].set_ylim(-700, -60)
+    axes[0, 0].legend(fontsize=7)
+    for axis in axes[1]:
+        axis.set_xlabel("FMU steps (thousands)")
+    fig.suptitle("PumpStartUpStochastic-v0: what a run that loses the start-up looks like over training")
+    fig.tight_layout()
+    return fig
+
+
+def main(args: Args) -> Path:
+    plt = pyplot()
+    series = read_curves(args.curves)
+    fig = (plot_curves if args.figure == "curves" else plot_diagnosis)(series, args, plt)
+    out = Path(args.out or Path(args.curves).with_name(f"pump_start_up_{args.figure}.png"))
+    fig.savefig(out, dpi=110)
+    print(f"wrote {out}")
+    return out
+
+
+if __name__ == "__main__":
+    run_cli(main, Args, __doc__)

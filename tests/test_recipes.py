@@ -1,0 +1,82 @@
+"""Recipes (envs/recipes.py): one TOML file of tuned flags that every algos/ script trains from, under the command
+line's own flags; the pump start-up's recipe file and the benchmark that runs it."""
+
+from pathlib import Path
+
+import pytest
+
+from conftest import load_script
+from envs.recipes import recipe_flags, recipe_words
+
+ROOT = Path(__file__).resolve().parents[1]
+PUMP_RECIPE = ROOT / "recipes" / "pump_start_up.toml"
+SCRIPTS = ["c51", "os_c51", "qrdqn", "iqn", "fqf"]
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_the_pump_recipe_turns_into_flags_every_script_accepts(script):
+    module = load_script(f"algos/{script}.py")
+    args = module.parse_args(["--recipe", str(PUMP_RECIPE)])
+    module.check_args(args)  # no flag value the script refuses
+    for name, value in recipe_flags(PUMP_RECIPE, script).items():
+        assert getattr(args, name) == value, name
+    assert args.env_id == "PumpStartUpStochastic-v0" and args.env_kwargs == {"observe_flow_error": True}
+    assert args.recipe == str(PUMP_RECIPE)
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_the_command_line_overrides_the_recipe(script):
+    module = load_script(f"algos/{script}.py")
+    args = module.parse_args(
+        ["--seed", "7", "--recipe", str(PUMP_RECIPE), "--learning-rate", "1e-4", "--env-kwargs", "--no-save-model"]
+    )
+    assert (args.seed, args.learning_rate, args.env_kwargs, args.gamma) == (7, 1e-4, {}, 0.995)
+
+
+def test_each_script_gets_its_own_table(tmp_path):
+    recipe = tmp_path / "recipe.toml"
+    recipe.write_text("gamma = 0.9\nanneal_lr = true\n[qrdqn]\nn_quantiles = 7\ngamma = 0.8\n[iqn]\nnum_cosines = 8\n")
+    assert recipe_flags(recipe, "qrdqn") == {"gamma": 0.8, "anneal_lr": True, "n_quantiles": 7}
+    assert recipe_flags(recipe, "iqn") == {"gamma": 0.9, "anneal_lr": True, "num_cosines": 8}
+    qrdqn = load_script("algos/qrdqn.py")
+    assert recipe_words(recipe, "qrdqn", qrdqn.Args) == ["--gamma", "0.8", "--anneal-lr", "--n-quantiles", "7"]
+
+
+def test_a_flag_no_script_has_is_named_with_the_closest_one(tmp_path):
+    recipe = tmp_path / "recipe.toml"
+    recipe.write_text("learning_rat = 1e-3\n")
+    qrdqn = load_script("algos/qrdqn.py")
+    with pytest.raises(SystemExit, match=r"'learning_rat' \(did you mean 'learning_rate'\?\) name no flag of qrdqn.py"):
+        qrdqn.parse_args(["--recipe", str(recipe)])
+
+
+def test_a_missing_or_broken_recipe_file_is_refused_with_its_path(tmp_path):
+    qrdqn = load_script("algos/qrdqn.py")
+    with pytest.raises(SystemExit, match="no such file"):
+        qrdqn.parse_args(["--recipe", str(tmp_path / "nothing.toml")])
+    broken = tmp_path / "broken.toml"
+    broken.write_text("gamma = \n")
+    with pytest.raises(SystemExit, match=f"--recipe {broken} is not valid TOML"):
+        qrdqn.parse_args(["--recipe", str(broken)])
+
+
+def test_a_value_of_the_wrong_type_is_refused_by_the_parser(tmp_path, capsys):
+    recipe = tmp_path / "recipe.toml"
+    recipe.write_text('total_timesteps = "many"\n')
+    qrdqn = load_script("algos/qrdqn.py")
+    with pytest.raises(SystemExit) as exit_info:
+        qrdqn.parse_args(["--recipe", str(recipe)])
+    assert exit_info.value.code != 0
+    assert "--total-timesteps" in capsys.readouterr().err
+
+
+def test_the_benchmark_trains_every_run_from_the_recipe_file():
+    benchmark = load_script("scripts/benchmark_pump_start_up.py")
+    args = benchmark.Args(algos=["iqn"], seeds=[3], ablate="one-step", extra_flags="--max-grad-norm 10")
+    flags = benchmark.flags_of("iqn", 3, args)
+    assert flags == ["--recipe", str(PUMP_RECIPE), "--n-step", "1", "--max-grad-norm", "10", "--seed", "3", "--save-model"]
+    iqn = load_script("algos/iqn.py")
+    parsed = iqn.parse_args(flags)
+    assert (parsed.n_step, parsed.max_grad_norm, parsed.seed, parsed.gamma) == (1, 10.0, 3, 0.995)
+    for ablation in benchmark.ABLATIONS:  # every ablation is flags the scripts accept
+        iqn.check_args(iqn.parse_args(benchmark.flags_of("iqn", 1, benchmark.Args(ablate=ablation))))

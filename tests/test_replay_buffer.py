@@ -1,0 +1,98 @@
+"""The replay buffer every algos/ script carries (the same words in all five, tests/test_scripts_agree.py): n-step
+returns cut at exploration, demonstrations kept for good and drawn at a fixed share of every batch, checkpoints."""
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import load_script
+
+SCRIPTS = ["c51", "os_c51", "qrdqn", "iqn", "fqf"]
+
+
+@pytest.fixture(params=SCRIPTS)
+def buffer_class(request):
+    return load_script(f"algos/{request.param}.py").ReplayBuffer
+
+
+def add_steps(rb, start: int, explored: list[bool], demo: bool = False, terminate: bool = False) -> None:
+    """One environment's steps t = start, start + 1, ...: obs [t], reward 1, each step's explored flag; the last step
+    ends the episode when `terminate`."""
+    for k, random_action in enumerate(explored):
+        t = start + k
+        last = terminate and k == len(explored) - 1
+        rb.add(
+            np.array([[t]], np.float32), np.array([0]), np.array([[t + 1]], np.float32), np.array([1.0]),
+            [last], [False], [False], explored=[random_action], demo=demo,
+        )  # fmt: skip
+
+
+def transitions(rb) -> list[tuple[float, float, float, float]]:
+    """(s, s', reward, discount) of every stored transition, in the order stored."""
+    return [
+        (float(rb.obs[i, 0]), float(rb.next_obs[i, 0]), float(rb.rewards[i]), float(rb.discounts[i])) for i in range(rb.size)
+    ]
+
+
+def test_n_step_returns_stop_before_the_first_random_action_after_their_first_step(buffer_class):
+    """Steps 0..5, the action at t = 2 random: from 0 the return stops at s_2 (2 rewards), from 1 at s_2 (1 reward);
+    from 2 on, where the random action is the first, all 3 rewards count."""
+    rb = buffer_class(64, 1, torch.device("cpu"), num_envs=1, n_step=3, gamma=0.9, stop_at_exploration=True)
+    add_steps(rb, 0, [False, False, True, False, False, False], terminate=True)
+    expected = [
+        (0, 2, 1.9, 0.81),
+        (1, 2, 1.0, 0.9),
+        (2, 5, 2.71, 0.729),
+        (3, 6, 2.71, 0.0),  # the episode's end: terminal, fewer steps
+        (4, 6, 1.9, 0.0),
+        (5, 6, 1.0, 0.0),
+    ]
+    np.testing.assert_allclose(transitions(rb), expected, rtol=1e-6)
+
+
+def test_without_the_flag_random_actions_do_not_cut_the_return(buffer_class):
+    rb = buffer_class(64, 1, torch.device("cpu"), num_envs=1, n_step=3, gamma=0.9)
+    add_steps(rb, 0, [False, False, True, False])
+    np.testing.assert_allclose(transitions(rb), [(0, 3, 2.71, 0.729), (1, 4, 2.71, 0.729)], rtol=1e-6)
+
+
+def test_demonstrations_stay_when_the_ring_wraps_and_fill_their_share_of_every_batch(buffer_class):
+    rb = buffer_class(10, 1, torch.device("cpu"), num_envs=1, n_step=1, gamma=0.9)
+    add_steps(rb, 100, [False] * 4, demo=True, terminate=True)
+    rb.keep_demonstrations()
+    add_steps(rb, 0, [True] * 20)  # the agent's own steps wrap the ring twice and more
+    assert rb.size == 10 and rb.demo_size == 4
+    np.testing.assert_array_equal(rb.obs[:4, 0], [100, 101, 102, 103])
+    np.testing.assert_array_equal(rb.demos, [1.0] * 4 + [0.0] * 6)
+    assert sorted(rb.obs[4:, 0]) == list(range(14, 20))  # the newest six of the agent's
+
+    np.random.seed(0)
+    batch = rb.sample(200, demo_share=0.25)
+    assert batch.demos.sum().item() == 50
+    assert (batch.obs[batch.demos == 1] >= 100).all() and (batch.obs[batch.demos == 0] < 100).all()
+    uniform = rb.sample(2000)
+    assert 0.3 < uniform.demos.mean().item() < 0.5  # their share of the buffer, 4 in 10
+
+
+def test_demonstrations_that_fill_the_buffer_are_refused(buffer_class):
+    rb = buffer_class(4, 1, torch.device("cpu"), num_envs=1, n_step=1, gamma=0.9)
+    add_steps(rb, 0, [False] * 4, demo=True, terminate=True)
+    with pytest.raises(SystemExit, match="fill the whole buffer: enlarge --buffer-size"):
+        rb.keep_demonstrations()
+
+
+def test_a_checkpointed_buffer_goes_on_as_the_original(buffer_class):
+    """state_dict and load_state_dict keep the demonstrations' place and the pending steps' explored flags."""
+    original = buffer_class(10, 1, torch.device("cpu"), num_envs=1, n_step=3, gamma=0.9, stop_at_exploration=True)
+    add_steps(original, 100, [False] * 3, demo=True, terminate=True)
+    original.keep_demonstrations()
+    add_steps(original, 0, [False, True])
+    restored = buffer_class(10, 1, torch.device("cpu"), num_envs=1, n_step=3, gamma=0.9, stop_at_exploration=True)
+    restored.load_state_dict(original.state_dict())
+    for rb in (original, restored):
+        add_steps(rb, 2, [False] * 5)
+    assert restored.demo_size == 3
+    np.testing.assert_array_equal(restored.obs, original.obs)
+    np.testing.assert_array_equal(restored.next_obs, original.next_obs)
+    np.testing.assert_array_equal(restored.rewards, original.rewards)
+    assert transitions(restored)[3] == (0.0, 1.0, 1.0, pytest.approx(0.9))  # cut before the random action at t = 1

@@ -24,6 +24,7 @@ in ``curves.csv``, a table on stdout. Runs go ``--jobs`` at a time, one torch th
 from __future__ import annotations
 
 import csv
+import fcntl
 import json
 import os
 import shlex
@@ -84,6 +85,7 @@ DIAGNOSTICS = [
     "start_q/4",
     "start_q/16",
 ]
+CURVE_COLUMNS = ["algo", "seed", "variant", "tag", "step", "value"]
 EVALUATED = ["done", "trips", "time_mean", "time_p95", "air_max_g", "return_mean", "return_p05"]
 COLUMNS = (
     ["algo", "seed", "variant"]
@@ -215,6 +217,17 @@ def run_one(algo: str, seed: int, args: Args, out_dir: Path) -> tuple[dict, list
     return row, curves
 
 
+def append_rows(path: Path, columns: list[str], rows: list[dict]) -> None:
+    """Append to a CSV, with its header if it is new, under a lock: benchmarks running side by side into one
+    --out-dir neither repeat the header nor interleave their rows."""
+    with open(path, "a", newline="") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        writer = csv.DictWriter(f, fieldnames=columns)
+        if f.tell() == 0:
+            writer.writeheader()
+        writer.writerows(rows)
+
+
 def fmt(value) -> str:
     if value is None:
         return "-"
@@ -233,19 +246,12 @@ def main(args: Args) -> Path:
     out_dir.mkdir(parents=True, exist_ok=True)
     csv_path, curves_path = out_dir / "pump_start_up.csv", out_dir / "curves.csv"
     jobs = [(algo, seed) for seed in args.seeds for algo in args.algos]
-    with ThreadPoolExecutor(args.jobs) as pool, open(csv_path, "a", newline="") as f, open(curves_path, "a", newline="") as g:
-        writer = csv.DictWriter(f, fieldnames=COLUMNS)
-        curve_writer = csv.DictWriter(g, fieldnames=["algo", "seed", "variant", "tag", "step", "value"])
-        if f.tell() == 0:
-            writer.writeheader()
-        if g.tell() == 0:
-            curve_writer.writeheader()
-        print(" | ".join(COLUMNS[:-1]))
+    print(" | ".join(COLUMNS[:-1]))
+    with ThreadPoolExecutor(args.jobs) as pool:
         for row, curves in pool.map(lambda job: run_one(*job, args, out_dir), jobs):
-            writer.writerow(row)
-            curve_writer.writerows(curves)
-            f.flush()  # every finished run is kept, whatever happens to the next
-            g.flush()
+            # every finished run is kept, whatever happens to the next
+            append_rows(csv_path, COLUMNS, [row])
+            append_rows(curves_path, CURVE_COLUMNS, curves)
             print(" | ".join(fmt(row[c]) for c in COLUMNS[:-1]), flush=True)
     print(f"wrote {csv_path} and {curves_path}")
     return csv_path

@@ -1,6 +1,7 @@
 """Recipes (envs/recipes.py): one TOML file of tuned flags that every algos/ script trains from, under the command
 line's own flags; the pump start-up's recipe file and the benchmark that runs it."""
 
+import csv
 from pathlib import Path
 
 import pytest
@@ -80,3 +81,25 @@ def test_the_benchmark_trains_every_run_from_the_recipe_file():
     assert (parsed.n_step, parsed.max_grad_norm, parsed.seed, parsed.gamma) == (1, 10.0, 3, 0.995)
     for ablation in benchmark.ABLATIONS:  # every ablation is flags the scripts accept
         iqn.check_args(iqn.parse_args(benchmark.flags_of("iqn", 1, benchmark.Args(ablate=ablation))))
+
+
+def test_a_tiny_benchmark_writes_one_row_per_run_and_its_curves(tmp_path):
+    """Two short QR-DQN runs from the recipe, one call each: one header, the rows, the evaluations on both plants,
+    and the greedy evaluations and diagnostics during training in curves.csv."""
+    benchmark = load_script("scripts/benchmark_pump_start_up.py")
+    tiny = "--total-timesteps 1100 --learning-starts 100 --eval-interval 500 --eval-episodes 2 --demo-episodes 1"
+    for seed in (1, 2):
+        args = benchmark.Args(
+            algos=["qrdqn"], seeds=[seed], variant="tiny", extra_flags=tiny, eval_episodes=2, jobs=1, out_dir=str(tmp_path)
+        )
+        benchmark.main(args)
+    rows = list(csv.DictReader(open(tmp_path / "pump_start_up.csv")))
+    assert [(row["algo"], row["seed"], row["variant"]) for row in rows] == [("qrdqn", "1", "tiny"), ("qrdqn", "2", "tiny")]
+    for row in rows:
+        assert row["env_steps"] == "3300" and row["kept"] == "False" and row["goals_met"] == "False"
+        assert int(row["final_done"]) + int(row["final_trips"]) <= 2 and int(row["noisy_done"]) <= 2
+        assert (tmp_path / f"qrdqn_tiny_{row['seed']}" / "noisy_evaluation.json").is_file()
+    curves = list(csv.DictReader(open(tmp_path / "curves.csv")))
+    success = [(c["seed"], c["step"]) for c in curves if c["tag"] == "eval/success_rate"]
+    assert success == [(seed, step) for seed in ("1", "2") for step in ("0", "500", "1000")]
+    assert {c["tag"] for c in curves} >= {"eval/greedy_return", "losses/td_error", "charts/demo_share", "start_q/4"}

@@ -164,6 +164,12 @@ def meets_goals(row: dict) -> bool:
     return done == 100 and trips == 0 and air <= 40 and time_mean <= 70 and row["noisy_done"] >= 98 and row["noisy_trips"] == 0
 
 
+def kept(beat: bool, success_rates: list[float], episodes: int) -> bool:
+    """Whether a run that beat the expert finished at least 90 % of the episodes of every later evaluation
+    (counted in episodes: TensorBoard stores 0.9 as 0.8999...)."""
+    return beat and all(round(rate * episodes) >= 0.9 * episodes for rate in success_rates)
+
+
 def run_one(algo: str, seed: int, args: Args, out_dir: Path) -> tuple[dict, list[dict]]:
     variant = args.variant or args.ablate or "recipe"
     run_dir = out_dir / f"{algo}_{variant}_{seed}"
@@ -199,7 +205,7 @@ def run_one(algo: str, seed: int, args: Args, out_dir: Path) -> tuple[dict, list
             "steps_to_beat_expert": beat.step * repeat if beat else None,
             "minutes_to_beat_expert": (beat.wall_time - first_wall) / 60 if beat else None,
             "lowest_success_after_beat": min(after) if after else None,
-            "kept": bool(beat) and all(share >= 0.9 for share in after),
+            "kept": kept(beat is not None, after, saved["eval_episodes"]),
             "minutes": minutes,
             "env_steps": saved["total_timesteps"] * repeat,
             "model": str(model.relative_to(out_dir)),

@@ -4,6 +4,7 @@ line's own flags; the pump start-up's recipe file and the benchmark that runs it
 import csv
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from conftest import load_script
@@ -103,3 +104,11 @@ def test_a_tiny_benchmark_writes_one_row_per_run_and_its_curves(tmp_path):
     success = [(c["seed"], c["step"]) for c in curves if c["tag"] == "eval/success_rate"]
     assert success == [(seed, step) for seed in ("1", "2") for step in ("0", "500", "1000")]
     assert {c["tag"] for c in curves} >= {"eval/greedy_return", "losses/td_error", "charts/demo_share", "start_q/4"}
+
+
+def test_a_run_keeps_the_start_up_while_every_later_evaluation_finishes_nine_in_ten():
+    benchmark = load_script("scripts/benchmark_pump_start_up.py")
+    nine_in_ten = float(np.float32(0.9))  # as TensorBoard stores it, a hair below 0.9
+    assert benchmark.kept(True, [1.0, nine_in_ten, 1.0], episodes=10)
+    assert not benchmark.kept(True, [1.0, float(np.float32(0.8))], episodes=10)
+    assert not benchmark.kept(False, [], episodes=10)  # never beat the expert: nothing to keep

@@ -85,8 +85,8 @@ class Args:
     """K: the number of levels τ̃ that estimate Q for choosing an action, greedy or a* (Table 7.1: 100)"""
     action_levels: Literal["sampled", "midpoints"] = "sampled"
     """the K levels τ̃ that choose the actions of training, ε-greedy and a*: drawn afresh each time (Algorithm 4), or
-    the K midpoints (2i + 1) / 2K that greedy evaluation uses; drawn levels add noise of about the return's spread / √K
-    to Q, more than the gap between actions that differ by one step's cost"""
+    the K midpoints (2i + 1) / 2K that greedy evaluation uses; drawn levels turn some greedy choices into others (on the
+    pump start-up, 3 % of them along a start-up), a second source of exploration on top of ε"""
     num_cosines: int = 64
     """the number n of cosines cos(π i τ) embedding a level τ (thesis eq. 25)"""
     kappa: float = 1.0

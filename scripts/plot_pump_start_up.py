@@ -87,8 +87,9 @@ def plot_curves(series, args: Args, plt):
         bottom.set_xlabel("FMU steps (thousands)")
     axes[0, 0].set_ylabel("start-ups done")
     axes[1, 0].set_ylabel("greedy return")
-    axes[1, -1].legend(fontsize=7)
-    fig.suptitle(f"PumpStartUpStochastic-v0, {variant}: greedy evaluations during training (10 plants each)")
+    max(axes[1], key=lambda axis: len(axis.get_lines())).legend(fontsize=7)  # the panel with the most seeds
+    fig.suptitle(f"{variant}: greedy evaluations during training, 10 randomized plants each")
+    fig.tight_layout()
     return fig
 
 
@@ -115,7 +116,7 @@ def plot_diagnosis(series, args: Args, plt):
     axes[0, 0].legend(fontsize=7)
     for axis in axes[1]:
         axis.set_xlabel("FMU steps (thousands)")
-    fig.suptitle("PumpStartUpStochastic-v0: what a run that loses the start-up looks like over training")
+    fig.suptitle("PumpStartUpStochastic-v0 over training: runs that lose the start-up beside runs that keep it")
     fig.tight_layout()
     return fig
 

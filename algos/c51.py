@@ -15,6 +15,7 @@ import time
 import warnings
 from collections import defaultdict, deque
 from dataclasses import dataclass, field
+from itertools import islice
 from typing import NamedTuple, Optional, Union
 
 import gymnasium as gym
@@ -360,7 +361,9 @@ class ReplayBuffer:
                 last_obs, terminated = pending[steps][0], False
         self.obs[self.pos], self.actions[self.pos] = pending[0][0], pending[0][1]
         self.next_obs[self.pos] = last_obs
-        self.rewards[self.pos] = sum(step[2] * discount for step, discount in zip(list(pending)[:steps], self.discount_powers))
+        self.rewards[self.pos] = sum(
+            step[2] * discount for step, discount in zip(islice(pending, steps), self.discount_powers)
+        )
         self.discounts[self.pos] = 0.0 if terminated else self.discount_powers[steps]
         self.demos[self.pos] = demo
         self.pos = self.pos + 1 if self.pos + 1 < self.capacity else self.demo_size

@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import zipfile
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -201,8 +202,12 @@ def load_data(path: str | Path) -> tuple[dict[str, np.ndarray], dict]:
     try:
         with np.load(path, allow_pickle=False) as npz:
             data = {key: npz[key] for key in npz.files}
-    except (OSError, ValueError) as error:
-        raise SystemExit(f"error: {str(path)!r} is not a data file of scripts/ope_collect.py: {error}") from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as error:
+        # an empty file raises EOFError, a truncated one BadZipFile: both are a broken or foreign file
+        raise SystemExit(
+            f"error: {str(path)!r} is not a data file of scripts/ope_collect.py (empty, cut short or of another kind: "
+            f"{type(error).__name__}: {error})"
+        ) from None
     missing = [key for key in (*STEP_KEYS, *EPISODE_KEYS, "meta") if key not in data]
     if missing:
         raise SystemExit(f"error: {str(path)!r} lacks {', '.join(missing)}: not a data file of scripts/ope_collect.py")

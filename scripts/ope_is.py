@@ -190,6 +190,16 @@ def estimate(
 ) -> tuple[list[dict], Episodes]:
     """One row per estimator (the CSV's columns) and the episodes' matrices, given log pi_e [N, A]
     of the logged steps (`evaluation_log_probs`)."""
+    # importance sampling sees only what the behaviour could do: where the evaluation policy may take an
+    # action the behaviour could not, every estimator here is biased, by an amount the log cannot tell
+    uncovered = int(((eval_log_probs > -np.inf) & (data["behaviour_probs"] <= 0)).any(1).sum())
+    if uncovered:
+        raise SystemExit(
+            f"error: at {uncovered} of the {len(data['action'])} logged steps the evaluation policy "
+            f"({args.eval.describe()}) may take an action that the behaviour ({meta['policy']['kind']}) could not "
+            "(probability 0): no importance-sampling estimate or bound from this log is valid; log with a "
+            "behaviour that can take every action the evaluation policy can (e.g. --policy.epsilon > 0)"
+        )
     e = episodes(data, eval_log_probs[np.arange(len(data["action"])), data["action"]], meta.get("max_episode_steps"))
     if args.clip is not None:
         # truncate each episode's cumulative weight, step by step, at the clip

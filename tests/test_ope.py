@@ -359,6 +359,10 @@ def test_collect_and_estimate_from_the_command_line(tmp_path):
         pytest.param("ope_is.py", ["--data", "missing.npz"], "data file 'missing.npz' does not exist", id="missing_data"),
         pytest.param("ope_is.py", ["--data", "one.npz", "--eval.kind", "uniform"], "holds 1 episode(s)", id="one_episode"),
         pytest.param("ope_is.py", ["--data", "partial.npz"], "lacks behaviour_logp", id="missing_keys"),
+        pytest.param("ope_is.py", ["--data", "empty.npz"], "(empty, cut short or of another kind: EOFError", id="empty"),
+        pytest.param(
+            "ope_is.py", ["--data", "truncated.npz"], "(empty, cut short or of another kind: BadZipFile", id="truncated"
+        ),
         pytest.param(
             "ope_is.py",
             ["--data", "two.npz", "--eval.kind", "expert"],
@@ -385,6 +389,12 @@ def test_collect_and_estimate_from_the_command_line(tmp_path):
         ),
         pytest.param(
             "ope_is.py",
+            ["--data", "greedy_threshold.npz", "--eval.kind", "threshold", "--eval.epsilon", "0.05"],
+            "at 240 of the 240 logged steps the evaluation policy (threshold(0.6, eps=0.05)) may take an action",
+            id="no_coverage",
+        ),
+        pytest.param(
+            "ope_is.py",
             ["--data", "two.npz", "--eval.kind", "uniform", "--delta", "0"],
             "--delta must lie in (0, 1), not 0.0",
             id="delta",
@@ -398,6 +408,11 @@ def test_bad_inputs_stop_with_a_message(tmp_path, monkeypatch, script, flags, me
     arrays, meta = ope_collect.collect("BlowOut-v0", THRESHOLD_01, 2, log_outputs=False)
     del arrays["behaviour_logp"]
     ope_collect.save("partial.npz", arrays, meta)
+    Path("empty.npz").touch()
+    Path("truncated.npz").write_bytes(Path("two.npz").read_bytes()[:300])
+    if "greedy_threshold.npz" in flags:
+        greedy = ope.PolicySpec(kind="threshold", epsilon=0.0)
+        ope_collect.save("greedy_threshold.npz", *ope_collect.collect("BlowOut-v0", greedy, 2, log_outputs=False))
     if "pump_uniform.npz" in flags:
         uniform = ope.PolicySpec(kind="uniform")
         ope_collect.save("pump_uniform.npz", *ope_collect.collect("PumpStartUp-v0", uniform, 2, log_outputs=False))

@@ -445,6 +445,9 @@ class FMUEnv(gym.Env):
         names = list(values)
         vrs = [self._settable(n, "value").valueReference for n in names]
         numbers = [float(values[n]) for n in names]
+        not_finite = {n: x for n, x in zip(names, numbers) if not math.isfinite(x)}
+        if not_finite:
+            raise FMUEnvError(f"values must be finite numbers, not {not_finite}")
         try:
             self._instance.set_reals(vrs, numbers)
         except FMICallException as error:
@@ -468,6 +471,9 @@ class FMUEnv(gym.Env):
         for name, v in overrides.items():
             self._settable(name, "parameter")
             values[name] = float(v)
+        not_finite = {name: v for name, v in values.items() if not math.isfinite(v)}
+        if not_finite:
+            raise FMUEnvError(f"parameters must be finite numbers, not {not_finite}")
         if self.observed_parameters:
             # clipped to the observation space, like the outputs (an override may lie outside the range)
             drawn = np.clip([values[n] for n in self.observed_parameters], self._parameter_low, self._parameter_high)
@@ -497,16 +503,26 @@ class FMUEnv(gym.Env):
     def action_values(self, action) -> np.ndarray:
         """The values an action writes to the FMU's inputs, in the order of ``inputs``."""
         spec = self.action_spec
+        outside = f"action {action!r} is not in the action space {self.action_space}"
+        try:
+            if isinstance(action, (str, bytes)):  # numpy would read "1" as 1.0
+                raise TypeError
+            values = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"{outside}: not a number") from None
+        if not np.all(np.isfinite(values)):
+            raise ValueError(f"{outside}: not a finite number")
+        if isinstance(spec, (DiscreteActions, MultiDiscreteActions)) and not np.all(values == np.round(values)):
+            raise ValueError(f"{outside}: not a whole number")
         if isinstance(spec, DiscreteActions):
-            index = int(action)
-            if not 0 <= index < len(self._action_table):  # numpy would wrap -1 round to the last row
-                raise ValueError(f"action {action!r} is not in the action space {self.action_space}")
-            return self._action_table[index]
+            if values.shape != () or not 0 <= values < len(self._action_table):  # numpy would wrap -1 to the last row
+                raise ValueError(outside)
+            return self._action_table[int(values)]
         if isinstance(spec, MultiDiscreteActions):
-            if not self.action_space.contains(np.asarray(action, dtype=self.action_space.dtype)):
-                raise ValueError(f"action {action!r} is not in the action space {self.action_space}")
-            return np.array([table[int(choice)] for choice, table in zip(action, self._action_table)])
-        return np.clip(action, self.action_space.low, self.action_space.high)
+            if not self.action_space.contains(values.astype(self.action_space.dtype)):
+                raise ValueError(outside)
+            return np.array([table[int(choice)] for choice, table in zip(values, self._action_table)])
+        return np.clip(values, self.action_space.low, self.action_space.high)
 
     def step(self, action):
         if self._last_obs is None:

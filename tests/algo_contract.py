@@ -5,7 +5,6 @@ tests need not: running a script, reading its TensorBoard events, the counting e
 of the collection loop, and the checks every script must pass live here once.
 """
 
-import math
 import os
 import re
 import signal
@@ -266,7 +265,7 @@ class FailingBlowOutEnv(BlowOutEnv):
     def step(self, action):
         self.steps += 1
         if self.episode % 2 == 1 and self.steps == 5:
-            self.set_values({"k_leak": math.nan})
+            self.set_values({"k_leak": -1.0})
         return super().step(action)
 
 

@@ -3,7 +3,6 @@ as the FMI 2.0 build, step for step, with the same failure handling, and the FMI
 terminate request at a stop time."""
 
 import logging
-import math
 import os
 import subprocess
 import sys
@@ -220,7 +219,7 @@ def test_an_error_mid_episode_truncates_and_the_next_reset_works(fmu3):
     reference = trajectory(env, MIXED[:10])
     env.reset(seed=0)
     env.step(1)
-    env.unwrapped.set_values({"k_leak": math.nan})  # the model refuses to integrate
+    env.unwrapped.set_values({"k_leak": -1.0})  # the model refuses to integrate
     obs, reward, terminated, truncated, info = env.step(1)
     assert truncated and not terminated and reward == 0.0
     assert "k_leak" in info["fmu_error"] and info["fmu_status"] == "error"
@@ -257,7 +256,7 @@ def test_fmu_messages_go_to_logging_not_stdout(fmu3, capfd, caplog):
         env.step(1)
         env.step(1)  # the stop time: a debug message
         env.reset(seed=0)
-        env.set_values({"k_leak": math.nan})
+        env.set_values({"k_leak": -1.0})
         env.step(1)  # an error message
     env.close()
     levels = {r.getMessage(): r.levelno for r in caplog.records}

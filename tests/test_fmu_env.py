@@ -125,7 +125,7 @@ def test_an_error_mid_episode_ends_it_and_the_next_reset_reinstantiates(private_
     env.reset(seed=0)
     env.step(1)
     old_copy = env.unwrapped._instance.directory
-    env.unwrapped.set_values({"k_leak": math.nan})  # the model refuses to integrate
+    env.unwrapped.set_values({"k_leak": -1.0})  # the model refuses to integrate
     obs, reward, terminated, truncated, info = env.step(1)
     assert truncated and not terminated and reward == 0.0
     assert "k_leak" in info["fmu_error"]
@@ -144,6 +144,10 @@ def test_an_error_mid_episode_ends_it_and_the_next_reset_reinstantiates(private_
         pytest.param("BlowOut-v0", {}, 2, id="discrete_too_high"),
         pytest.param("BlowOut-v0", {}, -1, id="discrete_negative"),
         pytest.param("PumpStartUp-v0", {"action_space": "multi_discrete"}, [0, 0, 5, 0], id="multi_discrete"),
+        pytest.param("BlowOut-v0", {}, math.nan, id="discrete_nan"),
+        pytest.param("BlowOut-v0", {}, 0.5, id="discrete_fraction"),
+        pytest.param("BlowOut-v0", {}, "1", id="discrete_text"),
+        pytest.param("PumpStartUp-v0", {"action_space": "multi_discrete"}, [0, math.inf, 0, 0], id="multi_discrete_inf"),
     ],
 )
 def test_an_action_outside_the_action_space_says_which_and_which_space(env_id, kwargs, action):
@@ -151,6 +155,18 @@ def test_an_action_outside_the_action_space_says_which_and_which_space(env_id, k
     env.reset(seed=0)
     with pytest.raises(ValueError, match=re.escape(f"action {action!r} is not in the action space {env.action_space}")):
         env.step(action)
+    env.step(env.action_space.sample())  # and the episode goes on
+    env.close()
+
+
+@pytest.mark.parametrize("value", [math.nan, math.inf])
+def test_a_parameter_that_is_not_a_finite_number_is_refused_by_name(value):
+    env = gym.make("BlowOut-v0")
+    with pytest.raises(FMUEnvError, match=re.escape(f"parameters must be finite numbers, not {{'w_start': {value}}}")):
+        env.reset(seed=0, options={"parameters": {"w_start": value}})
+    env.reset(seed=0)
+    with pytest.raises(FMUEnvError, match=re.escape(f"values must be finite numbers, not {{'w_start': {value}}}")):
+        env.unwrapped.set_values({"w_start": value})
     env.close()
 
 
@@ -174,7 +190,7 @@ def test_bad_parameters_at_reset_raise_with_the_fmus_message():
 def test_training_loop_survives_failures_in_a_vector_env():
     envs_ = gym.vector.SyncVectorEnv([lambda: gym.make("BlowOut-v0")] * 2)
     envs_.reset(seed=0)
-    envs_.envs[0].unwrapped.set_values({"k_leak": math.nan})
+    envs_.envs[0].unwrapped.set_values({"k_leak": -1.0})
     _, _, terminated, truncated, infos = envs_.step(np.array([1, 1]))
     assert truncated[0] and not truncated[1]
     assert infos["_fmu_error"][0] and "k_leak" in infos["fmu_error"][0]
@@ -187,7 +203,7 @@ def test_training_loop_survives_failures_in_a_vector_env():
 def test_fmu_messages_go_to_logging_not_stdout(capfd, caplog):
     env = gym.make("BlowOut-v0")
     env.reset(seed=0)
-    env.unwrapped.set_values({"k_leak": math.nan})
+    env.unwrapped.set_values({"k_leak": -1.0})
     with caplog.at_level(logging.DEBUG, logger="envs.fmu_env"):
         env.step(1)
     env.close()
@@ -320,7 +336,7 @@ def test_snapshots_branch_an_episode_exactly():
     for (obs_a, r_a), (obs_b, r_b) in zip(first, again):
         np.testing.assert_array_equal(obs_a, obs_b)
         assert r_a == r_b  # the reward's switch term comes back with the snapshot too
-    env.unwrapped.set_values({"k_leak": math.nan})
+    env.unwrapped.set_values({"k_leak": -1.0})
     env.step(1)  # an error replaces the instance at the next reset
     env.reset()
     with pytest.raises(FMUEnvError, match="instance that is gone"):

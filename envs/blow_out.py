@@ -195,7 +195,7 @@ class BlowOutEnv(FMUEnv):
     def restore_task_state(self, state):
         self._previous_action = state
 
-    def compute_reward(self, outputs, action):
+    def step_reward(self, outputs, action):
         action = int(action)
         level = outputs[self._level_name]
         fraction = level / self.w_max

@@ -185,7 +185,7 @@ class DescribedFMUEnv(FMUEnv):
             high += max(weight * a, weight * b)
         return (float(low), float(high))
 
-    def compute_reward(self, outputs, action):
+    def step_reward(self, outputs, action):
         terms = {name: weight * outputs[name] for name, weight in self.reward_weights.items()}
         return sum(terms.values()), terms
 

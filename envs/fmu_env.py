@@ -17,7 +17,7 @@ request) ends the episode as ``terminated``; an Error ends it as ``truncated`` (
 is not terminal, the simulation is just lost) with the FMU's message in
 ``info["fmu_error"]``, and the next `reset` starts a fresh instance.
 
-Subclasses give the task: `compute_reward` and `is_terminated` see the outputs of each
+Subclasses give the task: `step_reward` and `is_terminated` see the outputs of each
 step by FMU variable name, in SI units.
 """
 
@@ -327,7 +327,7 @@ class FMUEnv(gym.Env):
 
     # ------------------------------------------------------------------ the task (override)
 
-    def compute_reward(self, outputs: dict[str, float], action: Any) -> tuple[float, dict[str, float]]:
+    def step_reward(self, outputs: dict[str, float], action: Any) -> tuple[float, dict[str, float]]:
         """The reward of the step that produced ``outputs``, and its terms by name."""
         return 0.0, {}
 
@@ -546,7 +546,7 @@ class FMUEnv(gym.Env):
 
         values = self._outputs_si()
         outputs = self._outputs_dict(values)
-        reward, terms = self.compute_reward(outputs, action)
+        reward, terms = self.step_reward(outputs, action)
         obs = self._observe(values)
         self._last_obs = obs
         terminated = stop_request or self.is_terminated(outputs)

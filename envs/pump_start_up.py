@@ -501,7 +501,7 @@ class PumpStartUpEnv(FMUEnv):
         n = self._fmu_names
         return outputs[n["episode_done"]] >= 0.5 or outputs[n["level_switch_min"]] >= 0.5 or outputs[n["max_pressure"]] >= 0.5
 
-    def compute_reward(self, outputs, action):
+    def step_reward(self, outputs, action):
         o = self._task_outputs(outputs)
         dt = self.step_size
         deviation = abs(self.target_flow_rate - o.flow_rate)
@@ -514,7 +514,7 @@ class PumpStartUpEnv(FMUEnv):
         if not self._air_volume_exceeded and o.air_mass_total > self.air_volume_max:
             self._air_volume_exceeded = True
             air_volume = -self.air_volume_penalty
-        # compute_reward runs after the step is counted: this is the last step if it reaches max_time
+        # step_reward runs after the step is counted: this is the last step if it reaches max_time
         timed_out = self._elapsed_steps >= self.episode_steps and not self._ended_by_the_plant(outputs)
         terms = {
             "flow_rate": dt * flow_rate_reward,

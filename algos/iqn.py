@@ -126,6 +126,8 @@ class Args:
     """pre-fill the replay buffer with this many episodes of the environment's expert (its `expert_policy()`), as in DQfD; they stay while the buffer holds them"""
     demo_margin: float = 0.0
     """DQfD's large-margin loss on the expert's transitions: each other action's expected return is pushed this far (in reward units) below the expert's (0: off)"""
+    demo_margin_weight: float = 1.0
+    """the margin loss's weight beside the distributional loss (DQfD's λ2 is 1); C51's and OS-C51's loss is a cross-entropy in nats, not in reward units, and a weight of 1 drowns it there"""
     demo_batch_share: Optional[float] = None
     """the share of every batch drawn from the demonstrations, e.g. 0.25 (DQfD keeps them in every batch); None: uniform over the whole buffer, where their share falls as the agent's own steps fill it"""
     n_step_stop_at_exploration: bool = False
@@ -214,6 +216,8 @@ def check_args(args: Args) -> None:
         )
     if args.max_grad_norm < 0:
         errors.append(f"--max-grad-norm ({args.max_grad_norm}) must be >= 0 (0: no clipping).")
+    if args.demo_margin < 0 or args.demo_margin_weight < 0:
+        errors.append(f"--demo-margin ({args.demo_margin}) and --demo-margin-weight ({args.demo_margin_weight}) must be >= 0.")
     if errors:
         raise SystemExit("error: " + "\n       ".join(errors))
 
@@ -780,7 +784,7 @@ def main(args: Args) -> None:
                 loss = td_loss
                 if args.demo_margin > 0:  # on the expected return, the mean over the sampled levels
                     demo_loss = margin_loss(all_quantiles.mean(1), data.actions, data.demos, args.demo_margin)
-                    loss = loss + demo_loss
+                    loss = loss + args.demo_margin_weight * demo_loss
 
                 optimizer.zero_grad()
                 loss.backward()

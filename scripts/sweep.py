@@ -18,18 +18,25 @@ from a built-in space per algorithm (``SPACES``) or from a TOML file of yours
 The objective is the greedy return the script prints at every ``--eval-interval``
 (``eval/greedy_return``): each evaluation is reported to Optuna as it happens, so that the
 pruner (median by default) stops a bad trial early, and the trial's value is the mean of
-its last ``--last-evaluations`` evaluations, not one lucky one. A trial whose run fails
-(bad flags, an FMU failure that kills the process) is marked failed with its last output
-lines and the sweep goes on; Ctrl-C stops the running trials cleanly (each saves its model
-and checkpoint), marks them failed, and leaves a study that the same command continues.
+its last ``--last-evaluations`` evaluations, not one lucky one. ``--sampler`` proposes the
+flags: TPE (Optuna's default), multivariate TPE, or at random. A trial whose run fails (bad
+flags, an FMU failure that kills the process) is marked failed with its last output lines
+and the sweep goes on; Ctrl-C stops the running trials cleanly (each saves its model and
+checkpoint) and marks them failed, with the user attributes ``interrupted`` and
+``checkpoint`` (the file to ``--resume`` the run from), both in ``trials.csv``. As in RL Zoo,
+only complete, pruned and running trials count toward ``--trials``: failed and interrupted
+ones are replaced, so the same command after a Ctrl-C runs the trials still missing. A
+worker stops after 3 failed trials in a row, which bad flags would otherwise repeat forever.
 
 The study lives in ``--storage``: by default a journal file (``<out-dir>/<study>/journal.log``)
 that any number of processes on this machine share safely; any SQLAlchemy URL, e.g.
 ``postgresql://user@host/db``, for many machines: the same command on each joins one study
-(``--study``, loaded if it exists), until the study holds ``--trials`` trials.
-``--workers K`` runs K worker processes here. At the end, or with ``--report`` on an
-existing study: the best trial's command, every trial in ``trials.csv``, and the figures
-``optimization_history.png`` and ``param_importances.png``, in ``<out-dir>/<study>/``.
+(``--study``, loaded if it exists; on a fresh PostgreSQL database one process at a time
+creates Optuna's tables), until the study holds ``--trials`` trials (workers that finish at
+the same moment may each start one more). ``--workers K`` runs K worker processes here. At
+the end, or with ``--report`` on an existing study: the best trial's command, every trial
+in ``trials.csv``, and the figures ``optimization_history.png`` and
+``param_importances.png``, in ``<out-dir>/<study>/``.
 
     python scripts/sweep.py --algo qrdqn --env-id BlowOut-v0 --trials 40 --workers 2
     python scripts/sweep.py --algo c51 --env-id CartPole-v1 --space my_space.toml --storage postgresql://me@db/sweeps \
@@ -92,6 +99,10 @@ SPACES = {
 #: the line each script prints after a greedy evaluation
 GREEDY_LINE = re.compile(r"global_step=(\d+), greedy_return=(\S+)")
 INTERRUPTED = (130, 143, -signal.SIGINT, -signal.SIGTERM)
+#: a worker that fails this many trials in a row stops: its runs fail for a reason no sampled flag changes
+MAX_FAILURES_IN_A_ROW = 3
+#: the PostgreSQL advisory lock under which a process creates Optuna's tables: any fixed key, the same everywhere
+TABLES_LOCK_KEY = int.from_bytes(b"sweep.py", "big")
 
 
 @dataclass
@@ -101,7 +112,8 @@ class Args:
     env_id: str = "BlowOut-v0"
     """the environment of every trial (FMU-v0 too: give its description in --fixed-flags)"""
     trials: int = 40
-    """the study's size: workers here and on other machines start trials until it holds this many"""
+    """the study's size: workers here and on other machines start trials until it holds this many complete, pruned
+    or running ones (failed and interrupted ones are replaced)"""
     fixed_flags: str = "--total-timesteps 20000 --eval-interval 2000 --eval-episodes 1"
     """flags every trial gets, before the sampled ones: one shell-quoted string, given as --fixed-flags="..." """
     space: str | None = None
@@ -115,6 +127,11 @@ class Args:
     pruner_warmup_fraction: float = 1 / 3
     """nor before a trial has run this fraction of its --total-timesteps (RL Zoo: a third of its evaluations),
     since an untrained network's greedy return says nothing"""
+    sampler: Literal["tpe", "multivariate-tpe", "random"] = "tpe"
+    """how the flags are proposed: TPE, each flag on its own (Optuna's default); TPE of the flags jointly, which
+    learns how they go together (learning rate and batch size, say); or at random"""
+    sampler_startup_trials: int = 10
+    """TPE proposes at random until the study holds this many finished trials (Optuna's n_startup_trials)"""
     storage: str | None = None
     """a journal file, or an SQLAlchemy URL such as postgresql://user@host/db (default: <out-dir>/<study>/journal.log)"""
     study: str | None = None
@@ -183,15 +200,54 @@ def suggest(trial, space: dict[str, dict]) -> list[str]:
 
 
 def open_storage(url_or_path: str):
-    """An SQLAlchemy URL, anything else as a journal file that processes share through a lock. A plain
-    postgresql:// URL gets the driver of the sweep extra, psycopg 3 (SQLAlchemy < 2.1 would pick psycopg2)."""
+    """An SQLAlchemy URL as Optuna's RDBStorage, anything else as a journal file that processes share through a
+    lock. A plain postgresql:// URL gets the driver of the sweep extra, psycopg 3 (SQLAlchemy < 2.1 would pick
+    psycopg2). A server that cannot be reached stops with one line that says which and what to check."""
     optuna = optuna_module()
-    if url_or_path.startswith("postgresql://"):
-        return "postgresql+psycopg://" + url_or_path[len("postgresql://") :]
-    if "://" in url_or_path:
-        return url_or_path
-    Path(url_or_path).parent.mkdir(parents=True, exist_ok=True)
-    return optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(url_or_path))
+    if "://" not in url_or_path:
+        Path(url_or_path).parent.mkdir(parents=True, exist_ok=True)
+        return optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(url_or_path))
+    import sqlalchemy
+
+    url = url_or_path
+    if url.startswith("postgresql://"):
+        url = "postgresql+psycopg://" + url[len("postgresql://") :]
+    try:
+        if url.startswith("postgresql"):
+            return rdb_storage_under_lock(url)
+        return optuna.storages.RDBStorage(url)
+    except sqlalchemy.exc.OperationalError as error:
+        reason = "; ".join(" ".join(line.split()) for line in str(error.orig or error).splitlines() if line.strip())
+        raise SystemExit(
+            f"error: cannot open the storage {shown(url_or_path)}: {reason} (check the URL's host, port, database and "
+            "user, and that the server is running)"
+        ) from None
+
+
+def rdb_storage_under_lock(url: str):
+    """Optuna's RDBStorage on PostgreSQL, built while this process holds an advisory lock: building it creates the
+    tables that are missing, and two processes creating them at once on a fresh database collide (UniqueViolation
+    on CREATE TYPE studydirection). The lock is held by a transaction on a connection of its own, whose end
+    releases it."""
+    import sqlalchemy
+
+    optuna = optuna_module()
+    lock_engine = sqlalchemy.create_engine(url, poolclass=sqlalchemy.pool.NullPool)
+    try:
+        with lock_engine.begin() as connection:
+            connection.execute(sqlalchemy.text("SELECT pg_advisory_xact_lock(:key)"), {"key": TABLES_LOCK_KEY})
+            return optuna.storages.RDBStorage(url)
+    finally:
+        lock_engine.dispose()
+
+
+def shown(storage: str) -> str:
+    """The storage as messages show it: a URL without its password."""
+    if "://" not in storage:
+        return storage
+    import sqlalchemy
+
+    return sqlalchemy.engine.make_url(storage).render_as_string(hide_password=True)
 
 
 def study_paths(args: Args) -> tuple[str, Path, str]:
@@ -213,40 +269,45 @@ def make_objective(args: Args, space: dict, folder: Path, fixed: list[str]):
         trial_dir = folder / f"trial_{trial.number:04d}"
         trial_dir.mkdir(parents=True, exist_ok=True)
         returns, last_lines = [], deque(maxlen=20)
-        with (
-            open(trial_dir / "log.txt", "w", buffering=1) as log,
-            subprocess.Popen(
-                [sys.executable, str(ALGOS_DIR / f"{args.algo}.py"), *command[2:]],
-                cwd=trial_dir,
-                env=env,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.STDOUT,
-                text=True,
-            ) as process,
-        ):
-            try:
-                for line in process.stdout:
-                    log.write(line)
-                    last_lines.append(line)
-                    evaluation = GREEDY_LINE.match(line)
-                    if evaluation:
-                        step, value = int(evaluation.group(1)), float(evaluation.group(2))
-                        returns.append(value)
-                        trial.report(value, step)
-                        if trial.should_prune():
-                            process.terminate()
+        try:
+            with (
+                open(trial_dir / "log.txt", "w", buffering=1) as log,
+                subprocess.Popen(
+                    [sys.executable, str(ALGOS_DIR / f"{args.algo}.py"), *command[2:]],
+                    cwd=trial_dir,
+                    env=env,
+                    stdout=subprocess.PIPE,
+                    stderr=subprocess.STDOUT,
+                    text=True,
+                ) as process,
+            ):
+                try:
+                    for line in process.stdout:
+                        log.write(line)
+                        last_lines.append(line)
+                        evaluation = GREEDY_LINE.match(line)
+                        if evaluation:
+                            step, value = int(evaluation.group(1)), float(evaluation.group(2))
+                            returns.append(value)
+                            trial.report(value, step)
+                            if trial.should_prune():
+                                process.terminate()
+                                process.wait()
+                                print(f"trial {trial.number}: pruned at step {step} (greedy return {value:.2f})", flush=True)
+                                raise optuna.TrialPruned(f"greedy return {value} at step {step}")
+                    code = process.wait()
+                finally:
+                    if process.poll() is None:  # interrupted here; Ctrl-C reached the run too, unless it went to us alone
+                        try:
+                            process.wait(timeout=10)
+                        except subprocess.TimeoutExpired:  # the run saves its model and checkpoint on SIGINT
+                            process.send_signal(signal.SIGINT)
                             process.wait()
-                            print(f"trial {trial.number}: pruned at step {step} (greedy return {value:.2f})", flush=True)
-                            raise optuna.TrialPruned(f"greedy return {value} at step {step}")
-                code = process.wait()
-            finally:
-                if process.poll() is None:  # interrupted here; Ctrl-C reached the run too, unless it went to us alone
-                    try:
-                        process.wait(timeout=10)
-                    except subprocess.TimeoutExpired:  # the run saves its model and checkpoint on SIGINT
-                        process.send_signal(signal.SIGINT)
-                        process.wait()
+        except KeyboardInterrupt:
+            mark_interrupted(trial, trial_dir)
+            raise
         if code in INTERRUPTED:
+            mark_interrupted(trial, trial_dir)
             raise KeyboardInterrupt
         if code != 0:
             trial.set_user_attr("last_output", "".join(last_lines))
@@ -260,14 +321,75 @@ def make_objective(args: Args, space: dict, folder: Path, fixed: list[str]):
     return objective
 
 
-def work(args: Args, index: int, n_trials: int) -> None:
-    """One worker: trials of the study, one at a time, up to its share or until the study is full."""
+def mark_interrupted(trial, trial_dir: Path) -> None:
+    """Optuna has no interrupted state: the trial fails, and these user attributes tell it from a run that failed
+    and say where its run can be resumed from (python algos/<algo>.py --resume <checkpoint>)."""
+    trial.set_user_attr("interrupted", True)
+    checkpoint = next(trial_dir.glob("runs/*/checkpoint.pt"), None)  # what the run saved on SIGINT
+    if checkpoint is not None:
+        trial.set_user_attr("checkpoint", str(checkpoint.resolve()))
+
+
+def counted_states() -> tuple:
+    """The trials that count toward --trials, as in RL Zoo: the running ones too, else every worker would start one
+    more when the study is nearly full; not the failed or interrupted ones, which are replaced."""
+    from optuna.trial import TrialState
+
+    return TrialState.COMPLETE, TrialState.PRUNED, TrialState.RUNNING
+
+
+def counted_trials(study) -> int:
+    return len(study.get_trials(deepcopy=False, states=counted_states()))
+
+
+def make_sampler(args: Args, index: int):
+    """Worker ``index``'s sampler, of --sampler."""
+    optuna = optuna_module()
+    seed = None if args.seed is None else args.seed + index
+    if args.sampler == "random":
+        return optuna.samplers.RandomSampler(seed=seed)
+    return optuna.samplers.TPESampler(
+        n_startup_trials=args.sampler_startup_trials, multivariate=args.sampler == "multivariate-tpe", seed=seed
+    )
+
+
+def stop_after_failures_in_a_row(index: int):
+    """A callback that stops worker ``index`` after MAX_FAILURES_IN_A_ROW failed trials in a row: with failed trials
+    replaced, a run that always fails would otherwise be started forever."""
+    from optuna.trial import TrialState
+
+    failures_in_a_row = 0
+
+    def callback(study, trial) -> None:
+        nonlocal failures_in_a_row
+        failures_in_a_row = failures_in_a_row + 1 if trial.state == TrialState.FAIL else 0
+        if failures_in_a_row >= MAX_FAILURES_IN_A_ROW:
+            print(
+                f"worker {index}: stopped after {failures_in_a_row} failed trials in a row (the last: trial {trial.number}, "
+                "its output in its log.txt)",
+                flush=True,
+            )
+            study.stop()
+
+    return callback
+
+
+def interrupt_once(signum, frame) -> None:
+    """SIGINT stops a worker's trial once: a second one (main passes Ctrl-C on to its workers, which the terminal
+    reached too) must not cut short the wait for the run to save its checkpoint."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    raise KeyboardInterrupt
+
+
+def work(args: Args, index: int) -> None:
+    """One worker: trials of the study, one at a time, until the study is full."""
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not where SIGINT was ignored
+        signal.signal(signal.SIGINT, interrupt_once)
     optuna = optuna_module()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     name, folder, storage = study_paths(args)
     fixed = fixed_flags(args)
     space = load_space(args, flag_names(args.algo))
-    sampler = optuna.samplers.TPESampler(seed=None if args.seed is None else args.seed + index)
     warmup_steps = int(args.pruner_warmup_fraction * total_timesteps(args, fixed))
     pruner = (
         optuna.pruners.MedianPruner(n_startup_trials=args.pruner_startup_trials, n_warmup_steps=warmup_steps)
@@ -277,17 +399,21 @@ def work(args: Args, index: int, n_trials: int) -> None:
     study = optuna.create_study(
         study_name=name,
         storage=open_storage(storage),
-        sampler=sampler,
+        sampler=make_sampler(args, index),
         pruner=pruner,
         direction="maximize",
         load_if_exists=True,
     )
+    if counted_trials(study) >= args.trials:  # filled by other machines since main counted
+        return
     try:
         study.optimize(
             make_objective(args, space, folder, fixed),
-            n_trials=n_trials,
             catch=(TrialFailed,),
-            callbacks=[optuna.study.MaxTrialsCallback(args.trials, states=None)],
+            callbacks=[
+                optuna.study.MaxTrialsCallback(args.trials, states=counted_states()),
+                stop_after_failures_in_a_row(index),
+            ],
         )
     except KeyboardInterrupt:
         sys.exit(130)
@@ -333,14 +459,15 @@ def report(args: Args) -> None:
     try:
         study = optuna.load_study(study_name=name, storage=open_storage(storage))
     except KeyError:
-        raise SystemExit(f"error: no study {name} in {storage}") from None
+        raise SystemExit(f"error: no study {name} in {shown(storage)}") from None
     trials = study.get_trials(deepcopy=False)
     states = {state: sum(t.state == state for t in trials) for state in optuna.trial.TrialState}
+    interrupted = sum(bool(t.user_attrs.get("interrupted")) for t in trials)
     folder.mkdir(parents=True, exist_ok=True)
     params = sorted({param for t in trials for param in t.params})
     with open(folder / "trials.csv", "w", newline="") as file:
         writer = csv.writer(file)
-        writer.writerow(["number", "state", "value", "seconds", "last_step", *params, "command"])
+        writer.writerow(["number", "state", "interrupted", "value", "seconds", "last_step", *params, "command", "checkpoint"])
         for t in trials:
             seconds = (t.datetime_complete - t.datetime_start).total_seconds() if t.datetime_complete else ""
             last_step = max(t.intermediate_values, default="")
@@ -348,17 +475,19 @@ def report(args: Args) -> None:
                 [
                     t.number,
                     t.state.name,
+                    "yes" if t.user_attrs.get("interrupted") else "",
                     "" if t.value is None else t.value,
                     seconds,
                     last_step,
                     *(t.params.get(p, "") for p in params),
                     t.user_attrs.get("command", ""),
+                    t.user_attrs.get("checkpoint", ""),
                 ]
             )
     print(
-        f"study {name} ({storage}): {len(trials)} trials, {states[optuna.trial.TrialState.COMPLETE]} complete, "
-        f"{states[optuna.trial.TrialState.PRUNED]} pruned, {states[optuna.trial.TrialState.FAIL]} failed, "
-        f"{states[optuna.trial.TrialState.RUNNING]} running"
+        f"study {name} ({shown(storage)}): {len(trials)} trials, {states[optuna.trial.TrialState.COMPLETE]} complete, "
+        f"{states[optuna.trial.TrialState.PRUNED]} pruned, {states[optuna.trial.TrialState.FAIL]} failed "
+        f"({interrupted} interrupted), {states[optuna.trial.TrialState.RUNNING]} running"
     )
     print(f"wrote {folder / 'trials.csv'}")
     if not states[optuna.trial.TrialState.COMPLETE]:
@@ -391,6 +520,8 @@ def report(args: Args) -> None:
 def main(args: Args) -> None:
     if args.trials < 1 or args.workers < 1 or args.last_evaluations < 1:
         raise SystemExit("error: --trials, --workers and --last-evaluations must be >= 1")
+    if args.sampler_startup_trials < 0:
+        raise SystemExit(f"error: --sampler-startup-trials ({args.sampler_startup_trials}) must be >= 0")
     if not 0 <= args.pruner_warmup_fraction < 1:
         raise SystemExit(f"error: --pruner-warmup-fraction ({args.pruner_warmup_fraction}) must lie in [0, 1)")
     optuna = optuna_module()
@@ -407,19 +538,19 @@ def main(args: Args) -> None:
             study.set_user_attr(key, value)
         elif started_with != value:
             raise SystemExit(
-                f"error: study {name} in {storage} was started with --{key.replace('_', '-')} "
+                f"error: study {name} in {shown(storage)} was started with --{key.replace('_', '-')} "
                 f"{started_with!r}, not {value!r}: give another --study"
             )
-    remaining = args.trials - len(study.get_trials(deepcopy=False))
+    so_far = counted_trials(study)
+    remaining = max(args.trials - so_far, 0)
     print(
-        f"study {name} in {storage}: {args.trials - remaining} trials so far, {max(remaining, 0)} to go on "
-        f"{args.workers} worker(s) here",
+        f"study {name} in {shown(storage)}: {so_far} trials so far (complete, pruned or running; failed "
+        f"and interrupted ones are replaced), {remaining} to go on {min(args.workers, remaining)} worker(s) here",
         flush=True,
     )
     start = time.time()
-    shares = [remaining // args.workers + (i < remaining % args.workers) for i in range(args.workers)]
     context = multiprocessing.get_context("spawn")
-    workers = [context.Process(target=work, args=(args, i, share)) for i, share in enumerate(shares) if share > 0]
+    workers = [context.Process(target=work, args=(args, i)) for i in range(min(args.workers, remaining))]
     for worker in workers:
         worker.start()
     try:
@@ -431,7 +562,7 @@ def main(args: Args) -> None:
                 os.kill(worker.pid, signal.SIGINT)
         for worker in workers:
             worker.join()
-        print(f"stopped after {time.time() - start:.0f} s; the same command continues the study {name} in {storage}")
+        print(f"stopped after {time.time() - start:.0f} s; the same command continues the study {name} in {shown(storage)}")
         sys.exit(130)
     print(f"sweep done in {time.time() - start:.0f} s")
     report(args)

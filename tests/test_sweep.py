@@ -18,16 +18,19 @@ from optuna.storages import JournalStorage
 from optuna.storages.journal import JournalFileBackend
 from optuna.trial import TrialState
 
+from conftest import load_script
+
 REPO = Path(__file__).resolve().parents[1]
 SWEEP = REPO / "scripts" / "sweep.py"
 REPRODUCE = REPO / "scripts" / "reproduce_thesis.py"
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
-#: c51.py on CartPole-v1 for 4,000 steps with a greedy evaluation every 500: a trial of a few seconds
-CARTPOLE_FLAGS = (
-    "--fixed-flags=--total-timesteps 4000 --learning-starts 1000 --eval-interval 500 --eval-episodes 2 "
-    "--batch-size 64 --train-frequency 2 --target-network-frequency 250 --exploration-fraction 0.16 "
-    "--end-e 0.04 --n-atoms 51"
+#: a run on CartPole-v1 for 4,000 steps with a greedy evaluation every 500: a trial of a few seconds
+CARTPOLE_RUN = (
+    "--total-timesteps 4000 --learning-starts 1000 --eval-interval 500 --eval-episodes 2 "
+    "--batch-size 64 --train-frequency 2 --target-network-frequency 250 --exploration-fraction 0.16 --end-e 0.04"
 )
+#: the same run of c51.py
+CARTPOLE_FLAGS = f"--fixed-flags={CARTPOLE_RUN} --n-atoms 51"
 #: half the trials cannot learn (learning rate 0): the pruner has something to cut
 LEARNING_RATE_SPACE = "[learning-rate]\nchoices = [0.0023, 0.0]\n"
 
@@ -109,7 +112,7 @@ def test_two_workers_on_one_journal_file_sweep_six_trials_prune_and_print_a_comm
     check_sweep_of_six_trials(tmp_path)
 
 
-def test_a_failing_trial_is_marked_failed_with_its_last_lines_and_the_sweep_goes_on(tmp_path):
+def test_a_failing_trial_is_marked_failed_with_its_last_lines_and_a_worker_stops_after_three_in_a_row(tmp_path):
     # a batch larger than the buffer: every trial's run stops at its flag check
     (tmp_path / "space.toml").write_text("[batch-size]\nchoices = [5000]\n")
     result = sweep(
@@ -125,8 +128,11 @@ def test_a_failing_trial_is_marked_failed_with_its_last_lines_and_the_sweep_goes
         "--fixed-flags=--total-timesteps 2000 --buffer-size 1000",
     )
     assert result.returncode == 0, result.stderr[-3000:]
-    assert "2 trials, 0 complete, 0 pruned, 2 failed" in result.stdout
+    # failed trials do not count toward --trials 2: the worker replaces them until three have failed in a row
+    assert "worker 0: stopped after 3 failed trials in a row (the last: trial 2" in result.stdout
+    assert "3 trials, 0 complete, 0 pruned, 3 failed (0 interrupted), 0 running" in result.stdout
     study = journal_study(tmp_path / "sweeps/qrdqn__CartPole-v1/journal.log", "qrdqn__CartPole-v1")
+    assert len(study.trials) == 3
     for trial in study.trials:
         assert trial.state == TrialState.FAIL
         assert "--batch-size (5000) is larger than --buffer-size (1000)" in trial.user_attrs["last_output"]
@@ -148,19 +154,63 @@ def test_a_failing_trial_is_marked_failed_with_its_last_lines_and_the_sweep_goes
     )
 
 
-def test_ctrl_c_stops_the_sweep_cleanly_and_the_study_stays_valid(tmp_path):
+def test_failed_trials_are_replaced_until_the_study_holds_trials_complete_ones_with_the_random_sampler(tmp_path):
+    # half the batch sizes fail the run's flag check; the random sampler's seed 6 draws 5000, 5000, 64, 5000, 64
+    (tmp_path / "space.toml").write_text("[batch-size]\nchoices = [5000, 64]\n")
+    flags = (
+        "--fixed-flags=--total-timesteps 1500 --learning-starts 500 --eval-interval 500 --eval-episodes 1 --buffer-size 1000"
+    )
+    result = sweep(
+        tmp_path,
+        *("--algo", "qrdqn", "--env-id", "CartPole-v1", "--trials", "2", "--space", "space.toml"),
+        *("--sampler", "random", "--seed", "6", flags),
+    )
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    study = journal_study(tmp_path / "sweeps/qrdqn__CartPole-v1/journal.log", "qrdqn__CartPole-v1")
+    assert [(t.params["batch-size"], t.state) for t in study.trials] == [
+        (5000, TrialState.FAIL),
+        (5000, TrialState.FAIL),
+        (64, TrialState.COMPLETE),
+        (5000, TrialState.FAIL),
+        (64, TrialState.COMPLETE),
+    ]
+    assert "5 trials, 2 complete, 0 pruned, 3 failed (0 interrupted), 0 running" in result.stdout
+    assert "in a row" not in result.stdout  # two failures in a row do not stop the worker
+
+
+def test_each_sampler_is_built_as_asked_and_a_bad_one_stops_with_a_message(tmp_path):
+    sweep_module = load_script("scripts/sweep.py")
+    tpe = sweep_module.make_sampler(sweep_module.Args(sampler="tpe", sampler_startup_trials=4), 0)
+    assert isinstance(tpe, optuna.samplers.TPESampler) and tpe._n_startup_trials == 4 and not tpe._multivariate
+    multivariate = sweep_module.make_sampler(sweep_module.Args(sampler="multivariate-tpe"), 0)
+    assert isinstance(multivariate, optuna.samplers.TPESampler) and multivariate._multivariate
+    assert multivariate._n_startup_trials == 10  # Optuna's default
+    random_sampler = sweep_module.make_sampler(sweep_module.Args(sampler="random", seed=6), 1)
+    assert isinstance(random_sampler, optuna.samplers.RandomSampler)
+    assert random_sampler._rng.rng.random() == optuna.samplers.RandomSampler(seed=7)._rng.rng.random()  # worker 1: seed + 1
+    for name in ("tpe", "multivariate-tpe", "random"):  # each proposes flags of a built-in space, TPE past its startup trial
+        sampler = sweep_module.make_sampler(sweep_module.Args(sampler=name, sampler_startup_trials=1, seed=0), 0)
+        study = optuna.create_study(sampler=sampler, direction="maximize")
+        study.optimize(lambda trial: len(sweep_module.suggest(trial, sweep_module.SPACES["qrdqn"])), n_trials=3)
+        assert [t.state for t in study.trials] == [TrialState.COMPLETE] * 3
+        assert all(t.params.keys() == sweep_module.SPACES["qrdqn"].keys() for t in study.trials)
+    bad = sweep(tmp_path, "--sampler", "cmaes")
+    assert bad.returncode != 0 and "cmaes" in bad.stderr and "multivariate-tpe" in bad.stderr
+    negative = sweep(tmp_path, "--sampler-startup-trials", "-1")
+    assert negative.returncode != 0 and "error: --sampler-startup-trials (-1) must be >= 0" in negative.stderr
+    assert not (tmp_path / "sweeps").exists()
+
+
+def test_ctrl_c_stops_the_sweep_cleanly_marks_the_trial_interrupted_and_the_same_command_completes_the_study(tmp_path):
+    (tmp_path / "space.toml").write_text(LEARNING_RATE_SPACE)
+    command = [
+        sys.executable,
+        str(SWEEP),
+        *("--algo", "qrdqn", "--env-id", "CartPole-v1", "--trials", "2", "--space", "space.toml"),
+        f"--fixed-flags={CARTPOLE_RUN}",
+    ]
     process = subprocess.Popen(
-        [
-            sys.executable,
-            str(SWEEP),
-            "--algo",
-            "qrdqn",
-            "--env-id",
-            "BlowOut-v0",
-            "--trials",
-            "3",
-            "--fixed-flags=--total-timesteps 50000 --eval-interval 1000 --eval-episodes 1",
-        ],
+        command,
         cwd=tmp_path,
         env=ENV,
         stdout=subprocess.PIPE,
@@ -173,7 +223,8 @@ def test_ctrl_c_stops_the_sweep_cleanly_and_the_study_stays_valid(tmp_path):
     for line in process.stdout:
         if line.startswith("trial 0: python"):
             break
-    log = tmp_path / "sweeps/qrdqn__BlowOut-v0/trial_0000/log.txt"
+    folder = tmp_path / "sweeps/qrdqn__CartPole-v1"
+    log = folder / "trial_0000/log.txt"
     deadline = time.time() + 120
     # wait until the run is training (its first evaluation), not for a fixed time: a slow start
     # would otherwise take the signal before the run's handler is installed
@@ -183,14 +234,27 @@ def test_ctrl_c_stops_the_sweep_cleanly_and_the_study_stays_valid(tmp_path):
     os.killpg(process.pid, signal.SIGINT)  # what Ctrl-C does: the whole foreground group
     output = process.stdout.read()
     assert process.wait(timeout=120) == 130, output
-    assert "the same command continues the study qrdqn__BlowOut-v0" in output
-    study = journal_study(tmp_path / "sweeps/qrdqn__BlowOut-v0/journal.log", "qrdqn__BlowOut-v0")
-    assert [t.state for t in study.trials] == [TrialState.FAIL]  # nothing left running
-    # the interrupted run saved its model and checkpoint
-    (run_dir,) = (tmp_path / "sweeps/qrdqn__BlowOut-v0/trial_0000/runs").iterdir()
+    assert "the same command continues the study qrdqn__CartPole-v1" in output
+    (interrupted,) = journal_study(folder / "journal.log", "qrdqn__CartPole-v1").trials
+    assert interrupted.state == TrialState.FAIL  # nothing left running
+    # the interrupted run saved its model and checkpoint, and the trial says where
+    (run_dir,) = (folder / "trial_0000/runs").iterdir()
     assert (run_dir / "checkpoint.pt").exists() and (run_dir / "qrdqn.pt").exists()
-    report = sweep(tmp_path, "--algo", "qrdqn", "--env-id", "BlowOut-v0", "--report")
-    assert report.returncode == 0 and "1 trials, 0 complete, 0 pruned, 1 failed, 0 running" in report.stdout
+    assert interrupted.user_attrs["interrupted"] is True
+    assert interrupted.user_attrs["checkpoint"] == str((run_dir / "checkpoint.pt").resolve())
+    report = sweep(tmp_path, "--algo", "qrdqn", "--env-id", "CartPole-v1", "--report")
+    assert report.returncode == 0 and "1 trials, 0 complete, 0 pruned, 1 failed (1 interrupted), 0 running" in report.stdout
+    header, row = (folder / "trials.csv").read_text().splitlines()
+    assert header.startswith("number,state,interrupted,") and header.endswith(",command,checkpoint")
+    assert row.startswith("0,FAIL,yes,") and row.endswith(str((run_dir / "checkpoint.pt").resolve()))
+
+    # the interrupted trial does not count: the same command runs two trials more
+    again = subprocess.run(command, cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]
+    assert "0 trials so far" in again.stdout and "2 to go on 1 worker(s) here" in again.stdout
+    trials = journal_study(folder / "journal.log", "qrdqn__CartPole-v1").trials
+    assert [t.state for t in trials[1:]] == [TrialState.COMPLETE, TrialState.COMPLETE]  # the median pruner's 5 startup
+    assert "3 trials, 2 complete, 0 pruned, 1 failed (1 interrupted), 0 running" in again.stdout
 
 
 @pytest.mark.parametrize(
@@ -275,17 +339,37 @@ def postgres_bin() -> Path:
     return found[-1].parent
 
 
+def as_postgres_user() -> list[str]:
+    """The prefix that runs a PostgreSQL program as the postgres user when the tests run as root (initdb refuses root)."""
+    return ["runuser", "-u", "postgres", "--"] if os.geteuid() == 0 else []
+
+
+def createdb(postgres_url: str, database: str) -> str:
+    """A new, empty database on the server of ``postgres_url``; returns its URL."""
+    port = postgres_url.rsplit(":", 1)[1]
+    subprocess.run(
+        [*as_postgres_user(), str(postgres_bin() / "createdb"), "-h", "127.0.0.1", "-p", port, "-U", "postgres", database],
+        check=True,
+        capture_output=True,
+    )
+    return f"{postgres_url}/{database}"
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
 @pytest.fixture(scope="module")
 def postgres_url():
     """A PostgreSQL cluster in a temporary directory on a free port, as the postgres user when run as root."""
     bin_dir = postgres_bin()
-    as_user = ["runuser", "-u", "postgres", "--"] if os.geteuid() == 0 else []
+    as_user = as_postgres_user()
     folder = Path(tempfile.mkdtemp(prefix="sweep_pg_"))
     if os.geteuid() == 0:
         shutil.chown(folder, "postgres")
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
+    port = free_port()
     data = folder / "data"
     subprocess.run(
         [*as_user, str(bin_dir / "initdb"), "-D", str(data), "--auth=trust", "-U", "postgres"], check=True, capture_output=True
@@ -307,13 +391,10 @@ def postgres_url():
         capture_output=True,
     )
     try:
+        url = f"postgresql://postgres@127.0.0.1:{port}"
         for database in ("sweep", "grid"):
-            subprocess.run(
-                [*as_user, str(bin_dir / "createdb"), "-h", "127.0.0.1", "-p", str(port), "-U", "postgres", database],
-                check=True,
-                capture_output=True,
-            )
-        yield f"postgresql://postgres@127.0.0.1:{port}"
+            createdb(url, database)
+        yield url
     finally:
         subprocess.run([*as_user, str(bin_dir / "pg_ctl"), "-D", str(data), "-m", "fast", "stop"], capture_output=True)
         shutil.rmtree(folder, ignore_errors=True)
@@ -325,3 +406,62 @@ def test_two_workers_sweep_against_a_real_postgresql_server(tmp_path, postgres_u
 
 def test_the_thesis_grid_on_postgresql_runs_each_run_exactly_once(tmp_path, postgres_url):
     check_grid(tmp_path, f"{postgres_url}/grid")
+
+
+#: a process that opens the storage of argv[1] and joins the study "joined" when a line comes on stdin
+JOIN_STUDY = """
+import sys
+
+import optuna
+import psycopg
+import sqlalchemy
+import sweep
+
+print("ready", flush=True)
+sys.stdin.readline()
+optuna.create_study(study_name="joined", storage=sweep.open_storage(sys.argv[1]), load_if_exists=True)
+print("joined", flush=True)
+"""
+
+
+def test_workers_that_start_at_the_same_moment_on_a_fresh_postgresql_database_all_join_the_study(postgres_url):
+    # without the advisory lock, two of them create Optuna's tables at once: UniqueViolation on CREATE TYPE
+    url = createdb(postgres_url, "fresh")
+    processes = [
+        subprocess.Popen(
+            [sys.executable, "-c", JOIN_STUDY, url],
+            cwd=REPO / "scripts",
+            env=ENV,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for _ in range(4)
+    ]
+    for process in processes:  # every one has imported what it needs and waits
+        assert process.stdout.readline() == "ready\n", process.communicate()[1][-3000:]
+    for process in processes:
+        process.stdin.write("\n")
+        process.stdin.flush()
+    for process in processes:
+        out, err = process.communicate(timeout=120)
+        assert process.returncode == 0 and out == "joined\n", err[-3000:]
+    study = optuna.load_study(study_name="joined", storage=url.replace("postgresql://", "postgresql+psycopg://"))
+    assert study.trials == []
+
+
+@pytest.mark.parametrize("what", ["no_server_on_the_port", "no_such_database"])
+def test_a_storage_that_cannot_be_reached_stops_with_one_line_that_says_which_and_hides_the_password(
+    tmp_path, postgres_url, what
+):
+    if what == "no_server_on_the_port":
+        url, reason = f"postgresql://postgres:secret@127.0.0.1:{free_port()}/sweep", "Connection refused"
+    else:
+        url, reason = postgres_url.replace("postgres@", "postgres:secret@") + "/nosuch", 'database "nosuch" does not exist'
+    result = sweep(tmp_path, "--algo", "c51", "--env-id", "CartPole-v1", "--storage", url)
+    assert result.returncode == 1
+    (line,) = result.stderr.splitlines()
+    assert line.startswith(f"error: cannot open the storage {url.replace(':secret@', ':***@')}: ")
+    assert reason in line and line.endswith("(check the URL's host, port, database and user, and that the server is running)")
+    assert "secret" not in result.stdout + result.stderr

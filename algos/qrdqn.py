@@ -550,6 +550,7 @@ def main(args: Args) -> None:
         run_dir = f"runs/{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
     else:
         run_dir = os.path.dirname(args.resume) or "."
+    run_dir = os.path.abspath(run_dir)  # TensorBoard's writer thread writes there even if the working directory changes
     try:  # fail now, not at the first save
         os.makedirs(run_dir, exist_ok=True)
         tempfile.TemporaryFile(dir=run_dir).close()

@@ -387,7 +387,7 @@ def check_interrupt_and_resume(script: str, module, tmp_path: Path) -> None:
     assert status == 130, printed[-3000:]
     (run_dir,) = (stopped / "runs").iterdir()
     checkpoint_path = run_dir / "checkpoint.pt"
-    assert f"checkpoint to runs/{run_dir.name}/checkpoint.pt; resume with: python " in printed
+    assert f"checkpoint to {run_dir.resolve()}/checkpoint.pt; resume with: python " in printed
     checkpoint = torch.load(checkpoint_path, weights_only=False)
     assert 1200 <= checkpoint["step"] < 4000 and checkpoint["replay_buffer"]["size"] > 500
     module.load_model(str(run_dir / f"{script}.pt"))
@@ -396,7 +396,7 @@ def check_interrupt_and_resume(script: str, module, tmp_path: Path) -> None:
 
     result = run_script(script, stopped, "--resume", f"runs/{run_dir.name}/checkpoint.pt")
     assert result.returncode == 0, result.stderr[-3000:]
-    assert f"resuming runs/{run_dir.name} at step {checkpoint['step']}/4000" in result.stdout
+    assert f"resuming {run_dir.resolve()} at step {checkpoint['step']}/4000" in result.stdout
     assert [path.name for path in (stopped / "runs").iterdir()] == [run_dir.name]  # the same run directory
     assert episodic_returns(run_dir) == episodic_returns(alone_dir)
     final, resumed = (torch.load(path / f"{script}.pt", weights_only=True) for path in (alone_dir, run_dir))

@@ -110,7 +110,7 @@ class Args:
     demo_margin: float = 0.0
     """DQfD's large-margin loss on the expert's transitions: each other action's expected return is pushed this far (in reward units) below the expert's (0: off)"""
     demo_margin_weight: float = 1.0
-    """the margin loss's weight beside the distributional loss (DQfD's λ2 is 1); C51's and OS-C51's loss is a cross-entropy in nats, not in reward units, and a weight of 1 drowns it there"""
+    """the margin loss's weight beside the distributional loss (DQfD's λ2 is 1)"""
     demo_batch_share: Optional[float] = None
     """the share of every batch drawn from the demonstrations, e.g. 0.25 (DQfD keeps them in every batch); None: uniform over the whole buffer, where their share falls as the agent's own steps fill it"""
     n_step_stop_at_exploration: bool = False

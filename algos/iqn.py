@@ -46,6 +46,8 @@ class Args:
     """if toggled, `torch.backends.cudnn.deterministic=True`"""
     cuda: bool = True
     """if toggled, cuda will be used when available"""
+    torch_threads: int = 1
+    """torch's threads on the CPU (0: torch's default, one per core); these networks are small, so one is about as fast alone and keeps its speed beside other runs, where more threads on shared cores spin and wait"""
     save_model: bool = False
     """whether to save the model (weights and args) to `runs/{run_name}`, evaluate it, and keep the best evaluated one as `best.pt`"""
     checkpoint_interval: int = 10_000
@@ -216,6 +218,8 @@ def check_args(args: Args) -> None:
         )
     if args.max_grad_norm < 0:
         errors.append(f"--max-grad-norm ({args.max_grad_norm}) must be >= 0 (0: no clipping).")
+    if args.torch_threads < 0:
+        errors.append(f"--torch-threads ({args.torch_threads}) must be >= 0 (0: torch's default).")
     if args.demo_margin < 0 or args.demo_margin_weight < 0:
         errors.append(f"--demo-margin ({args.demo_margin}) and --demo-margin-weight ({args.demo_margin_weight}) must be >= 0.")
     if errors:
@@ -576,6 +580,8 @@ def main(args: Args) -> None:
     np.random.seed(args.seed)
     torch.manual_seed(args.seed)
     torch.backends.cudnn.deterministic = args.torch_deterministic
+    if args.torch_threads:
+        torch.set_num_threads(args.torch_threads)
     # Adam's moments for weights that get no gradient (the outputs of actions not taken) decay into denormal
     # floats, on which a CPU computes many times slower: an update of the pump's 24 actions took 2 ms longer
     torch.set_flush_denormal(True)

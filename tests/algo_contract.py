@@ -62,6 +62,7 @@ COMMON_BAD_FLAGS = [
     ),
     pytest.param(["--demo-batch-share", "0.25"], "needs --demo-episodes (0)", id="demo_batch_share"),
     pytest.param(["--max-grad-norm", "-1"], "--max-grad-norm (-1.0) must be >= 0", id="max_grad_norm"),
+    pytest.param(["--torch-threads", "-1"], "--torch-threads (-1) must be >= 0", id="torch_threads"),
     pytest.param(
         ["--demo-margin-weight", "-0.1"],
         "--demo-margin (0.0) and --demo-margin-weight (-0.1) must be >= 0",

@@ -16,6 +16,9 @@ sum of every reward term (``info["reward_terms"]``), and plots the FMU outputs
   vanes, and the switches of air valve and ball valve and the guide vane moves
 - any other environment: each observation component and the action
 
+``--compare`` runs more models on the same environment and draws them beside the first,
+each labelled by its algorithm (the five start-ups of the shipped pump controllers, say).
+
 Writes ``rollout.png`` and ``rollout.csv`` (one row per time point, t = 0 the reset:
 ``episode``, ``seed``, ``step``, ``time``, ``action``, ``reward``, ``reward_<term>`` for
 every reward term, then every FMU output by name in SI units, for the pump start-up also
@@ -24,6 +27,7 @@ the four commands and the speed in rpm) beside the model, or in ``--out-dir``.
     python scripts/plot_rollout.py --model runs/BlowOut-v0__qrdqn__1__1700000000/qrdqn.pt
     python scripts/plot_rollout.py --model runs/.../qrdqn.pt --parameters w_start 0.3
     python scripts/plot_rollout.py --model runs/.../c51.pt --env-id BlowOutStochastic-v0 --episodes 5
+    python scripts/plot_rollout.py --model models/pump_start_up_qrdqn.pt --compare models/pump_start_up_iqn.pt --with-expert
 """
 
 from __future__ import annotations
@@ -72,6 +76,8 @@ class Args:
     """where rollout.png and rollout.csv go (default: beside the model)"""
     with_expert: bool = False
     """pump start-up ids: also run the manual expert on the same seeds, drawn beside the learnt policy"""
+    compare: list[str] = field(default_factory=list)
+    """more models, run on --model's environment and drawn beside it, each labelled by its algorithm"""
 
 
 @dataclass
@@ -250,6 +256,12 @@ def main(args: Args) -> tuple[Path, Path]:
     env = make_env(env_id, saved)
     check_fits(env, saved, env_id)
     inner = env.unwrapped
+    policies = [(model, saved, env)]
+    for path in args.compare:  # each on the environment as its own run wraps it (its action repeat)
+        other, other_saved = load_saved_model(path, None)
+        other_env = make_env(env_id, other_saved)
+        check_fits(other_env, other_saved, env_id)
+        policies.append((other, other_saved, other_env))
     if args.parameters and not isinstance(inner, FMUEnv):
         raise SystemExit(f"error: {env_id} is not an FMU environment; --parameters sets FMU parameters")
     gamma = run_args["gamma"]
@@ -257,28 +269,35 @@ def main(args: Args) -> tuple[Path, Path]:
     if args.with_expert and not isinstance(inner, PumpStartUpEnv):
         raise SystemExit(f"error: --with-expert needs a pump start-up environment; {env_id} is not one")
 
-    def greedy(obs):
-        return greedy_actions(model, np.asarray(obs, dtype=np.float32)[None])[0]
-
     episodes = []
-    for i in range(args.episodes):
-        episode, summary = run_episode(env, greedy, i, args.seed + i, args.parameters, gamma)
-        print_summary(i, args.seed + i, summary, gamma)
-        episode.label = "learnt" if args.with_expert else ""
-        episodes.append(episode)
-    env.close()
+    for policy, policy_saved, policy_env in policies:
+
+        def greedy(obs, policy=policy):
+            return greedy_actions(policy, np.asarray(obs, dtype=np.float32)[None])[0]
+
+        name = label(policy_saved["args"]["exp_name"])
+        for i in range(args.episodes):
+            episode, summary = run_episode(policy_env, greedy, len(episodes), args.seed + i, args.parameters, gamma)
+            if args.compare:
+                print(f"{name}:", end=" ")
+            print_summary(len(episodes), args.seed + i, summary, gamma)
+            episode.label = name if args.compare else "learnt" if args.with_expert else ""
+            episodes.append(episode)
+        policy_env.close()
     if args.with_expert:  # on the plain environment: the expert decides every FMU step
         expert_env = make_env(env_id, {"args": {**run_args, "action_repeat": 1}})
         expert = expert_env.unwrapped.expert_policy()
         for i in range(args.episodes):
             expert.reset()
-            episode, summary = run_episode(expert_env, expert, args.episodes + i, args.seed + i, args.parameters, gamma)
+            episode, summary = run_episode(expert_env, expert, len(episodes), args.seed + i, args.parameters, gamma)
             print(f"expert, seed {args.seed + i}: return {summary['return']:.4f}, {summary['steps']} steps, {summary['end']}")
             episode.label = "expert"
             episodes.append(episode)
         expert_env.close()
 
     title = f"{label(run_args['exp_name'])} (seed {run_args['seed']}) greedy on {env_id}"
+    if args.compare:
+        title = f"{', '.join(label(s['args']['exp_name']) for _, s, _ in policies)} greedy on {env_id}"
     if args.with_expert:
         title += ", beside the manual expert"
     if args.parameters:

@@ -271,6 +271,20 @@ def test_rollout_of_the_shipped_start_up_beside_the_expert(tmp_path, capsys):
     assert "expert, seed 0: return -107.0" in capsys.readouterr().out
 
 
+def test_shipped_start_ups_side_by_side_each_labelled_by_its_algorithm(tmp_path, capsys):
+    models = [str(REPO / "models" / f"pump_start_up_{algo}.pt") for algo in ("qrdqn", "iqn")]
+    png, path = rollout.main(
+        rollout.Args(model=models[0], compare=models[1:], env_id="PumpStartUp-v0", with_expert=True, out_dir=str(tmp_path))
+    )
+    assert_png(png)
+    _, rows = read_csv(path)
+    assert sorted({r["episode"] for r in rows}) == ["0", "1", "2"]  # QR-DQN, IQN, the expert
+    ends = {episode: [r for r in rows if r["episode"] == episode][-1] for episode in ("0", "1")}
+    assert all(float(end["episode_done"]) == 1.0 and float(end["time"]) < 82.4 for end in ends.values())
+    printed = capsys.readouterr().out
+    assert "QR-DQN: episode 0 (seed 0)" in printed and "IQN: episode 1 (seed 0)" in printed
+
+
 def test_with_expert_needs_a_pump_start_up(trained, tmp_path):
     with pytest.raises(SystemExit, match="--with-expert needs a pump start-up environment"):
         rollout.main(rollout.Args(model=str(trained["qrdqn"]), with_expert=True, out_dir=str(tmp_path)))

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
 
 from envs.fmu_env import FMUEnv, whole_steps
-from envs.specs import DiscreteActions, Observation, ParameterValue, Uniform
+from envs.specs import DiscreteActions, Observation, ParameterValue, Uniform, ValveFlow
 
 #: Plant parameters drawn at every reset by ``BlowOutStochastic-v0``
 #: (envs/fmus/BlowOut/readme.md): leakage ±30 %, valve conductance ±20 %, vessel charge
@@ -21,20 +20,6 @@ STOCHASTIC_PARAMETERS: dict[str, ParameterValue] = {
     "z_tw": Uniform(1.3, 1.7),
     "w_start": Uniform(0.0, 0.5),
 }
-
-
-@dataclass(frozen=True)
-class ValveFlow:
-    """The share of its nominal flow the air valve delivers in a step: nothing with probability
-    ``p_stuck`` (the valve does not respond to its command), else uniform in [low, high]
-    (supply pressure and stroke)."""
-
-    p_stuck: float
-    low: float
-    high: float
-
-    def __call__(self, rng: np.random.Generator) -> float:
-        return 0.0 if rng.random() < self.p_stuck else float(rng.uniform(self.low, self.high))
 
 
 #: Disturbances drawn afresh at every step by ``BlowOutNoisy-v0``: the air valve fails to

@@ -11,9 +11,8 @@ from typing import NamedTuple
 import gymnasium as gym
 import numpy as np
 
-from envs.blow_out import ValveFlow
 from envs.fmu_env import FMUEnv, whole_steps
-from envs.specs import DiscreteActions, MultiDiscreteActions, Observation, ParameterValue, Uniform
+from envs.specs import DiscreteActions, MultiDiscreteActions, Observation, ParameterValue, Uniform, ValveFlow
 
 #: The 19 observed FMU outputs, in the order of the thesis's Table 6.1.
 OBSERVATIONS: tuple[str, ...] = (

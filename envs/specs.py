@@ -35,6 +35,20 @@ class Uniform:
         return float(rng.uniform(self.low, self.high))
 
 
+@dataclass(frozen=True)
+class ValveFlow:
+    """The share of its nominal flow the air valve delivers in a step: nothing with probability
+    ``p_stuck`` (the valve does not respond to its command), else uniform in [low, high]
+    (supply pressure and stroke)."""
+
+    p_stuck: float
+    low: float
+    high: float
+
+    def __call__(self, rng: np.random.Generator) -> float:
+        return 0.0 if rng.random() < self.p_stuck else float(rng.uniform(self.low, self.high))
+
+
 ParameterValue = Union[float, Callable[[np.random.Generator], float]]
 
 

@@ -371,24 +371,9 @@ def check_bound_inputs(x: np.ndarray, delta: float) -> None:
         raise SystemExit("error: the concentration bound needs X >= 0: a return lies below --return-min")
 
 
-def thomas_bound(x: np.ndarray, c: np.ndarray, delta: float) -> float:
-    """Thomas et al. (2015), Theorem 1 (the thesis's Theorem 4, eq. 33), with a threshold per sample:
-    with probability at least 1 - delta the mean of the X_i is at least this."""
-    x, c = np.asarray(x, float), np.broadcast_to(np.asarray(c, float), np.shape(x))
-    check_bound_inputs(x, delta)
-    n, y, log_term = len(x), np.minimum(x, c), math.log(2 / delta)
-    s_inverse = 1.0 / (1.0 / c).sum()
-    scaled = y / c
-    pairwise = ((scaled[:, None] - scaled[None, :]) ** 2).sum()
-    return float(
-        s_inverse * scaled.sum()
-        - s_inverse * 7 * n * log_term / (3 * (n - 1))
-        - s_inverse * math.sqrt(log_term / (n - 1) * pairwise)
-    )
-
-
 def ch_bound(x: np.ndarray, c: float, delta: float, m: int | None = None) -> float:
-    """The same bound with one threshold c for all samples, in its short form. With ``m`` it is
+    """Thomas et al. (2015), Theorem 1 (the thesis's Theorem 4, eq. 33) with one threshold c for all samples, in
+    its short form: with probability at least 1 - delta the mean of the X_i is at least this. With ``m`` it is
     the prediction, from a small sample, of the bound that m samples would give (to choose c)."""
     x = np.asarray(x, float)
     check_bound_inputs(x, delta)

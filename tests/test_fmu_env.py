@@ -139,21 +139,28 @@ def test_an_error_mid_episode_ends_it_and_the_next_reset_reinstantiates(private_
 
 
 @pytest.mark.parametrize(
-    "env_id, kwargs, action",
+    "env_id, kwargs, action, why",
     [
-        pytest.param("BlowOut-v0", {}, 2, id="discrete_too_high"),
-        pytest.param("BlowOut-v0", {}, -1, id="discrete_negative"),
-        pytest.param("PumpStartUp-v0", {"action_space": "multi_discrete"}, [0, 0, 5, 0], id="multi_discrete"),
-        pytest.param("BlowOut-v0", {}, math.nan, id="discrete_nan"),
-        pytest.param("BlowOut-v0", {}, 0.5, id="discrete_fraction"),
-        pytest.param("BlowOut-v0", {}, "1", id="discrete_text"),
-        pytest.param("PumpStartUp-v0", {"action_space": "multi_discrete"}, [0, math.inf, 0, 0], id="multi_discrete_inf"),
+        pytest.param("BlowOut-v0", {}, 2, "", id="discrete_too_high"),
+        pytest.param("BlowOut-v0", {}, -1, "", id="discrete_negative"),
+        pytest.param("PumpStartUp-v0", {"action_space": "multi_discrete"}, [0, 0, 5, 0], "", id="multi_discrete"),
+        pytest.param("BlowOut-v0", {}, math.nan, ": not a finite number", id="discrete_nan"),
+        pytest.param("BlowOut-v0", {}, 0.5, ": not a whole number", id="discrete_fraction"),
+        pytest.param("BlowOut-v0", {}, "1", ": not a number", id="discrete_text"),
+        pytest.param(
+            "PumpStartUp-v0",
+            {"action_space": "multi_discrete"},
+            [0, math.inf, 0, 0],
+            ": not a finite number",
+            id="multi_discrete_inf",
+        ),
     ],
 )
-def test_an_action_outside_the_action_space_says_which_and_which_space(env_id, kwargs, action):
+def test_an_action_outside_the_action_space_says_which_and_which_space(env_id, kwargs, action, why):
     env = gym.make(env_id, disable_env_checker=True, **kwargs)
     env.reset(seed=0)
-    with pytest.raises(ValueError, match=re.escape(f"action {action!r} is not in the action space {env.action_space}")):
+    message = f"action {action!r} is not in the action space {env.action_space}{why}"
+    with pytest.raises(ValueError, match=f"^{re.escape(message)}$"):
         env.step(action)
     env.step(env.action_space.sample())  # and the episode goes on
     env.close()

@@ -122,6 +122,20 @@ def test_on_policy_the_weighted_estimators_are_the_mean_return():
 # ---------------------------------------------------------------------------- the bound
 
 
+def theorem_1_as_printed(x: np.ndarray, c: np.ndarray, delta: float) -> float:
+    """Thomas et al. (2015), Theorem 1 (the thesis's eq. 33) term by term, with a threshold per sample: the
+    reference that ope_common.ch_bound's short form must equal."""
+    n, y, log_term = len(x), np.minimum(x, c), math.log(2 / delta)
+    s_inverse = 1.0 / (1.0 / c).sum()
+    scaled = y / c
+    pairwise = ((scaled[:, None] - scaled[None, :]) ** 2).sum()
+    return float(
+        s_inverse * scaled.sum()
+        - s_inverse * 7 * n * log_term / (3 * (n - 1))
+        - s_inverse * math.sqrt(log_term / (n - 1) * pairwise)
+    )
+
+
 def test_the_bound_in_its_three_forms_and_its_inverse():
     rng = np.random.default_rng(3)
     x = rng.exponential(0.2, size=50)
@@ -133,7 +147,7 @@ def test_the_bound_in_its_three_forms_and_its_inverse():
     assert ope.ch_bound(x, c, delta) == pytest.approx(maurer_pontil, rel=1e-12)
     # Theorem 1 as printed, with one threshold for all, is the short form (c below max X as well)
     for c in (2 * x.max(), np.median(x)):
-        assert ope.thomas_bound(x, np.full(len(x), c), delta) == pytest.approx(ope.ch_bound(x, c, delta), rel=1e-12)
+        assert theorem_1_as_printed(x, np.full(len(x), c), delta) == pytest.approx(ope.ch_bound(x, c, delta), rel=1e-12)
     # scale-equivariant
     assert ope.ch_bound(7 * x, 7 * c, delta) == pytest.approx(7 * ope.ch_bound(x, c, delta), rel=1e-12)
     # the confidence of the bound's own value is 1 - delta

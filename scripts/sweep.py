@@ -456,6 +456,8 @@ def report(args: Args) -> None:
     """The best trial's command, every trial in trials.csv, and the figures."""
     optuna = optuna_module()
     name, folder, storage = study_paths(args)
+    if "://" not in storage and not Path(storage).is_file():  # opening a journal would leave an empty one behind
+        raise SystemExit(f"error: no study {name}: the journal file {storage} does not exist")
     try:
         study = optuna.load_study(study_name=name, storage=open_storage(storage))
     except KeyError:

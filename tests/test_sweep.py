@@ -291,6 +291,16 @@ def test_bad_fixed_flags_stop_before_any_trial(tmp_path):
     assert not (tmp_path / "sweeps").exists()
 
 
+def test_report_on_a_study_that_does_not_exist_says_so_and_leaves_nothing_behind(tmp_path):
+    result = sweep(tmp_path, "--algo", "c51", "--env-id", "CartPole-v1", "--report")
+    journal = Path("sweeps") / "c51__CartPole-v1" / "journal.log"
+    assert (
+        result.returncode == 1
+        and f"error: no study c51__CartPole-v1: the journal file {journal} does not exist" in result.stderr
+    )
+    assert not (tmp_path / "sweeps").exists()
+
+
 def check_grid(tmp_path: Path, storage: str) -> None:
     """reproduce_thesis.py's grid of 2 algorithms x 2 seeds on 2 workers: 4 runs, none twice; run again, it is done."""
     command = [

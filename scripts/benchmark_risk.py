@@ -64,7 +64,7 @@ class Args:
     """where the runs, the CSV files and the figure go"""
     models_dir: str | None = None
     """where each run's final model is looked for and copied to, as {risk}__seed{seed}.pt (default: --out-dir);
-    models/risk_blow_out_noisy and models/risk_blow_out_noisy_timed hold the ones of BENCHMARKS.md"""
+    benchmarks/risk/models and benchmarks/risk/timed/models hold the ones of BENCHMARKS.md §9"""
 
 
 def parse_risk(risk: str) -> tuple[str, float | None]:

@@ -403,12 +403,12 @@ def test_learnt_against_true_on_the_noisy_plant_after_10_seconds_as_json(trained
 
 
 def test_learnt_against_true_stops_where_a_timed_plant_ends(tmp_path, capsys):
-    """On BlowOutNoisy-v0 with max_time 120 (the shipped model of BENCHMARKS.md §5) the truth from 100 s is the
+    """On BlowOutNoisy-v0 with max_time 120 (the QR-DQN seed-1 model of BENCHMARKS.md §5) the truth from 100 s is the
     return of the 20 s left: every episode ends there in a terminal state, so no return can exceed
     sum_k<20 gamma^k (a reward is at most 1), where running on for 688 steps would give about 50."""
     summary = learnt_vs_true.main(
         learnt_vs_true.Args(
-            model=str(REPO / "models" / "blow_out_noisy_timed" / "qrdqn_seed1.pt"),
+            model=str(REPO / "benchmarks/learnt_vs_true/timed/models/qrdqn_seed1.pt"),
             episodes=4,
             state_after=100.0,
             out_dir=str(tmp_path),
@@ -422,12 +422,12 @@ def test_learnt_against_true_stops_where_a_timed_plant_ends(tmp_path, capsys):
 
 
 def test_learnt_against_true_writes_null_ratios_where_the_truth_has_no_range(tmp_path):
-    """The shipped IQN model of BENCHMARKS.md §5 holds the level in the band with the valve shut for the
-    last 10 s, whatever the noise: every true return is the same, so there is no range to divide by, and
-    the JSON says null (strict JSON has no NaN)."""
+    """The IQN seed-1 model of BENCHMARKS.md §5 (kept as §9's timed neutral run) holds the level in the band
+    with the valve shut for the last 10 s, whatever the noise: every true return is the same, so there is no
+    range to divide by, and the JSON says null (strict JSON has no NaN)."""
     learnt_vs_true.main(
         learnt_vs_true.Args(
-            model=str(REPO / "models" / "blow_out_noisy_timed" / "iqn_seed1.pt"),
+            model=str(REPO / "benchmarks/risk/timed/models/neutral__seed1.pt"),
             episodes=4,
             state_after=110.0,
             out_dir=str(tmp_path),

@@ -10,6 +10,9 @@
    ``PumpStartUp-v0``, against the rates recorded before the updates were made cheaper
    (``BASELINE_SPS``) or, with ``--baseline-algos-dir``, against another copy of the scripts
    timed in the same run; ``--profile`` adds where an update's time goes (cProfile).
+4. ``algos/qrdqn.py`` with its defaults alone and two runs at once, started as from a user's
+   shell (no ``OMP_NUM_THREADS``), with its default ``--torch-threads 1`` and with torch's own
+   thread count (``--torch-threads 0``): what a user who trains two seeds at once gets.
 
 Every run of 1 and 2 trains from ``--learning-starts`` on (Table 7.1's later starts would leave
 a short run without a single update), so the rates are those of training, not of collection
@@ -18,6 +21,7 @@ of ``model.learn`` over its time.
 
     python scripts/benchmark_training.py
     python scripts/benchmark_training.py --sb3-env-ids --algos --profile   # only 3, with the split
+    python scripts/benchmark_training.py --sb3-env-ids --algos --fast-env-ids   # only 4
 """
 
 from __future__ import annotations
@@ -65,6 +69,9 @@ class Args:
     """flags added to every run with the defaults, as one string: `--fast-flags="--eval-interval 0"`"""
     profile: bool = False
     """also run each default-settings run under cProfile and print the time per update of its parts"""
+    side_by_side_env_ids: list[str] = field(default_factory=lambda: ["BlowOut-v0"])
+    """environments on which qrdqn.py runs alone and two at once, as from a user's shell (no OMP_NUM_THREADS), with
+    its default --torch-threads and with torch's own count (empty: skip it)"""
 
 
 #: charts/SPS of the scripts with their defaults, 10,000 steps, one at a time on the idle 2-core machine of
@@ -87,29 +94,55 @@ def one_thread() -> dict:
     return {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
+def users_shell() -> dict:
+    """The environment of a user's own shell: no thread count set for OpenMP or MKL."""
+    return {k: v for k, v in os.environ.items() if k not in ("OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+
+
+def runs_sps(
+    script: Path, env_id: str, flags: list[str], args: Args, profile: Optional[Path] = None, at_once: int = 1, env=None
+) -> list[float]:
+    """The final charts/SPS of `at_once` runs of `script` on `env_id` with `flags`, started together (one under
+    cProfile into `profile` where one is started), each in a folder of its own, with one thread unless `env` says
+    otherwise."""
+    profiler = ["-m", "cProfile", "-o", str(profile)] if profile else []
+    command = [
+        sys.executable,
+        *profiler,
+        str(script),
+        "--env-id",
+        env_id,
+        "--seed",
+        str(args.seed),
+        "--total-timesteps",
+        str(args.total_timesteps),
+        *flags,
+    ]
+    with tempfile.TemporaryDirectory() as directory:
+        folders = [Path(directory, str(i)) for i in range(at_once)]
+        processes = []
+        for folder in folders:
+            folder.mkdir()
+            processes.append(
+                subprocess.Popen(
+                    command, cwd=folder, env=env or one_thread(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+                )
+            )
+        rates = []
+        for folder, process in zip(folders, processes):
+            _, stderr = process.communicate()
+            if process.returncode != 0:
+                raise SystemExit(f"error: {' '.join(command)} failed:\n{stderr[-2000:]}")
+            (run,) = Path(folder, "runs").iterdir()
+            events = EventAccumulator(str(run))
+            events.Reload()
+            rates.append(events.Scalars("charts/SPS")[-1].value)
+        return rates
+
+
 def run_sps(script: Path, env_id: str, flags: list[str], args: Args, profile: Optional[Path] = None) -> float:
     """The final charts/SPS of one run of `script` on `env_id` with `flags` (under cProfile into `profile`)."""
-    profiler = ["-m", "cProfile", "-o", str(profile)] if profile else []
-    with tempfile.TemporaryDirectory() as directory:
-        command = [
-            sys.executable,
-            *profiler,
-            str(script),
-            "--env-id",
-            env_id,
-            "--seed",
-            str(args.seed),
-            "--total-timesteps",
-            str(args.total_timesteps),
-            *flags,
-        ]
-        result = subprocess.run(command, cwd=directory, env=one_thread(), capture_output=True, text=True)
-        if result.returncode != 0:
-            raise SystemExit(f"error: {' '.join(command)} failed:\n{result.stderr[-2000:]}")
-        (run,) = Path(directory, "runs").iterdir()
-        events = EventAccumulator(str(run))
-        events.Reload()
-        return events.Scalars("charts/SPS")[-1].value
+    return runs_sps(script, env_id, flags, args, profile)[0]
 
 
 def script_sps(algo: str, env_id: str, args: Args) -> float:
@@ -184,6 +217,23 @@ def main(args: Args) -> None:
             print(f"{algo + '.py':<12}{script_sps(algo, 'BlowOut-v0', args):8.0f}", flush=True)
     if args.fast_env_ids and args.fast_algos:
         fast_settings(args)
+    if args.side_by_side_env_ids:
+        side_by_side(args)
+
+
+def side_by_side(args: Args) -> None:
+    """Part 4: qrdqn.py with its defaults alone and two at once, from a user's shell, with --torch-threads 1 (the
+    default) and 0 (torch's own count, one per core), each rate against the default run alone."""
+    print(f"\nqrdqn.py with its defaults from a user's shell (no OMP_NUM_THREADS), on {os.cpu_count()} cores")
+    print(f"{'environment':<16}{'--torch-threads':<17}{'runs at once':>13}{'SPS of each':>18}{'of alone, 1 thread':>20}")
+    script, flags = ROOT / "algos" / "qrdqn.py", shlex.split(args.fast_flags)
+    for env_id in args.side_by_side_env_ids:
+        alone = None
+        for threads, at_once in (("1", 1), ("0", 1), ("1", 2), ("0", 2)):
+            rates = runs_sps(script, env_id, [*flags, "--torch-threads", threads], args, at_once=at_once, env=users_shell())
+            alone = alone or rates[0]
+            shares = " / ".join(f"{rate / alone:.0%}" for rate in rates)
+            print(f"{env_id:<16}{threads:<17}{at_once:>13}{' / '.join(f'{r:.0f}' for r in rates):>18}{shares:>20}", flush=True)
 
 
 def fast_settings(args: Args) -> None:

@@ -116,6 +116,8 @@ class Args:
     """DQfD's large-margin loss on the expert's transitions: each other action's expected return is pushed this far (in reward units) below the expert's (0: off)"""
     demo_margin_weight: float = 1.0
     """the margin loss's weight beside the distributional loss (DQfD's λ2 is 1)"""
+    demo_margin_fade: Optional[float] = None
+    """fade the margin loss's weight linearly to 0 over this fraction of --total-timesteps (e.g. 0.5): it leads the agent to the expert's commands early and lets go of them later; None: the weight stays"""
     demo_batch_share: Optional[float] = None
     """the share of every batch drawn from the demonstrations, e.g. 0.25 (DQfD keeps them in every batch); None: uniform over the whole buffer, where their share falls as the agent's own steps fill it"""
     n_step_stop_at_exploration: bool = False
@@ -182,6 +184,8 @@ def check_args(args: Args) -> None:
         errors.append(f"--torch-threads ({args.torch_threads}) must be >= 0 (0: torch's default).")
     if args.demo_margin < 0 or args.demo_margin_weight < 0:
         errors.append(f"--demo-margin ({args.demo_margin}) and --demo-margin-weight ({args.demo_margin_weight}) must be >= 0.")
+    if args.demo_margin_fade is not None and not 0 < args.demo_margin_fade <= 1:
+        errors.append(f"--demo-margin-fade ({args.demo_margin_fade}) must lie in (0, 1] (None: no fade).")
     if errors:
         raise SystemExit("error: " + "\n       ".join(errors))
 
@@ -777,7 +781,11 @@ def main(args: Args) -> None:
                 if args.demo_margin > 0:
                     q_values = torch.softmax(all_logits, dim=-1) @ q_network.atoms
                     demo_loss = margin_loss(q_values, data.actions, data.demos, args.demo_margin)
-                    loss = loss + args.demo_margin_weight * demo_loss
+                    margin_weight = args.demo_margin_weight
+                    if args.demo_margin_fade is not None:
+                        fade_steps = args.demo_margin_fade * args.total_timesteps
+                        margin_weight = linear_schedule(margin_weight, 0.0, fade_steps, global_step)
+                    loss = loss + margin_weight * demo_loss
 
                 optimizer.zero_grad()
                 loss.backward()

@@ -4,7 +4,7 @@ plants that training never saw, and on 100 of ``PumpStartUpNoisy-v0``.
 
 Every run is ``python algos/<algo>.py --recipe <recipe> [ablation] [--extra-flags] --seed S
 --save-model``. ``--ablate NAME`` undoes one lever of the recipe (`ABLATIONS`);
-``--extra-flags "--demo-batch-share 0.25"`` with ``--variant NAME`` tries another one.
+``--extra-flags "--demo-margin 1.0"`` with ``--variant NAME`` tries another one.
 
 For every run: the greedy evaluation by ``scripts/evaluate_policy.py`` on seeds
 ``--eval-seed`` ... + 99 of the final model (what a user gets when the run ends) and of
@@ -18,7 +18,8 @@ in ``curves.csv``, a table on stdout. Runs go ``--jobs`` at a time, one torch th
 
     python scripts/benchmark_pump_start_up.py --algos qrdqn iqn --seeds 1 2 3 4 5 6 --jobs 2
     python scripts/benchmark_pump_start_up.py --algos qrdqn --seeds 1 2 --ablate no-demos
-    python scripts/benchmark_pump_start_up.py --algos iqn --seeds 1 --variant share25 --extra-flags="--demo-batch-share 0.25"
+    python scripts/benchmark_pump_start_up.py --algos iqn --seeds 2 --variant margin-fade-0.5 \
+        --extra-flags="--demo-margin 1.0 --demo-margin-fade 0.5"
 """
 
 from __future__ import annotations
@@ -51,27 +52,12 @@ NOISY_ENV_ID = "PumpStartUpNoisy-v0"
 ABLATIONS = {
     "no-flow-error": ["--env-kwargs"],
     "no-demos": [
-        "--demo-episodes",
-        "0",
-        "--demo-margin",
-        "0.0",
-        "--demo-batch-share",
-        "None",
-        "--start-e",
-        "1.0",
-        "--end-e",
-        "0.01",
-        "--exploration-fraction",
-        "0.3",
-        "--learning-starts",
-        "5000",
-    ],  # fmt: skip
-    "no-margin": ["--demo-margin", "0.0"],
+        "--demo-episodes", "0", "--start-e", "1.0", "--end-e", "0.01", "--exploration-fraction", "0.3", "--learning-starts", "5000"
+    ],
     "one-step": ["--n-step", "1"],
     "no-repeat": ["--action-repeat", "1", "--gamma", "0.999", "--n-step", "30", "--total-timesteps", "600000"],
-    "no-demo-share": ["--demo-batch-share", "None"],
     "no-stop-at-exploration": ["--no-n-step-stop-at-exploration"],
-}
+}  # fmt: skip
 #: the training diagnostics kept in curves.csv, every 1,000 decisions (start_q/4: doing nothing at the start,
 #: start_q/16: the expert's first command, the air valve open)
 DIAGNOSTICS = [
@@ -106,9 +92,9 @@ class Args:
     recipe: str = str(RECIPE)
     """the recipe file every run trains from"""
     ablate: str | None = None
-    """undo one lever of the recipe: no-flow-error, no-demos, no-margin, one-step, no-repeat, no-demo-share, no-stop-at-exploration"""
+    """undo one lever of the recipe: no-flow-error, no-demos, one-step, no-repeat, no-stop-at-exploration"""
     extra_flags: str = ""
-    """flags added to every run after the recipe's (and the ablation's), e.g. "--demo-batch-share 0.25" """
+    """flags added to every run after the recipe's (and the ablation's), e.g. "--demo-margin 1.0" """
     variant: str | None = None
     """the name of the runs in the table (default: the ablation's, else "recipe")"""
     eval_seed: int = 100_000

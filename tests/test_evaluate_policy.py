@@ -91,7 +91,7 @@ def test_bad_input_stops_with_a_message(args, message):
     assert message in str(exit_info.value.code)
 
 
-@pytest.mark.parametrize("algo", ["qrdqn", "iqn", "fqf"])
+@pytest.mark.parametrize("algo", ["c51", "os_c51", "qrdqn", "iqn", "fqf"])
 def test_a_shipped_start_up_loads_and_finishes_a_deterministic_episode_without_a_trip(algo):
     model = Path(__file__).resolve().parents[1] / "models" / f"pump_start_up_{algo}.pt"
     summary = evaluate_policy.main(evaluate_policy.Args(model=str(model), env_id="PumpStartUp-v0", episodes=1))

@@ -140,14 +140,20 @@ def evaluation(algo: str, model: Path, env_id: str, args: Args, json_path: Path,
     return result
 
 
+#: what a run may cost: FMU steps, and wall-clock minutes of training on one core, its evaluations included
+MAX_ENV_STEPS, MAX_MINUTES = 600_000, 15
+
+
 def meets_goals(row: dict) -> bool:
-    """The issue's goals for one run's final model: every start-up of the 100 done, no trip, at most 40 g of air and
-    70 s on average on the randomized plant; at least 98 done and no trip on the noisy one."""
+    """The goals for one run's final model: every start-up of the 100 done, no trip, at most 40 g of air and 70 s on
+    average on the randomized plant; at least 98 done and no trip on the noisy one; within the run's budget."""
     final = [row[f"final_{c}"] for c in ("done", "trips", "air_max_g", "time_mean")]
     if None in final:
         return False
     done, trips, air, time_mean = final
-    return done == 100 and trips == 0 and air <= 40 and time_mean <= 70 and row["noisy_done"] >= 98 and row["noisy_trips"] == 0
+    controller = done == 100 and trips == 0 and air <= 40 and time_mean <= 70
+    noisy = row["noisy_done"] >= 98 and row["noisy_trips"] == 0
+    return controller and noisy and row["env_steps"] <= MAX_ENV_STEPS and row["minutes"] <= MAX_MINUTES
 
 
 def kept(beat: bool, success_rates: list[float], episodes: int) -> bool:

@@ -112,3 +112,26 @@ def test_a_run_keeps_the_start_up_while_every_later_evaluation_finishes_nine_in_
     assert benchmark.kept(True, [1.0, nine_in_ten, 1.0], episodes=10)
     assert not benchmark.kept(True, [1.0, float(np.float32(0.8))], episodes=10)
     assert not benchmark.kept(False, [], episodes=10)  # never beat the expert: nothing to keep
+
+
+@pytest.mark.parametrize(
+    "change, met",
+    [
+        ({}, True),
+        ({"final_time_mean": 70.1}, False),
+        ({"final_air_max_g": 40.3}, False),
+        ({"final_done": 99}, False),
+        ({"noisy_done": 97}, False),
+        ({"noisy_trips": 1}, False),
+        ({"minutes": 15.1}, False),  # the run's budget is a goal too
+        ({"env_steps": 600_003}, False),
+        ({"final_time_mean": None}, False),  # no start-up done
+    ],
+)
+def test_the_goals_of_a_run(change, met):
+    benchmark = load_script("scripts/benchmark_pump_start_up.py")
+    row = {
+        "final_done": 100, "final_trips": 0, "final_air_max_g": 21.5, "final_time_mean": 58.1,
+        "noisy_done": 100, "noisy_trips": 0, "minutes": 6.6, "env_steps": 600_000,
+    }  # fmt: skip
+    assert benchmark.meets_goals({**row, **change}) is met

@@ -435,7 +435,7 @@ def check_bad_resume_and_run_directory(script: str, module, tmp_path: Path, monk
     with pytest.raises(SystemExit, match=f"is not a checkpoint of {script}.py"):
         module.main(module.Args(resume="other.pt"))
     (tmp_path / "runs").write_text("a file where the run directories would go")
-    with pytest.raises(SystemExit, match="cannot write the run directory runs/CartPole-v1__"):
+    with pytest.raises(SystemExit, match=r"cannot write the run directory /\S+/runs/CartPole-v1__"):
         module.main(module.Args(env_id="CartPole-v1"))
 
 

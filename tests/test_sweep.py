@@ -368,21 +368,27 @@ def postgres_bin() -> Path:
 
 def server_user(bin_dir: Path) -> str | None:
     """The user the server runs as when the tests run as root (initdb refuses root): postgres where the
-    system's package made one, else pgserver's own user, made and given access to its programs as pgserver does."""
+    system's package made one, else pgserver's own user. pgserver's programs lie in this virtual environment,
+    perhaps under a folder only root may enter: they are opened to that user as pgserver itself does."""
     if os.geteuid() != 0:
         return None
     try:
         pwd.getpwnam("postgres")
-        return "postgres"
+        user = "postgres"
     except KeyError:
-        from pgserver.utils import ensure_folder_permissions, ensure_prefix_permissions, ensure_user_exists
+        from pgserver.utils import ensure_user_exists
 
-        ensure_user_exists("pgserver")
+        user = "pgserver"
+        ensure_user_exists(user)
+    if bin_dir.parent.name == "pginstall":  # pgserver's wheel
+        from pgserver.utils import ensure_folder_permissions, ensure_prefix_permissions
+
         ensure_prefix_permissions(bin_dir)
         read_and_enter = stat.S_IRGRP | stat.S_IROTH | stat.S_IXGRP | stat.S_IXOTH
         ensure_folder_permissions(bin_dir, read_and_enter)
         ensure_folder_permissions(bin_dir.parent / "lib", read_and_enter)
-        return "pgserver"
+        ensure_folder_permissions(bin_dir.parent / "share", read_and_enter)
+    return user
 
 
 def as_user(user: str | None) -> list[str]:

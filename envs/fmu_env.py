@@ -503,26 +503,32 @@ class FMUEnv(gym.Env):
     def action_values(self, action) -> np.ndarray:
         """The values an action writes to the FMU's inputs, in the order of ``inputs``."""
         spec = self.action_spec
-        outside = f"action {action!r} is not in the action space {self.action_space}"
+        if isinstance(spec, DiscreteActions) and isinstance(action, (int, np.integer)):  # every step: the short way
+            if not 0 <= action < len(self._action_table):  # numpy would wrap -1 to the last row
+                raise ValueError(self._not_an_action(action))
+            return self._action_table[action]
         try:
             if isinstance(action, (str, bytes)):  # numpy would read "1" as 1.0
                 raise TypeError
             values = np.asarray(action, dtype=np.float64)
         except (TypeError, ValueError):
-            raise ValueError(f"{outside}: not a number") from None
+            raise ValueError(self._not_an_action(action, "not a number")) from None
         if not np.all(np.isfinite(values)):
-            raise ValueError(f"{outside}: not a finite number")
+            raise ValueError(self._not_an_action(action, "not a finite number"))
         if isinstance(spec, (DiscreteActions, MultiDiscreteActions)) and not np.all(values == np.round(values)):
-            raise ValueError(f"{outside}: not a whole number")
+            raise ValueError(self._not_an_action(action, "not a whole number"))
         if isinstance(spec, DiscreteActions):
-            if values.shape != () or not 0 <= values < len(self._action_table):  # numpy would wrap -1 to the last row
-                raise ValueError(outside)
+            if values.shape != () or not 0 <= values < len(self._action_table):
+                raise ValueError(self._not_an_action(action))
             return self._action_table[int(values)]
         if isinstance(spec, MultiDiscreteActions):
             if not self.action_space.contains(values.astype(self.action_space.dtype)):
-                raise ValueError(outside)
+                raise ValueError(self._not_an_action(action))
             return np.array([table[int(choice)] for choice, table in zip(values, self._action_table)])
         return np.clip(values, self.action_space.low, self.action_space.high)
+
+    def _not_an_action(self, action, why: str = "") -> str:
+        return f"action {action!r} is not in the action space {self.action_space}" + (f": {why}" if why else "")
 
     def step(self, action):
         if self._last_obs is None:

@@ -16,7 +16,7 @@ import sys
 import tempfile
 import time
 from collections import defaultdict, deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from itertools import islice
 from typing import Literal, NamedTuple, Optional, Union
 
@@ -254,6 +254,34 @@ def make_env(env_id: str, env_kwargs: dict, action_repeat: int = 1):
         return gym.wrappers.RecordEpisodeStatistics(env)
 
     return thunk
+
+
+def set_up_torch(args: Args) -> torch.device:
+    """Seed every generator, set torch's threads, and pick the device."""
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.backends.cudnn.deterministic = args.torch_deterministic
+    if args.torch_threads:
+        torch.set_num_threads(args.torch_threads)
+    # Adam's moments for weights that get no gradient (the outputs of actions not taken) decay into denormal
+    # floats, on which a CPU computes many times slower: an update of the pump's 24 actions took 2 ms longer
+    torch.set_flush_denormal(True)
+    return torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+
+
+def make_vector_env(args: Args) -> gym.vector.SyncVectorEnv:
+    """--num-envs copies of the environment. Autoreset disabled: the observation a step returns is always the one that
+    step produced (the last one of an episode included), and the training loop resets finished environments itself."""
+    try:
+        envs = gym.vector.SyncVectorEnv(
+            [make_env(args.env_id, args.env_kwargs, args.action_repeat) for _ in range(args.num_envs)],
+            autoreset_mode=gym.vector.AutoresetMode.DISABLED,
+        )
+    except (gym.error.Error, TypeError) as error:  # unknown id, or a keyword the environment does not take
+        raise SystemExit(f"error: cannot make --env-id {args.env_id} with --env-kwargs {args.env_kwargs}: {error}")
+    check_spaces(envs, args.env_id)
+    return envs
 
 
 class QuantileNetwork(nn.Module):
@@ -534,8 +562,82 @@ class StopSignal:
             signal.signal(signum, handler)
 
 
-def write_checkpoint(state: dict, path: str) -> None:
-    """torch.save to a temporary file, then rename: a run killed while writing leaves the last checkpoint whole."""
+def open_run(args: Args, checkpoint: Optional[dict]) -> tuple[str, SummaryWriter]:
+    """The run's directory, runs/{env_id}__{exp_name}__{seed}__{time} (a resumed run goes on in its own), and its
+    TensorBoard writer."""
+    if checkpoint is None:
+        run_dir = f"runs/{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
+    else:
+        run_dir = os.path.dirname(args.resume) or "."
+    run_dir = os.path.abspath(run_dir)  # TensorBoard's writer thread writes there even if the working directory changes
+    try:  # fail now, not at the first save
+        os.makedirs(run_dir, exist_ok=True)
+        tempfile.TemporaryFile(dir=run_dir).close()
+    except OSError as error:
+        raise SystemExit(f"error: cannot write the run directory {run_dir}: {error}")
+    # a resumed run hides whatever the interrupted one logged after its checkpoint
+    writer = SummaryWriter(run_dir, purge_step=None if checkpoint is None else checkpoint["step"])
+    if checkpoint is None:
+        writer.add_text(
+            "hyperparameters",
+            "|param|value|\n|-|-|\n%s" % ("\n".join([f"|{key}|{value}|" for key, value in vars(args).items()])),
+        )
+    return run_dir, writer
+
+
+@dataclass
+class Bookkeeping:
+    """What the training loop keeps besides the networks, the buffer and the observations; a checkpoint holds it."""
+
+    start_obs: torch.Tensor
+    """the first observation: the start state whose return distribution is logged"""
+    episode_starts: list
+    """how each environment's episode began (its reset seed, or its generator's state) ..."""
+    episode_actions: list
+    """... and its actions since: what a resumed run replays"""
+    reward_term_sums: defaultdict
+    """each reward term, summed over each environment's episode so far"""
+    fmu_failures: int = 0
+    best_greedy_return: float = -np.inf
+    """the best greedy evaluation so far, best.pt's"""
+    last_evaluation: Optional[tuple] = None
+    """(greedy return, step) of the latest evaluation"""
+
+    @classmethod
+    def start(cls, obs: np.ndarray, seed: int, device: torch.device) -> "Bookkeeping":
+        """Before the first step: the environments were reset with seeds seed, seed + 1, ..."""
+        num_envs = len(obs)
+        return cls(
+            start_obs=torch.tensor(obs[:1], dtype=torch.float32, device=device),
+            episode_starts=[{"seed": seed + i} for i in range(num_envs)],
+            episode_actions=[[] for _ in range(num_envs)],
+            reward_term_sums=defaultdict(lambda: np.zeros(num_envs)),
+        )
+
+
+def save_checkpoint(
+    path: str, args: Args, step: int, obs: np.ndarray, book: Bookkeeping, trained: dict, rb: ReplayBuffer, envs
+) -> None:
+    """Everything the run needs to go on from `step` exactly as if it had not stopped. Written to a temporary file,
+    then renamed: a run killed while writing leaves the last checkpoint whole."""
+    rng = {
+        "python": random.getstate(),
+        "numpy": np.random.get_state(),
+        "torch": torch.get_rng_state(),
+        "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
+        "action_space": envs.action_space.np_random.bit_generator.state,
+    }
+    state = {
+        "script": os.path.basename(__file__),
+        "args": dict(vars(args)),
+        "step": step,
+        "rng": rng,
+        **{name: part.state_dict() for name, part in trained.items()},
+        "replay_buffer": rb.state_dict() if args.checkpoint_buffer else None,
+        "obs": obs,
+        **vars(book),
+        "reward_term_sums": dict(book.reward_term_sums),  # a defaultdict's factory does not pickle
+    }
     torch.save(state, path + ".tmp")
     os.replace(path + ".tmp", path)
 
@@ -567,6 +669,25 @@ def replay_episodes(envs: gym.vector.SyncVectorEnv, episode_starts: list, episod
                 f"error: environment {i} did not return to the checkpoint's state: --resume needs an environment "
                 "whose episodes depend only on its seed and actions."
             )
+
+
+def resume_run(checkpoint: dict, trained: dict, rb: ReplayBuffer, envs) -> tuple[int, np.ndarray, Bookkeeping]:
+    """Networks, optimizers, buffer (where the checkpoint holds it), bookkeeping and every random generator as the
+    checkpoint left them, the environments brought back to its state; its step and observations."""
+    for name, part in trained.items():
+        part.load_state_dict(checkpoint[name])
+    if checkpoint["replay_buffer"] is not None:
+        rb.load_state_dict(checkpoint["replay_buffer"])
+    book = Bookkeeping(**{entry.name: checkpoint[entry.name] for entry in fields(Bookkeeping)})
+    book.reward_term_sums = defaultdict(lambda: np.zeros(envs.num_envs), book.reward_term_sums)
+    replay_episodes(envs, book.episode_starts, book.episode_actions, checkpoint["obs"])
+    random.setstate(checkpoint["rng"]["python"])
+    np.random.set_state(checkpoint["rng"]["numpy"])
+    torch.set_rng_state(checkpoint["rng"]["torch"])
+    if torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(checkpoint["rng"]["cuda"])
+    envs.action_space.np_random.bit_generator.state = checkpoint["rng"]["action_space"]
+    return checkpoint["step"], checkpoint["obs"], book
 
 
 def duration(seconds: float) -> str:
@@ -626,6 +747,22 @@ def evaluate(model_path: str, eval_episodes: int, seed: int, device: str = "cpu"
     return episodic_returns
 
 
+def evaluate_final_model(model_path: str, args: Args, writer, book: Bookkeeping, save_model, device) -> None:
+    """Greedy episodes of the model a run ends with, logged; it becomes best.pt where it beats every evaluation before."""
+    episodic_returns = evaluate(model_path, args.eval_episodes, args.seed, device=str(device))
+    for idx, episodic_return in enumerate(episodic_returns):
+        writer.add_scalar("eval/episodic_return", episodic_return, idx)
+    best_path = os.path.join(os.path.dirname(model_path), "best.pt")
+    if np.mean(episodic_returns) > book.best_greedy_return:  # evaluated on the same seeds: the final model is the best
+        book.best_greedy_return = float(np.mean(episodic_returns))
+        save_model(best_path)
+    print(f"the best greedy evaluation ({book.best_greedy_return:.2f}) saved to {best_path}")
+    print(
+        f"model saved to {model_path}, greedy return {np.mean(episodic_returns):.2f} over {args.eval_episodes} "
+        f"episodes; evaluate it with: python scripts/evaluate_policy.py --model {model_path}"
+    )
+
+
 def main(args: Args) -> None:
     checkpoint = load_checkpoint(args.resume) if args.resume else None
     if checkpoint is not None:
@@ -633,50 +770,15 @@ def main(args: Args) -> None:
     if args.risk_eta is None:
         args.risk_eta = DEFAULT_RISK_ETA[args.risk_measure]
     check_args(args)
-    random.seed(args.seed)
-    np.random.seed(args.seed)
-    torch.manual_seed(args.seed)
-    torch.backends.cudnn.deterministic = args.torch_deterministic
-    if args.torch_threads:
-        torch.set_num_threads(args.torch_threads)
-    # Adam's moments for weights that get no gradient (the outputs of actions not taken) decay into denormal
-    # floats, on which a CPU computes many times slower: an update of the pump's 24 actions took 2 ms longer
-    torch.set_flush_denormal(True)
-    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
-
-    # Autoreset disabled: the observation a step returns is always the one that step produced (the
-    # last one of an episode included), and finished environments are reset explicitly below.
-    try:
-        envs = gym.vector.SyncVectorEnv(
-            [make_env(args.env_id, args.env_kwargs, args.action_repeat) for _ in range(args.num_envs)],
-            autoreset_mode=gym.vector.AutoresetMode.DISABLED,
-        )
-    except (gym.error.Error, TypeError) as error:  # unknown id, or a keyword the environment does not take
-        raise SystemExit(f"error: cannot make --env-id {args.env_id} with --env-kwargs {args.env_kwargs}: {error}")
-    check_spaces(envs, args.env_id)
+    device = set_up_torch(args)
+    envs = make_vector_env(args)
     obs_dim, n_actions = envs.single_observation_space.shape[0], int(envs.single_action_space.n)
 
     expert_policy = getattr(envs.envs[0].unwrapped, "expert_policy", None)
     if args.demo_episodes and expert_policy is None:
         raise SystemExit(f"error: --demo-episodes needs an environment with an expert policy; {args.env_id} has none.")
 
-    if checkpoint is None:
-        run_dir = f"runs/{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
-    else:
-        run_dir = os.path.dirname(args.resume) or "."
-    run_dir = os.path.abspath(run_dir)  # TensorBoard's writer thread writes there even if the working directory changes
-    try:  # fail now, not at the first save
-        os.makedirs(run_dir, exist_ok=True)
-        tempfile.TemporaryFile(dir=run_dir).close()
-    except OSError as error:
-        raise SystemExit(f"error: cannot write the run directory {run_dir}: {error}")
-    # a resumed run hides whatever the interrupted one logged after its checkpoint
-    writer = SummaryWriter(run_dir, purge_step=None if checkpoint is None else checkpoint["step"])
-    if checkpoint is None:
-        writer.add_text(
-            "hyperparameters",
-            "|param|value|\n|-|-|\n%s" % ("\n".join([f"|{key}|{value}|" for key, value in vars(args).items()])),
-        )
+    run_dir, writer = open_run(args, checkpoint)
 
     q_network = QuantileNetwork(obs_dim, n_actions, args.num_cosines).to(device)
     fraction_network = FractionProposalNetwork(args.num_fractions).to(device)
@@ -705,34 +807,12 @@ def main(args: Args) -> None:
         )
     batch_idx = torch.arange(args.batch_size, device=device)
 
-    reward_term_sums = defaultdict(lambda: np.zeros(args.num_envs))
     if checkpoint is None:
         obs, _ = envs.reset(seed=args.seed)
         envs.action_space.seed(args.seed)
-        start_obs = torch.tensor(obs[:1], dtype=torch.float32, device=device)  # for the distribution histogram
-        start_step, fmu_failures, best_greedy_return, last_evaluation = 0, 0, -np.inf, None
-        # how each environment's episode began and its actions since: what a resumed run replays
-        episode_starts = [{"seed": args.seed + i} for i in range(args.num_envs)]
-        episode_actions = [[] for _ in range(args.num_envs)]
+        start_step, book = 0, Bookkeeping.start(obs, args.seed, device)
     else:
-        for name, part in trained.items():
-            part.load_state_dict(checkpoint[name])
-        if buffer_restored:
-            rb.load_state_dict(checkpoint["replay_buffer"])
-        obs, start_obs, episode_starts, episode_actions = (
-            checkpoint[key] for key in ("obs", "start_obs", "episode_starts", "episode_actions")
-        )
-        replay_episodes(envs, episode_starts, episode_actions, obs)
-        reward_term_sums.update(checkpoint["reward_term_sums"])
-        start_step, fmu_failures, best_greedy_return, last_evaluation = (
-            checkpoint[key] for key in ("step", "fmu_failures", "best_greedy_return", "last_evaluation")
-        )
-        random.setstate(checkpoint["rng"]["python"])
-        np.random.set_state(checkpoint["rng"]["numpy"])
-        torch.set_rng_state(checkpoint["rng"]["torch"])
-        if torch.cuda.is_available():
-            torch.cuda.set_rng_state_all(checkpoint["rng"]["cuda"])
-        envs.action_space.np_random.bit_generator.state = checkpoint["rng"]["action_space"]
+        start_step, obs, book = resume_run(checkpoint, trained, rb, envs)
         print(f"resuming {run_dir} at step {start_step}/{args.total_timesteps}, with the flags it was started with")
     # a run resumed without its buffer refills it before it trains again
     learning_starts = args.learning_starts if checkpoint is None or buffer_restored else start_step + args.learning_starts
@@ -749,35 +829,6 @@ def main(args: Args) -> None:
                 "fraction_state_dict": fraction_network.state_dict(),
             },
             path,
-        )
-
-    def save_checkpoint(step: int) -> None:
-        """Everything the run needs to go on from `step` exactly as if it had not stopped."""
-        rng = {
-            "python": random.getstate(),
-            "numpy": np.random.get_state(),
-            "torch": torch.get_rng_state(),
-            "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
-            "action_space": envs.action_space.np_random.bit_generator.state,
-        }
-        write_checkpoint(
-            {
-                "script": os.path.basename(__file__),
-                "args": dict(vars(args)),
-                "step": step,
-                "rng": rng,
-                **{name: part.state_dict() for name, part in trained.items()},
-                "replay_buffer": rb.state_dict() if args.checkpoint_buffer else None,
-                "obs": obs,
-                "start_obs": start_obs,
-                "episode_starts": episode_starts,
-                "episode_actions": episode_actions,
-                "reward_term_sums": dict(reward_term_sums),
-                "fmu_failures": fmu_failures,
-                "best_greedy_return": best_greedy_return,
-                "last_evaluation": last_evaluation,
-            },
-            checkpoint_path,
         )
 
     no_fmu_errors = np.zeros(args.num_envs, dtype=bool)
@@ -799,19 +850,19 @@ def main(args: Args) -> None:
 
         next_obs, rewards, terminations, truncations, infos = envs.step(actions)
         for i, action in enumerate(actions.tolist()):
-            episode_actions[i].append(action)
+            book.episode_actions[i].append(action)
         # Bootstrapping stops only at a true terminal state, not at a time-limit truncation.
         fmu_errors = infos.get("_fmu_error", no_fmu_errors)
         rb.add(obs, actions, next_obs, rewards, terminations, truncations, fmu_errors, explore)
 
         for name, values in infos.get("reward_terms", {}).items():
             if not name.startswith("_"):  # "_name" masks the envs that reported the term
-                reward_term_sums[name] += np.where(infos["reward_terms"]["_" + name], values, 0.0)
+                book.reward_term_sums[name] += np.where(infos["reward_terms"]["_" + name], values, 0.0)
         if "fmu_error" in infos:
             for message in infos["fmu_error"][infos["_fmu_error"]]:
-                fmu_failures += 1
+                book.fmu_failures += 1
                 print(f"global_step={global_step}, FMU error: {message}")
-            writer.add_scalar("charts/fmu_failures", fmu_failures, global_step)
+            writer.add_scalar("charts/fmu_failures", book.fmu_failures, global_step)
         dones = terminations | truncations
         if dones.any():
             for i in np.flatnonzero(dones):
@@ -820,11 +871,11 @@ def main(args: Args) -> None:
                     last_episode_line = time.time()
                 writer.add_scalar("charts/episodic_return", infos["episode"]["r"][i], global_step)
                 writer.add_scalar("charts/episodic_length", infos["episode"]["l"][i], global_step)
-                for name, sums in reward_term_sums.items():
+                for name, sums in book.reward_term_sums.items():
                     writer.add_scalar(f"reward_terms/{name}", sums[i], global_step)
                     sums[i] = 0.0
-                episode_starts[i] = {"generator": envs.envs[i].unwrapped.np_random.bit_generator.state}
-                episode_actions[i] = []
+                book.episode_starts[i] = {"generator": envs.envs[i].unwrapped.np_random.bit_generator.state}
+                book.episode_actions[i] = []
             next_obs, _ = envs.reset(options={"reset_mask": dones})
         obs = next_obs
 
@@ -909,15 +960,15 @@ def main(args: Args) -> None:
             if successes:
                 writer.add_scalar("eval/success_rate", np.mean(successes), global_step)
             print(f"global_step={global_step}, greedy_return={np.mean(returns)}", flush=True)
-            last_evaluation = (float(np.mean(returns)), global_step)
-            if args.save_model and np.mean(returns) > best_greedy_return:  # greedy returns dip mid-run: keep the best
-                best_greedy_return = float(np.mean(returns))
+            book.last_evaluation = (float(np.mean(returns)), global_step)
+            if args.save_model and np.mean(returns) > book.best_greedy_return:  # greedy returns dip mid-run: keep the best
+                book.best_greedy_return = float(np.mean(returns))
                 save_model(f"{run_dir}/best.pt")
         if n_multiples(global_step, args.num_envs, args.distribution_log_interval):
             # 1000 equally likely returns: the staircase quantile function of eq. 26 at 1000 midpoint levels
             with torch.no_grad():
-                values, weights = agent.return_distribution(start_obs)
-                start_q = agent.q_values(start_obs)[0]
+                values, weights = agent.return_distribution(book.start_obs)
+                start_q = agent.q_values(book.start_obs)[0]
                 greedy = start_q.argmax().item()
             for action, value in enumerate(start_q.tolist()):  # which action the start favours, by how much
                 writer.add_scalar(f"start_q/{action}", value, global_step)
@@ -927,17 +978,17 @@ def main(args: Args) -> None:
         steps_done = global_step + args.num_envs
         if args.progress_interval and time.time() >= next_progress_line:
             sps = (steps_done - start_step) / (time.time() - start_time)
-            evaluation = "none yet" if last_evaluation is None else "%.2f at step %d" % last_evaluation
+            evaluation = "none yet" if book.last_evaluation is None else "%.2f at step %d" % book.last_evaluation
             print(
                 f"step {steps_done}/{args.total_timesteps}, {sps:.0f} SPS, {duration((args.total_timesteps - steps_done) / sps)} "
-                f"left, epsilon {epsilon:.3f}, greedy return {evaluation}, {fmu_failures} FMU failures",
+                f"left, epsilon {epsilon:.3f}, greedy return {evaluation}, {book.fmu_failures} FMU failures",
                 flush=True,
             )
             next_progress_line = time.time() + args.progress_interval
         if stop.signum is not None or (
             args.checkpoint_interval and n_multiples(global_step + 1, args.num_envs, args.checkpoint_interval)
         ):
-            save_checkpoint(steps_done)
+            save_checkpoint(checkpoint_path, args, steps_done, obs, book, trained, rb, envs)
         if stop.signum is not None:
             break
     stop.restore()
@@ -955,17 +1006,7 @@ def main(args: Args) -> None:
         sys.exit(128 + stop.signum)
     if args.save_model:
         save_model(model_path)
-        episodic_returns = evaluate(model_path, args.eval_episodes, args.seed, device=str(device))
-        for idx, episodic_return in enumerate(episodic_returns):
-            writer.add_scalar("eval/episodic_return", episodic_return, idx)
-        if np.mean(episodic_returns) > best_greedy_return:  # evaluated on the same seeds: the final model is the best
-            best_greedy_return = float(np.mean(episodic_returns))
-            save_model(f"{run_dir}/best.pt")
-        print(f"the best greedy evaluation ({best_greedy_return:.2f}) saved to {run_dir}/best.pt")
-        print(
-            f"model saved to {model_path}, greedy return {np.mean(episodic_returns):.2f} over {args.eval_episodes} "
-            f"episodes; evaluate it with: python scripts/evaluate_policy.py --model {model_path}"
-        )
+        evaluate_final_model(model_path, args, writer, book, save_model, device)
 
     writer.close()
 

@@ -13,26 +13,32 @@ SCRIPTS = ["c51", "os_c51", "qrdqn", "iqn", "fqf"]
 SHARED = [
     "check_spaces",
     "make_env",
+    "set_up_torch",
+    "make_vector_env",
     "Batch",
     "ReplayBuffer",
     "add_demonstrations",
     "margin_loss",
     "StopSignal",
-    "write_checkpoint",
+    "open_run",
+    "Bookkeeping",
+    "save_checkpoint",
     "load_checkpoint",
     "replay_episodes",
+    "resume_run",
     "duration",
     "linear_schedule",
     "n_multiples",
     "greedy_returns",
     "evaluate",
+    "evaluate_final_model",
 ]
 #: the same within a family
 FAMILIES = {("c51", "os_c51"): ["default_support", "project"], ("iqn", "fqf"): ["distort", "midpoints"]}
 #: stretches of main() that do not depend on the algorithm: (first line, the line that ends them)
 MAIN_STRETCHES = [
-    pytest.param("    reward_term_sums = defaultdict", "    def save_model(path: str) -> None:", id="setup"),
-    pytest.param("    def save_checkpoint(step: int) -> None:", "        # ALGO LOGIC: ε-greedy", id="checkpoint"),
+    pytest.param("    if checkpoint is None:\n        obs, _ = envs.reset", "    def save_model(path: str) -> None:", id="setup"),
+    pytest.param("    no_fmu_errors = np.zeros", "        # ALGO LOGIC: ε-greedy", id="loop"),
     pytest.param(
         "        next_obs, rewards, terminations, truncations, infos = envs.step(actions)",
         "        # ALGO LOGIC: training",

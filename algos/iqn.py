@@ -136,6 +136,8 @@ class Args:
     """the share of every batch drawn from the demonstrations, e.g. 0.25 (DQfD keeps them in every batch); None: uniform over the whole buffer, where their share falls as the agent's own steps fill it"""
     n_step_stop_at_exploration: bool = False
     """if toggled, an n-step return stops before the first random (ε) action after its first step and bootstraps from the state there (Watkins's Q(λ)), so that it is the greedy policy's return, not the exploring one's"""
+    demo_n_step: Optional[int] = None
+    """the demonstrations' returns stop after this many steps and bootstrap there (1: no target carries the expert's own later actions, whose return is not the greedy policy's); None: --n-step, as the agent's own"""
     max_grad_norm: float = 0.0
     """clip the norm of each update's gradient to this (0: no clipping)"""
 
@@ -212,6 +214,11 @@ def check_args(args: Args) -> None:
         errors.append(
             f"--action-repeat ({args.action_repeat}) and --n-step ({args.n_step}) must be >= 1, "
             f"--demo-episodes ({args.demo_episodes}) >= 0."
+        )
+    if args.demo_n_step is not None and not (1 <= args.demo_n_step and args.demo_episodes):
+        errors.append(
+            f"--demo-n-step ({args.demo_n_step}) must be >= 1 (None: --n-step), and needs --demo-episodes "
+            f"({args.demo_episodes}) to put demonstrations in the buffer."
         )
     if args.demo_batch_share is not None and not (0 <= args.demo_batch_share <= 1 and args.demo_episodes):
         errors.append(
@@ -340,7 +347,8 @@ class ReplayBuffer:
 
     Each stored transition is (s_t, a_t, s_t+k, sum_{i<k} γ^i r_t+i, γ^k), with k = n_step, or fewer where the episode
     ends first; the discount is 0 where it ended in a terminal state, so that the target is r + discount Z(s').
-    With `stop_at_exploration`, k also ends before the first random action after s_t (Watkins's Q(λ)).
+    With `stop_at_exploration`, k also ends before the first random action after s_t (Watkins's Q(λ)); a
+    demonstration's k is at most `demo_n_step`.
     A step that ended with an FMU error is no transition: it is dropped, and the steps before it bootstrap from the
     last state the FMU computed. The demonstrations, stored first, stay for good: the ring overwrites only what follows.
     """
@@ -354,6 +362,7 @@ class ReplayBuffer:
         n_step: int,
         gamma: float,
         stop_at_exploration: bool = False,
+        demo_n_step: Optional[int] = None,
     ):
         self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
         self.actions = np.zeros(capacity, dtype=np.int64)
@@ -363,7 +372,7 @@ class ReplayBuffer:
         self.demos = np.zeros(capacity, dtype=np.float32)
         self.capacity, self.device, self.pos, self.size = capacity, device, 0, 0
         self.n_step, self.discount_powers = n_step, gamma ** np.arange(n_step + 1)  # γ^0 .. γ^n
-        self.stop_at_exploration = stop_at_exploration
+        self.stop_at_exploration, self.demo_n_step = stop_at_exploration, demo_n_step
         self.demo_size = 0  # the demonstrations fill [0, demo_size), which the ring never overwrites
         self.pending = [deque() for _ in range(num_envs)]  # per env: the last < n_step (obs, action, reward, explored)
 
@@ -390,12 +399,14 @@ class ReplayBuffer:
 
     def _store(self, pending: deque, last_obs, terminated: bool, demo: bool) -> None:
         """The transition from the oldest pending step to `last_obs`, or to the state before the first random action
-        after it."""
+        after it, or (a demonstration) to the state `demo_n_step` steps on."""
         steps = len(pending)
         if self.stop_at_exploration:
             steps = next((k for k in range(1, len(pending)) if pending[k][3]), steps)
-            if steps < len(pending):
-                last_obs, terminated = pending[steps][0], False
+        if demo and self.demo_n_step is not None:
+            steps = min(steps, self.demo_n_step)
+        if steps < len(pending):
+            last_obs, terminated = pending[steps][0], False
         self.obs[self.pos], self.actions[self.pos] = pending[0][0], pending[0][1]
         self.next_obs[self.pos] = last_obs
         self.rewards[self.pos] = sum(
@@ -741,7 +752,14 @@ def main(args: Args) -> None:
     target_network = copy.deepcopy(q_network)
     trained = {"q_network": q_network, "target_network": target_network, "optimizer": optimizer}  # what a checkpoint holds
     rb = ReplayBuffer(
-        args.buffer_size, obs_dim, device, args.num_envs, args.n_step, args.gamma, args.n_step_stop_at_exploration
+        args.buffer_size,
+        obs_dim,
+        device,
+        args.num_envs,
+        args.n_step,
+        args.gamma,
+        args.n_step_stop_at_exploration,
+        args.demo_n_step,
     )
     eval_env = make_env(args.env_id, args.env_kwargs, args.action_repeat)()
     buffer_restored = checkpoint is not None and checkpoint["replay_buffer"] is not None

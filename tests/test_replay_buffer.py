@@ -56,6 +56,18 @@ def test_without_the_flag_random_actions_do_not_cut_the_return(buffer_class):
     np.testing.assert_allclose(transitions(rb), [(0, 3, 2.71, 0.729), (1, 4, 2.71, 0.729)], rtol=1e-6)
 
 
+def test_demonstration_returns_stop_after_demo_n_step_steps_and_the_agents_do_not(buffer_class):
+    """--n-step 3 with --demo-n-step 1: the expert's steps 100..103 bootstrap after one reward (the episode's end
+    stays terminal), the agent's own steps 0..3 after three."""
+    rb = buffer_class(64, 1, torch.device("cpu"), num_envs=1, n_step=3, gamma=0.9, stop_at_exploration=True, demo_n_step=1)
+    add_steps(rb, 100, [False] * 4, demo=True, terminate=True)
+    rb.keep_demonstrations()
+    add_steps(rb, 0, [False] * 4)
+    expected = [(100, 101, 1.0, 0.9), (101, 102, 1.0, 0.9), (102, 103, 1.0, 0.9), (103, 104, 1.0, 0.0)]
+    expected += [(0, 3, 2.71, 0.729), (1, 4, 2.71, 0.729)]
+    np.testing.assert_allclose(transitions(rb), expected, rtol=1e-6)
+
+
 def test_demonstrations_stay_when_the_ring_wraps_and_fill_their_share_of_every_batch(buffer_class):
     rb = buffer_class(10, 1, torch.device("cpu"), num_envs=1, n_step=1, gamma=0.9)
     add_steps(rb, 100, [False] * 4, demo=True, terminate=True)

@@ -147,6 +147,15 @@ def check_args(args: Args) -> None:
         )
     if not 0 < args.gamma <= 1:
         errors.append(f"--gamma ({args.gamma}) must lie in (0, 1].")
+    if not args.learning_rate > 0:
+        errors.append(f"--learning-rate ({args.learning_rate}) must be positive.")
+    if not (0 <= args.start_e <= 1 and 0 <= args.end_e <= 1 and args.exploration_fraction >= 0):
+        errors.append(
+            f"--start-e ({args.start_e}) and --end-e ({args.end_e}) must lie in [0, 1], "
+            f"--exploration-fraction ({args.exploration_fraction}) >= 0."
+        )
+    if args.eval_episodes < 1:
+        errors.append(f"--eval-episodes ({args.eval_episodes}) must be >= 1.")
     if not 0 < args.tau <= 1:
         errors.append(f"--tau ({args.tau}) must lie in (0, 1].")
     if (

@@ -55,6 +55,17 @@ COMMON_BAD_FLAGS = [
         ["--env-kwargs", "no_such_argument", "1"], "cannot make --env-id CartPole-v1 with --env-kwargs", id="env_kwargs"
     ),
     pytest.param(["--n-step", "0"], "--n-step (0) must be >= 1", id="n_step"),
+    pytest.param(["--gamma", "1.5"], "--gamma (1.5) must lie in (0, 1]", id="gamma"),
+    pytest.param(["--learning-rate", "0"], "--learning-rate (0.0) must be positive", id="learning_rate"),
+    pytest.param(["--end-e", "-0.1"], "--end-e (-0.1) must lie in [0, 1]", id="epsilon"),
+    pytest.param(["--eval-episodes", "0"], "--eval-episodes (0) must be >= 1", id="eval_episodes"),
+    pytest.param(["--tau", "1.5"], "--tau (1.5) must lie in (0, 1]", id="tau"),
+    pytest.param(
+        ["--num-envs", "0"], "--num-envs, --train-frequency, --gradient-steps, --target-network-frequency", id="num_envs"
+    ),
+    pytest.param(
+        ["--demo-margin", "-1"], "--demo-margin (-1.0) and --demo-margin-weight (1.0) must be >= 0", id="demo_margin"
+    ),
     pytest.param(["--action-repeat", "0"], "--action-repeat (0)", id="action_repeat"),
     pytest.param(
         ["--demo-episodes", "2"],

@@ -252,7 +252,6 @@ BAD_FLAGS = [
     pytest.param(["--kappa", "0"], "--kappa (0.0) must be positive", id="kappa"),
     pytest.param(["--risk-measure", "cvar", "--risk-eta", "1.5"], "--risk-eta (1.5) of cvar", id="cvar"),
     pytest.param(["--risk-measure", "cpw", "--risk-eta", "0.1"], "--risk-eta (0.1) of cpw must be >= 0.28", id="cpw"),
-    pytest.param(["--tau", "1.5"], "--tau (1.5) must lie in (0, 1]", id="tau"),
     pytest.param(["--env-id", "FrozenLake-v1"], "needs a 1-D Box", id="observations"),
 ] + COMMON_BAD_FLAGS
 

@@ -114,7 +114,6 @@ def test_steps_that_ended_with_an_fmu_error_stay_out_of_the_buffer(tmp_path, mon
 BAD_FLAGS = [
     pytest.param(["--n-quantiles", "0"], "at least 1 quantile", id="quantiles"),
     pytest.param(["--kappa", "0"], "--kappa (0.0) must be positive", id="kappa"),
-    pytest.param(["--tau", "1.5"], "--tau (1.5) must lie in (0, 1]", id="tau"),
 ] + COMMON_BAD_FLAGS
 
 

@@ -37,7 +37,9 @@ SHARED = [
 FAMILIES = {("c51", "os_c51"): ["default_support", "project"], ("iqn", "fqf"): ["distort", "midpoints"]}
 #: stretches of main() that do not depend on the algorithm: (first line, the line that ends them)
 MAIN_STRETCHES = [
-    pytest.param("    if checkpoint is None:\n        obs, _ = envs.reset", "    def save_model(path: str) -> None:", id="setup"),
+    pytest.param(
+        "    if checkpoint is None:\n        obs, _ = envs.reset", "    def save_model(path: str) -> None:", id="setup"
+    ),
     pytest.param("    no_fmu_errors = np.zeros", "        # ALGO LOGIC: ε-greedy", id="loop"),
     pytest.param(
         "        next_obs, rewards, terminations, truncations, infos = envs.step(actions)",

@@ -122,6 +122,8 @@ class Args:
     """the share of every batch drawn from the demonstrations, e.g. 0.25 (DQfD keeps them in every batch); None: uniform over the whole buffer, where their share falls as the agent's own steps fill it"""
     n_step_stop_at_exploration: bool = False
     """if toggled, an n-step return stops before the first random (ε) action after its first step and bootstraps from the state there (Watkins's Q(λ)), so that it is the greedy policy's return, not the exploring one's"""
+    demo_return_bound: float = 0.0
+    """the weight of a loss that keeps the expected return of each expert transition at least the discounted return its episode went on to get (self-imitation learning's lower bound, Oh et al. 2018): what the expert showed a state to be worth, the agent's values cannot sink below; 0: off"""
     demo_n_step: Optional[int] = None
     """the demonstrations' returns stop after this many steps and bootstrap there (1: no target carries the expert's own later actions, whose return is not the greedy policy's); None: --n-step, as the agent's own"""
     max_grad_norm: float = 0.0
@@ -183,6 +185,11 @@ def check_args(args: Args) -> None:
         errors.append(
             f"--action-repeat ({args.action_repeat}) and --n-step ({args.n_step}) must be >= 1, "
             f"--demo-episodes ({args.demo_episodes}) >= 0."
+        )
+    if not args.demo_return_bound >= 0 or (args.demo_return_bound and not args.demo_episodes):
+        errors.append(
+            f"--demo-return-bound ({args.demo_return_bound}) must be >= 0, and needs --demo-episodes "
+            f"({args.demo_episodes}) to put demonstrations in the buffer."
         )
     if args.demo_n_step is not None and not (1 <= args.demo_n_step and args.demo_episodes):
         errors.append(
@@ -352,6 +359,7 @@ class Batch(NamedTuple):
     rewards: torch.Tensor
     discounts: torch.Tensor
     demos: torch.Tensor  # 1 for the expert's transitions (--demo-episodes), else 0
+    demo_returns: torch.Tensor  # the discounted return an expert transition's episode went on to get, else -inf
 
 
 class ReplayBuffer:
@@ -382,6 +390,7 @@ class ReplayBuffer:
         self.rewards = np.zeros(capacity, dtype=np.float32)
         self.discounts = np.zeros(capacity, dtype=np.float32)
         self.demos = np.zeros(capacity, dtype=np.float32)
+        self.demo_returns = np.full(capacity, -np.inf, dtype=np.float32)
         self.capacity, self.device, self.pos, self.size = capacity, device, 0, 0
         self.n_step, self.discount_powers = n_step, gamma ** np.arange(n_step + 1)  # γ^0 .. γ^n
         self.stop_at_exploration, self.demo_n_step = stop_at_exploration, demo_n_step
@@ -392,8 +401,8 @@ class ReplayBuffer:
         self, obs, actions, next_obs, rewards, terminations, truncations, fmu_errors, explored=None, demo: bool = False
     ) -> None:
         """Record one step of every environment (arrays with a leading env axis); `explored`: which actions were
-        random (ε), None for none; `demo`: the expert's steps."""
-        for i, pending in enumerate(self.pending):
+        random (ε), None for none; `demo`: the expert's steps, one environment's (the first's queue) at a time."""
+        for i, pending in zip(range(len(obs)), self.pending):
             if fmu_errors[i]:
                 self._flush(pending, obs[i], False, demo)
                 continue
@@ -429,6 +438,15 @@ class ReplayBuffer:
         self.pos = self.pos + 1 if self.pos + 1 < self.capacity else self.demo_size
         self.size = min(self.size + 1, self.capacity)
 
+    def set_demo_returns(self, first: int, rewards: list[float]) -> None:
+        """The transitions first, first + 1, ... of one expert episode, which ended in a terminal state, get the
+        discounted return from each of them to its end."""
+        returns, total = np.zeros(len(rewards), dtype=np.float32), 0.0
+        for t in reversed(range(len(rewards))):
+            total = rewards[t] + self.discount_powers[1] * total
+            returns[t] = total
+        self.demo_returns[first : first + len(rewards)] = returns
+
     def keep_demonstrations(self) -> None:
         """What the buffer holds now (the demonstrations) stays for good."""
         if self.size >= self.capacity:
@@ -450,7 +468,7 @@ class ReplayBuffer:
                     np.random.randint(self.demo_size, self.size, size=batch_size - n_demos),
                 ]
             )
-        arrays = (self.obs, self.actions, self.next_obs, self.rewards, self.discounts, self.demos)
+        arrays = (self.obs, self.actions, self.next_obs, self.rewards, self.discounts, self.demos, self.demo_returns)
         return Batch(*(torch.from_numpy(array[idx]).to(self.device) for array in arrays))
 
     def state_dict(self) -> dict:
@@ -466,7 +484,8 @@ class ReplayBuffer:
 
     def load_state_dict(self, state: dict) -> None:
         for name in Batch._fields:
-            getattr(self, name)[: state["size"]] = state[name]
+            if name in state:  # checkpoints written before the demonstrations' returns: no bound
+                getattr(self, name)[: state["size"]] = state[name]
         self.pos, self.size, self.demo_size = state["pos"], state["size"], state.get("demo_size", 0)
         # checkpoints written before the explored flag: every pending step taken as greedy
         self.pending = [deque(tuple(step) + (False,) * (4 - len(step)) for step in pending) for pending in state["pending"]]
@@ -478,10 +497,11 @@ def add_demonstrations(rb: ReplayBuffer, env: gym.Env, policy, episodes: int, se
     for episode in range(episodes):
         obs, _ = env.reset(seed=seed + episode)
         policy.reset()
-        done, episodic_return = False, 0.0
+        done, episodic_return, first, rewards = False, 0.0, rb.pos, []
         while not done:
             action = policy(obs)
             next_obs, reward, terminated, truncated, info = env.step(action)
+            rewards.append(float(reward))
             rb.add(
                 obs[None],
                 np.array([action]),
@@ -493,6 +513,8 @@ def add_demonstrations(rb: ReplayBuffer, env: gym.Env, policy, episodes: int, se
                 demo=True,
             )
             obs, episodic_return, done = next_obs, episodic_return + float(reward), terminated or truncated
+        if terminated:  # an episode cut short (a time limit, an FMU error) bounds nothing: its continuation is unknown
+            rb.set_demo_returns(first, rewards)
         episodic_returns.append(episodic_return)
     rb.keep_demonstrations()
     return episodic_returns
@@ -503,6 +525,12 @@ def margin_loss(q_values: torch.Tensor, actions: torch.Tensor, demos: torch.Tens
     the batch with the agent's own transitions (demos 0) counting zero."""
     margins = torch.full_like(q_values, margin).scatter_(1, actions[:, None], 0.0)
     return (((q_values + margins).max(1).values - q_values.gather(1, actions[:, None])[:, 0]) * demos).mean()
+
+
+def return_bound_loss(q_taken: torch.Tensor, demo_returns: torch.Tensor) -> torch.Tensor:
+    """Self-imitation learning's lower bound (Oh et al., 2018), max(0, G - Q(s, a_E)) with G the discounted return the
+    expert's episode went on to get from s, averaged over the batch; transitions without one (G = -inf) count zero."""
+    return (demo_returns - q_taken).clamp(min=0).mean()
 
 
 class StopSignal:
@@ -863,6 +891,9 @@ def main(args: Args) -> None:
                         fade_steps = args.demo_margin_fade * args.total_timesteps
                         margin_weight = linear_schedule(margin_weight, 0.0, fade_steps, global_step)
                     loss = loss + margin_weight * demo_loss
+                if args.demo_return_bound > 0:
+                    bound_loss = return_bound_loss(log_probs.exp() @ q_network.atoms, data.demo_returns)
+                    loss = loss + args.demo_return_bound * bound_loss
 
                 optimizer.zero_grad()
                 loss.backward()
@@ -877,6 +908,8 @@ def main(args: Args) -> None:
                 writer.add_scalar("losses/td_loss", td_loss.item(), global_step)
                 if args.demo_margin > 0:
                     writer.add_scalar("losses/margin_loss", demo_loss.item(), global_step)
+                if args.demo_return_bound > 0:
+                    writer.add_scalar("losses/return_bound_loss", bound_loss.item(), global_step)
                 writer.add_scalar("charts/demo_share", data.demos.mean().item(), global_step)
                 with torch.no_grad():  # expected returns: the TD error, and how far the online network ran from the target
                     td_error = (target_probs @ q_network.atoms - old_q_values).abs().mean()

@@ -37,7 +37,7 @@ DIAGNOSTIC_TAGS = {"losses/td_loss", "losses/td_error", "losses/target_gap", "ch
 #: on the pump start-up, the smoke run trains with the demonstration levers on
 PUMP_DEMO_FLAGS = [
     "--demo-episodes", "1", "--demo-margin", "1.0", "--demo-margin-weight", "0.5", "--demo-margin-fade", "0.5",
-    "--demo-batch-share", "0.5", "--demo-n-step", "1",
+    "--demo-batch-share", "0.5", "--demo-n-step", "1", "--demo-return-bound", "1.0",
     "--n-step", "3", "--n-step-stop-at-exploration", "--max-grad-norm", "10",
 ]  # fmt: skip
 HISTOGRAM_TAG = "distributions/start_state_return"
@@ -74,6 +74,11 @@ COMMON_BAD_FLAGS = [
     ),
     pytest.param(["--demo-batch-share", "0.25"], "needs --demo-episodes (0)", id="demo_batch_share"),
     pytest.param(["--demo-n-step", "0"], "--demo-n-step (0) must be >= 1", id="demo_n_step"),
+    pytest.param(
+        ["--demo-return-bound", "1"],
+        "--demo-return-bound (1.0) must be >= 0, and needs --demo-episodes (0)",
+        id="demo_return_bound",
+    ),
     pytest.param(["--max-grad-norm", "-1"], "--max-grad-norm (-1.0) must be >= 0", id="max_grad_norm"),
     pytest.param(["--torch-threads", "-1"], "--torch-threads (-1) must be >= 0", id="torch_threads"),
     pytest.param(["--demo-margin-fade", "0"], "--demo-margin-fade (0.0) must lie in (0, 1]", id="demo_margin_fade"),
@@ -467,7 +472,7 @@ def check_end_to_end(script: str, tmp_path: Path, env_id: str, num_envs: int, *f
     if pump:  # the environment says which start-ups were done
         assert [e.step for e in events.Scalars("eval/success_rate")] == [e.step for e in events.Scalars("eval/greedy_return")]
         assert {e.value for e in events.Scalars("charts/demo_share")} == {0.5}
-        assert "losses/margin_loss" in scalars
+        assert {"losses/margin_loss", "losses/return_bound_loss"} <= scalars
     else:
         assert "eval/success_rate" not in scalars and "losses/margin_loss" not in scalars
         assert {e.value for e in events.Scalars("charts/demo_share")} == {0.0}

@@ -1,10 +1,12 @@
 """The replay buffer every algos/ script carries (the same words in all five, tests/test_scripts_agree.py): n-step
 returns cut at exploration, demonstrations kept for good and drawn at a fixed share of every batch, checkpoints."""
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 
+import envs  # noqa: F401  (registers the pump start-up)
 from conftest import load_script
 
 SCRIPTS = ["c51", "os_c51", "qrdqn", "iqn", "fqf"]
@@ -108,3 +110,40 @@ def test_a_checkpointed_buffer_goes_on_as_the_original(buffer_class):
     np.testing.assert_array_equal(restored.next_obs, original.next_obs)
     np.testing.assert_array_equal(restored.rewards, original.rewards)
     assert transitions(restored)[3] == (0.0, 1.0, 1.0, pytest.approx(0.9))  # cut before the random action at t = 1
+    np.testing.assert_array_equal(restored.demo_returns, original.demo_returns)
+
+
+@pytest.fixture(params=SCRIPTS)
+def script(request):
+    return load_script(f"algos/{request.param}.py")
+
+
+def test_each_demonstration_carries_the_discounted_return_its_episode_went_on_to_get(script):
+    """The expert's start-up on the real pump FMU, into a buffer of the training loop's three environments: one
+    transition a step, each with the discounted return from it to the episode's end; the rest of the buffer none."""
+    env = gym.make("PumpStartUp-v0")
+    expert = env.unwrapped.expert_policy()
+    rb = script.ReplayBuffer(2000, 19, torch.device("cpu"), num_envs=3, n_step=3, gamma=0.9)
+    (episodic_return,) = script.add_demonstrations(rb, env, expert, episodes=1, seed=1)
+    obs, _ = env.reset(seed=1)  # the same start-up again (the nominal plant), its one-step rewards
+    expert.reset()
+    rewards, done = [], False
+    while not done:
+        obs, reward, terminated, truncated, _ = env.step(expert(obs))
+        rewards.append(reward)
+        done = terminated or truncated
+    env.close()
+    assert rb.size == rb.demo_size == len(rewards) and sum(rewards) == pytest.approx(episodic_return)
+    expected = [sum(r * 0.9**k for k, r in enumerate(rewards[t:])) for t in range(len(rewards))]
+    np.testing.assert_allclose(rb.demo_returns[: rb.size], expected, rtol=1e-5, atol=1e-4)
+    assert np.isneginf(rb.demo_returns[rb.size :]).all()
+
+
+def test_the_return_bound_pulls_up_only_values_below_the_experts_return(script):
+    """max(0, G - Q) over the batch: Q -100 under G -80 is pulled up, Q -50 above G -80 and a transition without a
+    return (the agent's own, -inf) are left alone."""
+    q_taken = torch.tensor([-100.0, -50.0, -70.0], requires_grad=True)
+    loss = script.return_bound_loss(q_taken, torch.tensor([-80.0, -80.0, -np.inf]))
+    loss.backward()
+    assert loss.item() == pytest.approx(20 / 3)
+    torch.testing.assert_close(q_taken.grad, torch.tensor([-1 / 3, 0.0, 0.0]))

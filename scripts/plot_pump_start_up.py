@@ -3,15 +3,19 @@
 training diagnostics every 1,000 decisions).
 
 ``--figure curves``: per script, the share of the 10 greedy start-ups during training that were
-done, and their mean return beside the expert's, one line per seed, for one ``--variant``.
+done, and their mean return beside the expert's, one line per seed, for one ``--variant``, or for
+each script its own (``--variant qrdqn=no-margin-no-share iqn=margin-fade-0.5 ...``: the recipe
+file picks different levers per script).
 
 ``--figure diagnosis``: why a run loses the start-up, runs of several variants side by side:
 the greedy return, the learnt value at the start state of the expert's first command (air
-valve open, action 16) and of doing nothing for one decision (action 4), the expected TD
+valve open, action 16) and of doing nothing for one decision (action 4) beside what doing
+nothing to the time-out is worth there (the value below which waiting wins), the expected TD
 error, the margin loss on the demonstrations, their share of each batch, and the gap between
 the online and the target network's expected returns.
 
     python scripts/plot_pump_start_up.py --figure curves --variant recipe
+    python scripts/plot_pump_start_up.py --figure curves --variant no-margin-no-share c51=share os_c51=share iqn=margin-fade-0.5
     python scripts/plot_pump_start_up.py --figure diagnosis --variant baseline recipe --algos qrdqn iqn --seeds 1
 """
 
@@ -27,6 +31,8 @@ from analysis_common import pyplot, run_cli
 
 #: the expert's mean return on the plants of the training evaluations (seeds 1-10), BENCHMARKS.md §6
 EXPERT_RETURN = -107.4
+#: the discounted return of doing nothing to the time-out from the start (plants 1-10, a decision every 0.6 s), per γ
+WAITING_VALUES = {0.995: -128.8, 0.998: -209.2}
 DIAGNOSIS_PANELS = [
     ("eval/greedy_return", "greedy return (10 plants)"),
     ("start_q", "learnt Q at the start: air valve open (solid), wait (dotted)"),
@@ -44,7 +50,8 @@ class Args:
     figure: Literal["curves", "diagnosis"] = "curves"
     """the learning curves of one variant, or the diagnosis of several"""
     variant: list[str] = field(default_factory=lambda: ["recipe"])
-    """the variants (the benchmark's --variant) to draw; curves draws the first"""
+    """the variants (the benchmark's --variant) to draw; curves draws, for each script, its own ALGO=VARIANT, else
+    the first plain one"""
     algos: list[str] = field(default_factory=lambda: ["c51", "os_c51", "qrdqn", "iqn", "fqf"])
     """the scripts to draw (those without rows are left out)"""
     seeds: list[int] = field(default_factory=lambda: [1, 2, 3, 4, 5, 6])
@@ -64,22 +71,31 @@ def read_curves(path: str) -> dict[tuple[str, int, str], dict[str, tuple[list[in
     return {run: {tag: tuple(map(list, zip(*sorted(points)))) for tag, points in tags.items()} for run, tags in series.items()}
 
 
+def variant_of(algo: str, variants: list[str]) -> str | None:
+    """The variant to draw for `algo`: its own ALGO=VARIANT entry, else the first entry without one."""
+    for entry in variants:
+        name, _, variant = entry.partition("=")
+        if variant and name == algo:
+            return variant
+    return next((entry for entry in variants if "=" not in entry), None)
+
+
 def plot_curves(series, args: Args, plt):
-    variant = args.variant[0]
-    algos = [a for a in args.algos if any(run[0] == a and run[2] == variant for run in series)]
+    variants = {algo: variant_of(algo, args.variant) for algo in args.algos}
+    algos = [a for a in args.algos if any(run[0] == a and run[2] == variants[a] for run in series)]
     if not algos:
-        raise SystemExit(f"error: no runs of --variant {variant} for {args.algos} in {args.curves}")
+        raise SystemExit(f"error: no runs of --variant {' '.join(args.variant)} for {args.algos} in {args.curves}")
     fig, axes = plt.subplots(2, len(algos), figsize=(3.2 * len(algos), 5.2), sharex=True, squeeze=False)
     for column, algo in enumerate(algos):
         top, bottom = axes[0, column], axes[1, column]
         for (run_algo, seed, run_variant), tags in sorted(series.items()):
-            if run_algo != algo or run_variant != variant or seed not in args.seeds:
+            if run_algo != algo or run_variant != variants[algo] or seed not in args.seeds:
                 continue
             for axis, tag in ((top, "eval/success_rate"), (bottom, "eval/greedy_return")):
                 if tag in tags:
                     steps, values = tags[tag]
                     axis.plot([3 * s / 1000 for s in steps], values, lw=1, label=f"seed {seed}")
-        top.set_title(algo)
+        top.set_title(algo if len(set(variants[a] for a in algos)) == 1 else f"{algo}: {variants[algo]}", fontsize=9)
         top.set_ylim(-0.05, 1.05)
         top.axhline(0.9, color="grey", ls=":", lw=0.8)
         bottom.axhline(EXPERT_RETURN, color="k", ls="--", lw=0.8, label="expert")
@@ -88,7 +104,8 @@ def plot_curves(series, args: Args, plt):
     axes[0, 0].set_ylabel("start-ups done")
     axes[1, 0].set_ylabel("greedy return")
     max(axes[1], key=lambda axis: len(axis.get_lines())).legend(fontsize=7)  # the panel with the most seeds
-    fig.suptitle(f"{variant}: greedy evaluations during training, 10 randomized plants each")
+    shown = sorted({variants[algo] for algo in algos})
+    fig.suptitle(f"{' / '.join(shown)}: greedy evaluations during training, 10 randomized plants each")
     fig.tight_layout()
     return fig
 
@@ -112,6 +129,9 @@ def plot_diagnosis(series, args: Args, plt):
                 axis.plot([3 * s / 1000 for s in steps], values, color=color, lw=1.2, label=name)
         axis.set_title(title, fontsize=9)
     axes[0, 0].axhline(EXPERT_RETURN, color="k", ls="--", lw=0.8, label="expert")
+    for (gamma, value), style in zip(WAITING_VALUES.items(), ("--", "-.")):
+        axes[0, 1].axhline(value, color="grey", ls=style, lw=0.8, label=f"doing nothing to the time-out, γ {gamma}")
+    axes[0, 1].legend(fontsize=7)
     axes[0, 0].set_ylim(-700, -60)
     axes[0, 0].legend(fontsize=7)
     for axis in axes[1]:

@@ -66,6 +66,7 @@ DIAGNOSTICS = [
     "losses/td_loss",
     "losses/td_error",
     "losses/margin_loss",
+    "losses/return_bound_loss",
     "losses/target_gap",
     "charts/demo_share",
     "start_q/4",

@@ -1,9 +1,8 @@
 """What the analysis scripts share: matplotlib, saved models of any of the five algorithm
 scripts, environments, return distributions, the 1-Wasserstein distance and CSV files.
 
-Not a script itself; ``scripts/plot_rollout.py``, ``scripts/analyze_distributions.py``,
-``scripts/learnt_vs_true.py``, ``scripts/plot_learning_curves.py`` and
-``scripts/reproduce_thesis.py`` import it.
+Not a script itself; the analysis scripts and the benchmark harnesses import it, the harnesses
+for `run_logged` and `in_parallel`, the one way they run training jobs.
 """
 
 from __future__ import annotations
@@ -11,9 +10,14 @@ from __future__ import annotations
 import csv
 import functools
 import importlib.util
+import os
 import pickle
+import shlex
+import subprocess
 import sys
-from collections.abc import Iterable, Mapping, Sequence
+import time
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import gymnasium as gym
@@ -40,6 +44,26 @@ def run_cli(main, args_type: type, description: str) -> None:
     args = tyro.cli(args_type, description=description)
     torch.set_num_threads(1)
     main(args)
+
+
+def run_logged(command: Sequence[str], cwd: Path, log_path: Path, env: Mapping[str, str] | None = None) -> tuple[int, float]:
+    """Run one job (a training run of an algos/ script) in `cwd`, the command line and then its output in
+    `log_path`; its exit status and seconds. By default on one OpenMP thread, which keeps runs side by side at full
+    speed (BENCHMARKS.md §3); `env` replaces the environment."""
+    env = {**os.environ, "OMP_NUM_THREADS": "1"} if env is None else dict(env)
+    start = time.time()
+    with open(log_path, "w") as log:
+        log.write("$ " + shlex.join(command) + "\n")
+        log.flush()
+        code = subprocess.run(list(command), cwd=cwd, stdout=log, stderr=subprocess.STDOUT, env=env).returncode
+    return code, time.time() - start
+
+
+def in_parallel(function: Callable, items: Iterable, jobs: int) -> Iterator:
+    """function(item) for every item, `jobs` at a time (threads, each waiting on its own job), yielded in the order
+    of the items as each is ready, so that a caller keeps every finished result whatever happens to the next."""
+    with ThreadPoolExecutor(jobs) as pool:
+        yield from pool.map(function, items)
 
 
 def label(exp_name: str) -> str:

@@ -23,11 +23,9 @@ of 50,000 steps (`CARTPOLE_FLAGS`); ``--extra-flags`` go to every run after them
 from __future__ import annotations
 
 import csv
-import os
 import shlex
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -36,8 +34,8 @@ import numpy as np
 import tyro
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from reproduce_thesis import THESIS_TIMESTEPS, Job, as_flags, settings
-from reproduce_thesis import run as run_logged
+from analysis_common import in_parallel, run_logged
+from reproduce_thesis import THESIS_TIMESTEPS, as_flags, settings
 
 ROOT = Path(__file__).resolve().parents[1]
 ALGOS = ["c51", "os_c51", "qrdqn", "iqn", "fqf"]
@@ -171,7 +169,7 @@ def train(algo: str, seed: int, args: Args, out: Path) -> Path | None:
         str(args.eval_episodes),
         "--save-model",
     ]
-    code, _ = run_logged(Job(algo, seed, command, folder / "stdout.txt"), {**os.environ, "OMP_NUM_THREADS": "1"}, folder)
+    code, _ = run_logged(command, folder, folder / "stdout.txt")
     if code != 0:
         print(f"run failed (exit status {code}): {' '.join(command)}; see {folder / 'stdout.txt'}", flush=True)
         return None
@@ -214,8 +212,7 @@ def main(args: Args) -> None:
         flush=True,
     )
     start = time.time()
-    with ThreadPoolExecutor(args.jobs) as pool:
-        folders = dict(zip(runs, pool.map(lambda run: train(*run, args, out), runs)))
+    folders = dict(zip(runs, in_parallel(lambda run: train(*run, args, out), runs, args.jobs)))
     failed = [run for run, folder in folders.items() if folder is None]
     rows = [{"algo": algo, "seed": seed, **summarize(folder, args)} for (algo, seed), folder in folders.items() if folder]
     if not rows:

@@ -31,8 +31,6 @@ import os
 import shlex
 import subprocess
 import sys
-import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -43,6 +41,7 @@ import tyro
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 import envs  # noqa: F401  (registers the project's environments)
+from analysis_common import in_parallel, run_logged
 from envs.recipes import SCRIPTS, recipe_flags
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -171,10 +170,11 @@ def run_one(algo: str, seed: int, args: Args, out_dir: Path) -> tuple[dict, list
     command = [sys.executable, str(ROOT / "algos" / f"{algo}.py"), *flags]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     print("+ " + shlex.join(command), flush=True)
-    start = time.time()
-    with open(run_dir / "train.log", "w") as log:
-        subprocess.run(command, cwd=run_dir, env=env, stdout=log, stderr=subprocess.STDOUT, check=True)
-    minutes = (time.time() - start) / 60
+    code, seconds = run_logged(command, run_dir, run_dir / "train.log")
+    if code != 0:
+        tail = (run_dir / "train.log").read_text()[-2000:]
+        raise SystemExit(f"error: {algo} seed {seed} failed (exit status {code}); the end of its log:\n{tail}")
+    minutes = seconds / 60
     (model,) = (run_dir / "runs").glob(f"*/{algo}.pt")
     saved = torch.load(model, map_location="cpu", weights_only=False)["args"]  # the flags the run trained with
     events = EventAccumulator(str(model.parent), size_guidance={"scalars": 0})
@@ -246,12 +246,11 @@ def main(args: Args) -> Path:
     csv_path, curves_path = out_dir / "pump_start_up.csv", out_dir / "curves.csv"
     jobs = [(algo, seed) for seed in args.seeds for algo in args.algos]
     print(" | ".join(COLUMNS[:-1]))
-    with ThreadPoolExecutor(args.jobs) as pool:
-        for row, curves in pool.map(lambda job: run_one(*job, args, out_dir), jobs):
-            # every finished run is kept, whatever happens to the next
-            append_rows(csv_path, COLUMNS, [row])
-            append_rows(curves_path, CURVE_COLUMNS, curves)
-            print(" | ".join(fmt(row[c]) for c in COLUMNS[:-1]), flush=True)
+    for row, curves in in_parallel(lambda job: run_one(*job, args, out_dir), jobs, args.jobs):
+        # every finished run is kept, whatever happens to the next
+        append_rows(csv_path, COLUMNS, [row])
+        append_rows(curves_path, CURVE_COLUMNS, curves)
+        print(" | ".join(fmt(row[c]) for c in COLUMNS[:-1]), flush=True)
     print(f"wrote {csv_path} and {curves_path}")
     return csv_path
 

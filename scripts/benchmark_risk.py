@@ -22,20 +22,17 @@ Writes ``risk.csv`` (per run), ``risk_returns.csv`` (every episode's return) and
 from __future__ import annotations
 
 import math
-import os
 import shlex
 import shutil
-import subprocess
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 import evaluate_policy
-from analysis_common import ALGOS_DIR, pyplot, run_cli, write_csv
+from analysis_common import ALGOS_DIR, in_parallel, pyplot, run_cli, run_logged, write_csv
 
 COLUMNS = ["risk", "seed", "episodes", "mean", "std", "q05", "cvar_0.05", "min", "trips", "model"]
 
@@ -104,10 +101,7 @@ def train(risk: str, seed: int, args: Args, folder: Path) -> Path:
         command += ["--risk-eta", str(eta)]
     command += shlex.split(args.extra_flags)
     print(f"{risk} seed {seed}: {shlex.join(command[1:])}\n", end="", flush=True)  # one write: runs start in parallel
-    with open(run_dir / "log.txt", "w") as log:
-        code = subprocess.run(
-            command, cwd=run_dir, stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "OMP_NUM_THREADS": "1"}
-        ).returncode
+    code, _ = run_logged(command, run_dir, run_dir / "log.txt")
     models = sorted(run_dir.glob("runs/*/iqn.pt"))
     if code != 0 or not models:
         tail = (run_dir / "log.txt").read_text()[-2000:]
@@ -138,8 +132,7 @@ def main(args: Args) -> list[dict]:
     folder = Path(args.out_dir)
     folder.mkdir(parents=True, exist_ok=True)
     runs = [(risk, seed) for risk in args.risks for seed in args.seeds]
-    with ThreadPoolExecutor(args.jobs) as pool:
-        models = dict(zip(runs, pool.map(lambda run: train(*run, args, folder), runs)))
+    models = dict(zip(runs, in_parallel(lambda run: train(*run, args, folder), runs, args.jobs)))
     print(f"trained in {time.time() - start:.0f} s; evaluating {args.episodes} episodes per model", flush=True)
     rows, returns, trips = [], {}, {}
     for (risk, seed), model in models.items():

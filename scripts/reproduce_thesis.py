@@ -39,17 +39,14 @@ from __future__ import annotations
 
 import os
 import shlex
-import subprocess
 import sys
-import time
-from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
 import plot_learning_curves
 import sweep
-from analysis_common import ALGOS_DIR, pyplot, run_cli
+from analysis_common import ALGOS_DIR, in_parallel, pyplot, run_cli, run_logged
 
 THESIS_TIMESTEPS = 305_000
 ALGORITHMS = ("c51", "os_c51", "qrdqn", "iqn", "fqf")
@@ -184,15 +181,6 @@ def commands(args: Args, out_dir: Path) -> list[Job]:
     return jobs
 
 
-def run(job: Job, env: dict[str, str], cwd: Path) -> tuple[int, float]:
-    start = time.time()
-    with open(job.log, "w") as log:
-        log.write("$ " + shlex.join(job.command) + "\n")
-        log.flush()
-        code = subprocess.run(job.command, cwd=cwd, stdout=log, stderr=subprocess.STDOUT, env=env).returncode
-    return code, time.time() - start
-
-
 class RunFailed(Exception):
     """A run of the grid exited with an error: its trial is marked failed, the grid goes on."""
 
@@ -247,7 +235,7 @@ def run_grid(args: Args, jobs: list[Job], env: dict[str, str], out_dir: Path, re
                     trial.study.stop()  # nothing left to start: this worker is done
                 raise optuna.TrialPruned(f"{key} is trial {other.number}'s")
         job = by_key[key]
-        code, seconds = run(job, env, out_dir)
+        code, seconds = run_logged(job.command, out_dir, job.log, env)
         record(job, code, seconds)
         if code != 0:
             raise RunFailed(f"{job.algo} seed {job.seed}: exit {code}, see {job.log}")
@@ -289,10 +277,9 @@ def main(args: Args) -> Path:
     if args.storage:
         run_grid(args, jobs, env, out_dir, record)
     else:
-        with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-            futures = {pool.submit(run, job, env, out_dir): job for job in jobs}
-            for future in as_completed(futures):
-                record(futures[future], *future.result())
+        results = in_parallel(lambda job: run_logged(job.command, out_dir, job.log, env), jobs, args.jobs)
+        for job, (code, seconds) in zip(jobs, results):
+            record(job, code, seconds)
 
     new_runs = sorted(set(runs_dir.glob(f"{args.env_id}__*")) - before) if runs_dir.exists() else []
     done = {(job.algo, str(job.seed)) for job in finished}

@@ -469,7 +469,9 @@ def add_demonstrations(rb: ReplayBuffer, env: gym.Env, policy, episodes: int, se
                 demo=True,
             )
             obs, episodic_return, done = next_obs, episodic_return + float(reward), terminated or truncated
-        if terminated:  # an episode cut short (a time limit, an FMU error) bounds nothing: its continuation is unknown
+        # an episode cut short (a time limit, an FMU error) bounds nothing, its continuation unknown; one that
+        # overfills the buffer is refused by keep_demonstrations below
+        if terminated and first + len(rewards) <= rb.capacity:
             rb.set_demo_returns(first, rewards)
         episodic_returns.append(episodic_return)
     rb.keep_demonstrations()
@@ -511,27 +513,32 @@ class StopSignal:
             signal.signal(signum, handler)
 
 
-def open_run(args: Args, checkpoint: Optional[dict]) -> tuple[str, SummaryWriter]:
-    """The run's directory, runs/{env_id}__{exp_name}__{seed}__{time} (a resumed run goes on in its own), and its
-    TensorBoard writer."""
+def make_run_dir(args: Args, checkpoint: Optional[dict]) -> str:
+    """The run's directory, runs/{env_id}__{exp_name}__{seed}__{time} (a resumed run goes on in its own), made and
+    tried before anything slow: a directory that cannot be written stops the run at once, not at its first save."""
     if checkpoint is None:
         run_dir = f"runs/{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
     else:
         run_dir = os.path.dirname(args.resume) or "."
     run_dir = os.path.abspath(run_dir)  # TensorBoard's writer thread writes there even if the working directory changes
-    try:  # fail now, not at the first save
+    try:
         os.makedirs(run_dir, exist_ok=True)
         tempfile.TemporaryFile(dir=run_dir).close()
     except OSError as error:
         raise SystemExit(f"error: cannot write the run directory {run_dir}: {error}")
-    # a resumed run hides whatever the interrupted one logged after its checkpoint
+    return run_dir
+
+
+def open_writer(run_dir: str, args: Args, checkpoint: Optional[dict]) -> SummaryWriter:
+    """The run's TensorBoard writer, opened once the run is about to train: a run stopped by a bad input before
+    leaves no writer behind. A resumed run hides whatever the interrupted one logged after its checkpoint."""
     writer = SummaryWriter(run_dir, purge_step=None if checkpoint is None else checkpoint["step"])
     if checkpoint is None:
         writer.add_text(
             "hyperparameters",
             "|param|value|\n|-|-|\n%s" % ("\n".join([f"|{key}|{value}|" for key, value in vars(args).items()])),
         )
-    return run_dir, writer
+    return writer
 
 
 @dataclass
@@ -722,7 +729,7 @@ def main(args: Args) -> None:
     if args.demo_episodes and expert_policy is None:
         raise SystemExit(f"error: --demo-episodes needs an environment with an expert policy; {args.env_id} has none.")
 
-    run_dir, writer = open_run(args, checkpoint)
+    run_dir = make_run_dir(args, checkpoint)
 
     q_network = QNetwork(obs_dim, n_actions, args.n_quantiles).to(device)
     # fused: one kernel for all parameters, a third of an update's time on small networks
@@ -755,6 +762,7 @@ def main(args: Args) -> None:
     else:
         start_step, obs, book = resume_run(checkpoint, trained, rb, envs)
         print(f"resuming {run_dir} at step {start_step}/{args.total_timesteps}, with the flags it was started with")
+    writer = open_writer(run_dir, args, checkpoint)
     # a run resumed without its buffer refills it before it trains again
     learning_starts = args.learning_starts if checkpoint is None or buffer_restored else start_step + args.learning_starts
     model_path, checkpoint_path = f"{run_dir}/{args.exp_name}.pt", f"{run_dir}/checkpoint.pt"

@@ -7,6 +7,7 @@ of the collection loop, and the checks every script must pass live here once.
 
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -443,11 +444,16 @@ def check_terminate_without_buffer(script: str, module, tmp_path: Path) -> None:
 
 
 def check_bad_resume_and_run_directory(script: str, module, tmp_path: Path, monkeypatch) -> None:
-    """A missing checkpoint, another script's checkpoint and a run directory that cannot be written stop the run
-    before training, saying so."""
+    """A missing checkpoint, another script's checkpoint, demonstrations that fill the buffer and a run directory that
+    cannot be written stop the run before training, saying so; none leaves a TensorBoard writer behind."""
     monkeypatch.chdir(tmp_path)
     with pytest.raises(SystemExit, match="no such file"):
         module.main(module.Args(resume="runs/nothing/checkpoint.pt"))
+    with pytest.raises(SystemExit, match="fill the whole buffer: enlarge --buffer-size"):
+        module.main(module.Args(env_id="PumpStartUp-v0", demo_episodes=1, buffer_size=300, batch_size=32))
+    (run_dir,) = (tmp_path / "runs").iterdir()
+    assert run_dir.name.startswith("PumpStartUp-v0__") and not any(run_dir.iterdir())  # made and tried, no events
+    shutil.rmtree(tmp_path / "runs")
     torch.save({"script": "another.py", "args": {}}, tmp_path / "other.pt")
     with pytest.raises(SystemExit, match=f"is not a checkpoint of {script}.py"):
         module.main(module.Args(resume="other.pt"))

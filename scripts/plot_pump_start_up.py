@@ -104,8 +104,9 @@ def plot_curves(series, args: Args, plt):
     axes[0, 0].set_ylabel("start-ups done")
     axes[1, 0].set_ylabel("greedy return")
     max(axes[1], key=lambda axis: len(axis.get_lines())).legend(fontsize=7)  # the panel with the most seeds
-    shown = sorted({variants[algo] for algo in algos})
-    fig.suptitle(f"{' / '.join(shown)}: greedy evaluations during training, 10 randomized plants each")
+    shown = {variants[algo] for algo in algos}
+    name = shown.pop() if len(shown) == 1 else "each script with its own levers (above its panels)"
+    fig.suptitle(f"{name}: greedy evaluations during training, 10 randomized plants each")
     fig.tight_layout()
     return fig
 

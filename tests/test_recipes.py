@@ -32,7 +32,9 @@ def test_the_command_line_overrides_the_recipe(script):
     args = module.parse_args(
         ["--seed", "7", "--recipe", str(PUMP_RECIPE), "--learning-rate", "1e-4", "--env-kwargs", "--no-save-model"]
     )
-    assert (args.seed, args.learning_rate, args.env_kwargs, args.gamma) == (7, 1e-4, {}, 0.995)
+    gamma = recipe_flags(PUMP_RECIPE, script)["gamma"]  # the recipe's: 0.995, or the script's own table's
+    assert (args.seed, args.learning_rate, args.env_kwargs, args.gamma) == (7, 1e-4, {}, gamma)
+    assert gamma == (0.998 if script in ("qrdqn", "iqn") else 0.995)
 
 
 def test_each_script_gets_its_own_table(tmp_path):

@@ -81,7 +81,7 @@ def test_the_benchmark_trains_every_run_from_the_recipe_file():
     assert flags == ["--recipe", str(PUMP_RECIPE), "--n-step", "1", "--max-grad-norm", "10", "--seed", "3", "--save-model"]
     iqn = load_script("algos/iqn.py")
     parsed = iqn.parse_args(flags)
-    assert (parsed.n_step, parsed.max_grad_norm, parsed.seed, parsed.gamma) == (1, 10.0, 3, 0.995)
+    assert (parsed.n_step, parsed.max_grad_norm, parsed.seed, parsed.gamma) == (1, 10.0, 3, 0.998)  # IQN's table
     for ablation in benchmark.ABLATIONS:  # every ablation is flags the scripts accept
         iqn.check_args(iqn.parse_args(benchmark.flags_of("iqn", 1, benchmark.Args(ablate=ablation))))
 

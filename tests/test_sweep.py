@@ -35,8 +35,9 @@ CARTPOLE_RUN = (
 )
 #: the same run of c51.py
 CARTPOLE_FLAGS = f"--fixed-flags={CARTPOLE_RUN} --n-atoms 51"
-#: half the trials cannot learn (learning rate 0): the pruner has something to cut
-LEARNING_RATE_SPACE = "[learning-rate]\nchoices = [0.0023, 0.0]\n"
+#: half the trials cannot learn (a learning rate of 1e-9 moves no weight in these few steps): the pruner has
+#: something to cut
+LEARNING_RATE_SPACE = "[learning-rate]\nchoices = [0.0023, 1e-9]\n"
 
 
 def sweep(cwd: Path, *flags: str, timeout: float = 600) -> subprocess.CompletedProcess:
@@ -84,7 +85,7 @@ def check_sweep_of_six_trials(tmp_path: Path, *storage_flags: str) -> optuna.Stu
     assert sorted(t.number for t in trials) == list(range(6))
     assert all(t.state in (TrialState.COMPLETE, TrialState.PRUNED) for t in trials)
     pruned = [t for t in trials if t.state == TrialState.PRUNED]
-    assert pruned and all(t.params["learning-rate"] == 0.0 for t in pruned)
+    assert pruned and all(t.params["learning-rate"] == 1e-9 for t in pruned)
     assert all(len(t.intermediate_values) >= 1 for t in trials)  # every evaluation was reported as it came
     # the value is the mean of the last 3 evaluations, and the command is what the trial ran
     complete = [t for t in trials if t.state == TrialState.COMPLETE]

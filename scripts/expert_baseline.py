@@ -53,11 +53,11 @@ class Args:
     """episodes to run; the summary gives each one and, for several, their mean"""
     csv: str | None = "expert_trajectory.csv"
     """write the first episode's trajectory here (None: no CSV)"""
-    air_budget: float = 0.036
+    air_budget: float = ExpertPolicy.air_budget
     """kg of air after which the expert closes the air valve"""
-    rewater_wait: float = 2.5
+    rewater_wait: float = ExpertPolicy.rewater_wait
     """s the level switch max must stay open after synchronization before the ball valve opens"""
-    flow_margin: float = 0.0015
+    flow_margin: float = ExpertPolicy.flow_margin
     """m3/s below (above) the target at which the expert opens (closes) the guide vanes"""
     benchmark: bool = False
     """instead of reporting, time env.step over --benchmark-episodes expert episodes"""

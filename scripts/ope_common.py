@@ -1,8 +1,9 @@
 """What the off-policy evaluation scripts share: policies with known action probabilities, the
-logged-data format, the importance-sampling estimators and the lower confidence bounds.
+logged-data format and its collection, the importance-sampling estimators and the lower
+confidence bounds.
 
 Not a script itself; ``scripts/ope_collect.py``, ``scripts/ope_is.py``, ``scripts/ope_fle.py``
-and ``scripts/ope_coverage.py`` import it. The estimand is the finite-episode return
+and ``scripts/benchmarks/ope_coverage.py`` import it. The estimand is the finite-episode return
 ``J(pi) = E[sum_{t<T} gamma^t r_t]`` of an evaluation policy pi_e, estimated from episodes that
 a behaviour policy pi_b logged together with its probability of every action it took.
 Everything is computed in log space and float64.
@@ -13,9 +14,10 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import subprocess
 import zipfile
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Literal
 
@@ -24,7 +26,9 @@ import numpy as np
 import scipy.stats
 import torch
 
-from analysis_common import check_fits, load_saved_model
+from analysis_common import REPO, check_fits, load_saved_model
+from envs import ActionRepeat
+from envs.specs import closest_matches
 
 #: what every logged-data file holds (``ope_collect.py`` writes them): per step, with their types,
 #: then per episode
@@ -135,10 +139,8 @@ class Policy:
         """A new episode starts in ``slot`` (only the expert keeps a state)."""
         if self.stateful:
             from envs.pump_start_up import ExpertPolicy
-            from expert_baseline import Args as ExpertArgs
 
-            defaults = ExpertArgs()
-            self.experts[slot] = ExpertPolicy(env.unwrapped, defaults.air_budget, defaults.rewater_wait, defaults.flow_margin)
+            self.experts[slot] = ExpertPolicy(env.unwrapped)  # the expert's own settings, as expert_baseline.py's defaults
             self.experts[slot].reset()
 
     def q_values(self, obs: np.ndarray) -> np.ndarray:
@@ -470,3 +472,367 @@ def return_bounds(
     if not low < high:
         raise SystemExit(f"error: needs --return-min < --return-max, got {low} and {high}")
     return (float(low), float(high)), per_step
+
+
+def git_commit() -> str | None:
+    try:
+        return subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True, check=True
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
+def resolve_env(spec: PolicySpec, env_id: str | None, env_kwargs: dict | None) -> tuple[str, dict, int]:
+    """The environment id and keyword arguments (the ones given, else the policy's model's) and
+    how many steps each decision is held: the model's --action-repeat, 1 for the others."""
+    saved_args = load_saved_model(spec.model)[1]["args"] if spec.model else {}
+    env_id = env_id or saved_args.get("env_id")
+    if env_id is None:
+        raise SystemExit(f"error: a {spec.kind} policy has no model to take the environment from: give --env-id")
+    if env_id not in gym.registry:
+        raise SystemExit(f"error: unknown environment id {env_id!r}{closest_matches(env_id, list(gym.registry))}")
+    kwargs = dict(env_kwargs if env_kwargs else saved_args.get("env_kwargs", {}))
+    return env_id, kwargs, int(saved_args.get("action_repeat", 1))
+
+
+def horizon(env: gym.Env, action_repeat: int) -> int | None:
+    """The most decisions an episode can have: the time limit, or an environment's own end (the
+    pump start-up's ``episode_steps``), over the action repeat. The per-decision bound needs it
+    fixed, not read off the data."""
+    steps = env.spec.max_episode_steps if env.spec is not None else None
+    steps = steps if steps is not None else getattr(env.unwrapped, "episode_steps", None)
+    return None if steps is None else math.ceil(steps / action_repeat)
+
+
+def collect(
+    env_id: str | None,
+    spec: PolicySpec,
+    episodes: int,
+    seed: int = 0,
+    num_envs: int = 16,
+    env_kwargs: dict | None = None,
+    log_outputs: bool = True,
+) -> tuple[dict[str, np.ndarray], dict]:
+    """``(arrays, meta)`` of ``episodes`` logged episodes (the file format of this script)."""
+    if episodes < 1 or num_envs < 1:
+        raise SystemExit(f"error: --episodes and --num-envs must be >= 1, got {episodes} and {num_envs}")
+    spec.check("--policy")
+    env_id, env_kwargs, action_repeat = resolve_env(spec, env_id, env_kwargs)
+    try:
+        envs = [gym.make(env_id, **env_kwargs) for _ in range(min(num_envs, episodes))]
+    except TypeError as error:
+        raise SystemExit(f"error: cannot make {env_id} with --env-kwargs {env_kwargs}: {error}") from None
+    if action_repeat > 1:  # as the model was trained: each decision held for that many steps
+        envs = [ActionRepeat(env, action_repeat) for env in envs]
+    if not isinstance(envs[0].action_space, gym.spaces.Discrete):
+        raise SystemExit(
+            f"error: {env_id} has action space {envs[0].action_space}; off-policy evaluation here needs discrete actions"
+        )
+    policy = Policy(spec, env_id, envs[0])
+    steps: dict[str, list] = {key: [] for key in (*STEP_KEYS, "outputs", "next_outputs")}
+    output_names: list[str] = []
+    finished: dict[int, tuple[float, int]] = {}
+    failures = 0
+    # per slot: the episode it runs, that episode's generator, the step, its observation and outputs
+    slots: list[dict] = []
+    next_episode = 0
+
+    def start(slot: int) -> dict | None:
+        nonlocal next_episode
+        if next_episode >= episodes:
+            return None
+        index, next_episode = next_episode, next_episode + 1
+        obs, info = envs[slot].reset(seed=seed + index)
+        policy.reset(slot, envs[slot])
+        return {
+            "episode": index,
+            "rng": np.random.default_rng((seed, index)),
+            "t": 0,
+            "obs": obs,
+            "outputs": info.get("outputs", {}),
+            "return": 0.0,
+            "steps": {key: [] for key in steps},
+        }
+
+    def outputs_row(outputs: dict) -> list[float]:
+        if not output_names:
+            output_names.extend(outputs)
+        return [float(outputs.get(name, np.nan)) for name in output_names]
+
+    slots = [start(i) for i in range(len(envs))]
+    while any(slots):
+        active = [i for i, s in enumerate(slots) if s is not None]
+        obs = np.stack([slots[i]["obs"] for i in active]).astype(np.float32)
+        log_probs = policy.log_probs(obs, active)
+        actions = sample_actions(log_probs, np.array([slots[i]["rng"].random() for i in active]))
+        probs = np.exp(log_probs).astype(np.float32)
+        for row, i in enumerate(active):
+            s, action = slots[i], int(actions[row])
+            next_obs, reward, terminated, truncated, info = envs[i].step(action)
+            if "fmu_error" in info:  # cut short: dropped, counted
+                failures += 1
+                slots[i] = start(i)
+                continue
+            record = s["steps"]
+            for key, value in (
+                ("obs", obs[row]),
+                ("next_obs", np.asarray(next_obs, dtype=np.float32)),
+                ("action", action),
+                ("reward", float(reward)),
+                ("terminated", terminated),
+                ("truncated", truncated),
+                ("episode", s["episode"]),
+                ("t", s["t"]),
+                ("behaviour_logp", log_probs[row, action]),
+                ("behaviour_probs", probs[row]),
+            ):
+                record[key].append(value)
+            if log_outputs:
+                record["outputs"].append(outputs_row(s["outputs"]))
+                record["next_outputs"].append(outputs_row(info.get("outputs", {})))
+            s["return"] += float(reward)
+            s["t"] += 1
+            s["obs"], s["outputs"] = next_obs, info.get("outputs", {})
+            if terminated or truncated:
+                for key, values in record.items():
+                    steps[key].extend(values)
+                finished[s["episode"]] = (s["return"], s["t"])
+                slots[i] = start(i)
+    for env in envs:
+        env.close()
+    if failures > 0.01 * (failures + len(finished)):
+        raise SystemExit(
+            f"error: {failures} of {failures + len(finished)} episodes ended in an FMU error; dropping more "
+            "than 1 % would bias every estimator (it keeps only the episodes that survived)"
+        )
+    arrays = {key: np.array(steps[key], dtype=dtype) for key, dtype in STEP_DTYPES.items()}
+    kept = sorted(finished)
+    arrays["episode_seed"] = np.array([seed + i for i in kept], dtype=np.int64)
+    arrays["episode_return"] = np.array([finished[i][0] for i in kept], dtype=np.float64)
+    arrays["episode_length"] = np.array([finished[i][1] for i in kept], dtype=np.int32)
+    if log_outputs and output_names:
+        arrays["outputs"] = np.array(steps["outputs"], dtype=np.float32)
+        arrays["next_outputs"] = np.array(steps["next_outputs"], dtype=np.float32)
+        arrays["output_names"] = np.array(output_names)
+    unwrapped = envs[0].unwrapped
+    reward_range = getattr(unwrapped, "reward_range", None)
+    return_range = getattr(unwrapped, "return_range", None)
+    meta = {
+        "env_id": env_id,
+        "env_kwargs": env_kwargs,
+        "policy": policy_metadata(spec),
+        "seed": seed,
+        "reward_range": [float(v) for v in reward_range] if reward_range is not None else None,
+        "return_range": [float(v) for v in return_range] if return_range is not None else None,
+        "max_episode_steps": horizon(envs[0], action_repeat),
+        "action_repeat": action_repeat,
+        "n_actions": policy.n_actions,
+        "fmu_failures": failures,
+        "git_commit": git_commit(),
+    }
+    return arrays, meta
+
+
+def save(path: str | Path, arrays: dict[str, np.ndarray], meta: dict) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, meta=np.array(json.dumps(meta)), **arrays)
+    return path
+
+
+CSV_COLUMNS = [
+    "estimator",
+    "estimate",
+    "se",
+    "lower_bound_ch",
+    "lower_bound_t",
+    "lower_bound_bca",
+    "delta",
+    "ess",
+    "max_weight",
+    "n",
+    "truth",
+    "truth_se",
+    "clip",
+]
+
+
+@dataclass(kw_only=True)
+class EstimateSettings:
+    """How the estimators and bounds are computed: the flags of ``ope_is.py``, whose ``Args`` adds the data,
+    the truth and the output folder to them (``ope_coverage.py`` sets them for each of its trials)."""
+
+    eval: PolicySpec = field(default_factory=PolicySpec)
+    """the policy to evaluate"""
+    gamma: float = 1.0
+    """the discount of the estimated return (1: the plain episode return)"""
+    delta: float = 0.05
+    """the bounds hold with probability at least 1 - delta"""
+    bounds: tuple[Literal["ch", "t", "bca"], ...] = ("ch", "t", "bca")
+    """which lower bounds: ch (exact), t and bca (approximate)"""
+    hcope_split: float = 0.05
+    """the share of the episodes (at least 2) held out to choose the concentration bound's threshold c"""
+    return_min: float | None = None
+    """the lowest return an episode can have (default: from the environment's return or reward range)"""
+    return_max: float | None = None
+    """the highest return an episode can have (default: likewise)"""
+    clip: float | None = None
+    """truncate every weight at this value (truncated IS: lower variance, biased; the CSV says so)"""
+    dr_values: str | None = None
+    """Q^ and V^ of the logged steps (fle_values.npz of scripts/ope_fle.py) for DR, WDR and DM"""
+    threshold_return: float | None = None
+    """also print the confidence with which the ch bound says J(pi_e) >= this return"""
+    seed: int = 0
+    """the seed of the held-out split and the bootstraps"""
+
+
+@dataclass
+class Bounded:
+    """One estimator's per-episode terms in [0, 1] units, whose mean is (J - G_min) / (G_max - G_min)."""
+
+    name: str
+    x: np.ndarray
+    g_min: float
+    g_max: float
+
+    def in_return_units(self, normalised: float) -> float:
+        return self.g_min + (self.g_max - self.g_min) * normalised
+
+
+def concentration_terms(
+    e: Episodes, gamma: float, g_range: tuple[float, float], reward_range: tuple[float, float] | None
+) -> list[Bounded]:
+    """IS's X = rho (G - G_min)/(G_max - G_min) and, given per-step reward bounds, PDIS's
+    X = sum_t gamma^t rho_{0:t} (r_t - r_min)/(G_max - G_min), with G_min = r_min sum_t gamma^t."""
+    low, high = g_range
+    log_w = np.cumsum(e.log_ratios, axis=1)
+    terms = [Bounded("IS", np.exp(log_w[:, -1]) * (returns(e, gamma) - low) / (high - low), low, high)]
+    if reward_range is not None:
+        discount = discounts(e.rewards.shape[1], gamma)
+        r_min = reward_range[0]
+        g_min, g_max = r_min * discount.sum(), reward_range[1] * discount.sum()
+        # past an episode's end r = 0 and rho stays: r - r_min >= 0 there too, and E X stays exact
+        x = (np.exp(log_w) * (e.rewards - r_min)) @ discount / (g_max - g_min)
+        terms.append(Bounded("PDIS", x, g_min, g_max))
+    return terms
+
+
+def check_settings(args: EstimateSettings) -> None:
+    if args.clip is not None and args.clip <= 0:
+        raise SystemExit(f"error: --clip must be > 0, not {args.clip}")
+    if not 0 < args.hcope_split < 1:
+        raise SystemExit(f"error: --hcope-split must lie in (0, 1), not {args.hcope_split}")
+    if not 0 < args.gamma <= 1:
+        raise SystemExit(f"error: --gamma must lie in (0, 1], not {args.gamma}")
+    if not 0 < args.delta < 1:
+        raise SystemExit(f"error: --delta must lie in (0, 1), not {args.delta}")
+
+
+def evaluation_policy(spec: PolicySpec, meta: dict, obs_shape: tuple) -> Policy:
+    """The policy to evaluate, made for the data's environment, which it must fit."""
+    env = gym.make(meta["env_id"], **meta.get("env_kwargs", {}))
+    policy = Policy(spec, meta["env_id"], env, "--eval")
+    if policy.stateful and not (meta["policy"]["kind"] == "expert" and meta["policy"]["epsilon"] < 1):
+        raise SystemExit(
+            "error: --eval.kind expert acts on its whole history, which the log holds only where the "
+            "expert itself logged the data (with epsilon < 1)"
+        )
+    if obs_shape != env.observation_space.shape:
+        raise SystemExit(
+            f"error: the data's observations have shape {obs_shape}, {meta['env_id']}'s {env.observation_space.shape}"
+        )
+    env.close()
+    return policy
+
+
+def mean_return(data: dict[str, np.ndarray], gamma: float) -> tuple[float, float]:
+    """The mean discounted return of logged episodes and its standard error."""
+    values = episode_returns(data, gamma)
+    return float(values.mean()), float(values.std(ddof=1) / math.sqrt(len(values)))
+
+
+def evaluation_log_probs(policy: Policy, data: dict[str, np.ndarray]) -> np.ndarray:
+    """log pi_e(.|o) [N, A] of the logged steps. The expert's choice depends on its history, not
+    the observation; in data it logged itself, its choice is each step's most likely action."""
+    if policy.stateful:
+        return epsilon_mixture(data["behaviour_probs"].argmax(1), policy.n_actions, policy.spec.epsilon)
+    return policy.log_probs(data["obs"])
+
+
+def estimate(
+    data: dict[str, np.ndarray],
+    meta: dict,
+    eval_log_probs: np.ndarray,
+    args: EstimateSettings,
+    truth: tuple[float, float] = (math.nan, math.nan),
+) -> tuple[list[dict], Episodes]:
+    """One row per estimator (the CSV's columns) and the episodes' matrices, given log pi_e [N, A]
+    of the logged steps (`evaluation_log_probs`)."""
+    # importance sampling sees only what the behaviour could do: where the evaluation policy may take an
+    # action the behaviour could not, every estimator here is biased, by an amount the log cannot tell
+    uncovered = int(((eval_log_probs > -np.inf) & (data["behaviour_probs"] <= 0)).any(1).sum())
+    if uncovered:
+        raise SystemExit(
+            f"error: at {uncovered} of the {len(data['action'])} logged steps the evaluation policy "
+            f"({args.eval.describe()}) may take an action that the behaviour ({meta['policy']['kind']}) could not "
+            "(probability 0): no importance-sampling estimate or bound from this log is valid; log with a "
+            "behaviour that can take every action the evaluation policy can (e.g. --policy.epsilon > 0)"
+        )
+    e = episodes(data, eval_log_probs[np.arange(len(data["action"])), data["action"]], meta.get("max_episode_steps"))
+    if args.clip is not None:
+        # truncate each episode's cumulative weight, step by step, at the clip
+        e.log_ratios = np.diff(np.minimum(np.cumsum(e.log_ratios, axis=1), math.log(args.clip)), axis=1, prepend=0.0)
+    g_range, reward_range = return_bounds(meta, e.rewards.shape[1], args.gamma, args.return_min, args.return_max)
+    g = returns(e, args.gamma)
+    if g.min() < g_range[0] - 1e-9 or g.max() > g_range[1] + 1e-9:
+        raise SystemExit(
+            f"error: logged returns lie in [{g.min():.3f}, {g.max():.3f}], outside the bounds "
+            f"[{g_range[0]:.3f}, {g_range[1]:.3f}]: give --return-min/--return-max that hold"
+        )
+    dr_q = dr_v = None
+    if args.dr_values:
+        with np.load(args.dr_values) as values:
+            if "q" not in values or "v" not in values or len(values["q"]) != len(data["action"]):
+                raise SystemExit(f"error: {args.dr_values} holds no q and v for the {len(data['action'])} logged steps")
+            take = np.where(e.mask, e.rows, 0)
+            dr_q, dr_v = values["q"][take], values["v"][take]
+    estimates = point_estimates(e, args.gamma, dr_q, dr_v, seed=args.seed)
+    diagnostics = weight_diagnostics(e)
+    rng = np.random.default_rng(args.seed)
+    bounds: dict[str, dict[str, float]] = {}
+    for terms in concentration_terms(e, args.gamma, g_range, reward_range):
+        found = {}
+        if "ch" in args.bounds:
+            hc = ch_lower_bound(terms.x, args.delta, args.hcope_split, rng)
+            found["ch"] = terms.in_return_units(max(hc.lower, 0.0))
+            if args.threshold_return is not None:
+                threshold = (args.threshold_return - terms.g_min) / (terms.g_max - terms.g_min)
+                confidence = ch_confidence(hc.post, hc.c, threshold)
+                print(f"{terms.name}-CH: J(pi_e) >= {args.threshold_return:g} with confidence {confidence:.4f}")
+        if "t" in args.bounds:
+            found["t"] = terms.in_return_units(t_lower_bound(terms.x, args.delta))
+        if "bca" in args.bounds:
+            found["bca"] = terms.in_return_units(bca_lower_bound(terms.x, args.delta, args.seed))
+        bounds[terms.name] = found
+    rows = []
+    for name, (value, se) in estimates.items():
+        found = bounds.get(name, {})
+        rows.append(
+            {
+                "estimator": name,
+                "estimate": value,
+                "se": se,
+                "lower_bound_ch": found.get("ch", math.nan),
+                "lower_bound_t": found.get("t", math.nan),
+                "lower_bound_bca": found.get("bca", math.nan),
+                "delta": args.delta,
+                "ess": diagnostics["ess"],
+                "max_weight": diagnostics["max_weight"],
+                "n": e.n,
+                "truth": truth[0],
+                "truth_se": truth[1],
+                "clip": "" if args.clip is None else f"{args.clip:g} (truncated: biased)",
+            }
+        )
+    return rows, e

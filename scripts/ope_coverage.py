@@ -27,10 +27,21 @@ import scipy.stats
 import torch
 
 from analysis_common import pyplot, run_cli, write_csv
-from ope_collect import collect, resolve_env, save
-from ope_common import PolicySpec, load_data, policy_metadata
-from ope_is import CSV_COLUMNS, check_args, estimate, evaluation_log_probs, evaluation_policy, mean_return
-from ope_is import Args as EstimateArgs
+from ope_common import (
+    CSV_COLUMNS,
+    EstimateSettings,
+    PolicySpec,
+    check_settings,
+    collect,
+    estimate,
+    evaluation_log_probs,
+    evaluation_policy,
+    load_data,
+    mean_return,
+    policy_metadata,
+    resolve_env,
+    save,
+)
 
 TRUTH_SEED = 1_000_000
 TRIAL_SEED = 10_000_000
@@ -87,8 +98,7 @@ def run_trial(job: tuple[int, Args, str]) -> list[dict]:
     arrays, meta = collect(
         env_id, args.behaviour, args.episodes_per_trial, TRIAL_SEED + trial * args.episodes_per_trial, log_outputs=False
     )
-    settings = EstimateArgs(
-        data="",
+    settings = EstimateSettings(
         eval=args.eval,
         gamma=args.gamma,
         delta=args.delta,
@@ -206,7 +216,7 @@ def main(args: Args) -> list[dict]:
     start = time.time()
     if args.trials < 2 or args.episodes_per_trial < 2 or args.truth_episodes < 2 or args.jobs < 1:
         raise SystemExit("error: --trials, --episodes-per-trial and --truth-episodes must be >= 2 and --jobs >= 1")
-    check_args(EstimateArgs(data="", eval=args.eval, gamma=args.gamma, delta=args.delta, hcope_split=args.hcope_split))
+    check_settings(EstimateSettings(eval=args.eval, gamma=args.gamma, delta=args.delta, hcope_split=args.hcope_split))
     args.behaviour.check("--behaviour")
     env_id, _, _ = resolve_env(args.eval if args.eval.model else args.behaviour, args.env_id, None)
     folder = Path(args.out_dir)

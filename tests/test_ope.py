@@ -182,8 +182,8 @@ def logged():
     """Episodes of the threshold controller at epsilon 0.1 on the blow-out, and the truth of
     the one at epsilon 0.05 from seeds kept apart."""
     return {
-        "behaviour": ope_collect.collect("BlowOut-v0", THRESHOLD_01, 1000, seed=0),
-        "truth": ope_collect.collect("BlowOut-v0", THRESHOLD_005, 2000, seed=1_000_000, log_outputs=False),
+        "behaviour": ope.collect("BlowOut-v0", THRESHOLD_01, 1000, seed=0),
+        "truth": ope.collect("BlowOut-v0", THRESHOLD_005, 2000, seed=1_000_000, log_outputs=False),
     }
 
 
@@ -195,7 +195,7 @@ def estimates_for(arrays, meta, spec):
 
 
 def test_on_policy_every_weight_is_one_and_the_estimators_are_the_mean():
-    arrays, meta = ope_collect.collect("BlowOutStochastic-v0", THRESHOLD_01, 200, seed=5)
+    arrays, meta = ope.collect("BlowOutStochastic-v0", THRESHOLD_01, 200, seed=5)
     e, estimates = estimates_for(arrays, meta, THRESHOLD_01)
     assert np.abs(e.log_ratios).max() < 1e-6
     mean_return = arrays["episode_return"].mean()
@@ -232,14 +232,14 @@ def test_the_estimators_agree_with_the_truth(logged):
 def test_the_expert_is_evaluated_on_its_own_log():
     """The expert acts on its history; on its own log its choice is each step's most likely
     action, so at the same epsilon every weight is 1 and at another each step's ratio is known."""
-    arrays, meta = ope_collect.collect(
+    arrays, meta = ope.collect(
         "PumpStartUp-v0", ope.PolicySpec(kind="expert", epsilon=0.05), 4, seed=3, log_outputs=False
     )
-    same = ope_is.evaluation_policy(ope.PolicySpec(kind="expert", epsilon=0.05), meta, arrays["obs"].shape[1:])
-    e = ope.episodes(arrays, ope_is.evaluation_log_probs(same, arrays)[np.arange(len(arrays["action"])), arrays["action"]])
+    same = ope.evaluation_policy(ope.PolicySpec(kind="expert", epsilon=0.05), meta, arrays["obs"].shape[1:])
+    e = ope.episodes(arrays, ope.evaluation_log_probs(same, arrays)[np.arange(len(arrays["action"])), arrays["action"]])
     assert np.abs(e.log_ratios).max() < 1e-6
-    other = ope_is.evaluation_policy(ope.PolicySpec(kind="expert", epsilon=0.01), meta, arrays["obs"].shape[1:])
-    log_probs = ope_is.evaluation_log_probs(other, arrays)[np.arange(len(arrays["action"])), arrays["action"]]
+    other = ope.evaluation_policy(ope.PolicySpec(kind="expert", epsilon=0.01), meta, arrays["obs"].shape[1:])
+    log_probs = ope.evaluation_log_probs(other, arrays)[np.arange(len(arrays["action"])), arrays["action"]]
     followed = arrays["action"] == arrays["behaviour_probs"].argmax(1)
     expected = np.where(followed, math.log((0.99 + 0.01 / 24) / (0.95 + 0.05 / 24)), math.log(0.01 / 0.05))
     np.testing.assert_allclose(log_probs - arrays["behaviour_logp"], expected, rtol=1e-6)
@@ -247,7 +247,7 @@ def test_the_expert_is_evaluated_on_its_own_log():
 
 def test_a_model_trained_with_an_action_repeat_holds_each_decision_as_in_training():
     spec = ope.PolicySpec(kind="greedy", model=str(REPO / "models/pump_start_up_qrdqn.pt"))
-    arrays, meta = ope_collect.collect(None, spec, 2, seed=100_000, log_outputs=False)
+    arrays, meta = ope.collect(None, spec, 2, seed=100_000, log_outputs=False)
     assert meta["env_id"] == "PumpStartUpStochastic-v0" and meta["env_kwargs"] == {"observe_flow_error": True}
     assert meta["action_repeat"] == 3 and meta["max_episode_steps"] == 250  # 150 s of 0.6 s decisions
     assert arrays["episode_length"].max() <= 250 and arrays["obs"].shape[1] == 20
@@ -288,7 +288,7 @@ def test_collect_and_estimate_from_the_command_line(tmp_path):
     assert arrays["obs"].shape == (4800, 3) and arrays["behaviour_probs"].shape == (4800, 2)
     assert arrays["outputs"].shape[0] == 4800 and len(arrays["output_names"]) == arrays["outputs"].shape[1]
     assert meta["env_id"] == "BlowOut-v0" and meta["policy"]["kind"] == "threshold" and meta["max_episode_steps"] == 120
-    again, _ = ope_collect.collect("BlowOut-v0", THRESHOLD_01, 40, seed=0, num_envs=3)
+    again, _ = ope.collect("BlowOut-v0", THRESHOLD_01, 40, seed=0, num_envs=3)
     for key in ("obs", "action", "reward", "behaviour_logp", "episode_return"):
         order = np.lexsort((again["t"], again["episode"])) if again[key].shape[0] == 4800 else slice(None)
         mine = np.lexsort((arrays["t"], arrays["episode"])) if arrays[key].shape[0] == 4800 else slice(None)
@@ -314,7 +314,7 @@ def test_collect_and_estimate_from_the_command_line(tmp_path):
     assert estimated.returncode == 0, estimated.stderr[-3000:]
     assert "IS-CH: J(pi_e) >= 20 with confidence" in estimated.stdout
     lines = (tmp_path / "is/ope_is.csv").read_text().splitlines()
-    assert lines[0].split(",") == ope_is.CSV_COLUMNS
+    assert lines[0].split(",") == ope.CSV_COLUMNS
     assert [line.split(",")[0] for line in lines[1:]] == ["IS", "WIS", "PDIS", "WPDIS"]
     assert (tmp_path / "is/ope_is.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -418,18 +418,18 @@ def test_collect_and_estimate_from_the_command_line(tmp_path):
 def test_bad_inputs_stop_with_a_message(tmp_path, monkeypatch, script, flags, message):
     monkeypatch.chdir(tmp_path)
     for episodes, name in ((1, "one.npz"), (2, "two.npz")):
-        ope_collect.save(name, *ope_collect.collect("BlowOut-v0", THRESHOLD_01, episodes, log_outputs=False))
-    arrays, meta = ope_collect.collect("BlowOut-v0", THRESHOLD_01, 2, log_outputs=False)
+        ope.save(name, *ope.collect("BlowOut-v0", THRESHOLD_01, episodes, log_outputs=False))
+    arrays, meta = ope.collect("BlowOut-v0", THRESHOLD_01, 2, log_outputs=False)
     del arrays["behaviour_logp"]
-    ope_collect.save("partial.npz", arrays, meta)
+    ope.save("partial.npz", arrays, meta)
     Path("empty.npz").touch()
     Path("truncated.npz").write_bytes(Path("two.npz").read_bytes()[:300])
     if "greedy_threshold.npz" in flags:
         greedy = ope.PolicySpec(kind="threshold", epsilon=0.0)
-        ope_collect.save("greedy_threshold.npz", *ope_collect.collect("BlowOut-v0", greedy, 2, log_outputs=False))
+        ope.save("greedy_threshold.npz", *ope.collect("BlowOut-v0", greedy, 2, log_outputs=False))
     if "pump_uniform.npz" in flags:
         uniform = ope.PolicySpec(kind="uniform")
-        ope_collect.save("pump_uniform.npz", *ope_collect.collect("PumpStartUp-v0", uniform, 2, log_outputs=False))
+        ope.save("pump_uniform.npz", *ope.collect("PumpStartUp-v0", uniform, 2, log_outputs=False))
     module = {"ope_collect.py": ope_collect, "ope_is.py": ope_is}[script]
     with pytest.raises(SystemExit) as stopped:
         module.main(tyro.cli(module.Args, args=flags))

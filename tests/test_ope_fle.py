@@ -21,7 +21,7 @@ from conftest import load_script
 REPO = Path(__file__).resolve().parents[1]
 
 fle = load_script("scripts/ope_fle.py")
-ope_collect = load_script("scripts/ope_collect.py")
+ope = load_script("scripts/ope_common.py")
 
 # one torch thread per run: the tiny networks are slower with two on a busy two-core machine
 SUBPROCESS_ENV = dict(os.environ, OMP_NUM_THREADS="1")
@@ -110,7 +110,7 @@ def test_fle_of_a_deterministic_policy_on_the_deterministic_plant_is_a_dirac():
     most steps have |r| >= 0.2, so a step dropped or counted twice would show."""
     torch.set_num_threads(1)
     spec = fle.PolicySpec(kind="threshold", epsilon=0.0)
-    data, _ = ope_collect.collect("BlowOut-v0", spec, 20)
+    data, _ = ope.collect("BlowOut-v0", spec, 20)
     assert np.ptp(data["episode_return"]) == 0
     true_return = data["episode_return"][0]
     env = gym.make("BlowOut-v0")
@@ -210,7 +210,7 @@ def test_fle_from_the_command_line(tmp_path):
 def small_data(tmp_path_factory) -> Path:
     """Two threshold episodes of BlowOut-v0, without the FMU outputs."""
     path = tmp_path_factory.mktemp("fle_data") / "two.npz"
-    return ope_collect.save(path, *ope_collect.collect("BlowOut-v0", fle.PolicySpec(kind="threshold"), 2, log_outputs=False))
+    return ope.save(path, *ope.collect("BlowOut-v0", fle.PolicySpec(kind="threshold"), 2, log_outputs=False))
 
 
 PUMP_MODEL = REPO / "models/pump_start_up_qrdqn.pt"

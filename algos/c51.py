@@ -34,7 +34,7 @@ from envs.recipes import recipe_words
 class Args:
     """The defaults are ours for the blow-out (95 % of the best schedule within two minutes of training,
     BENCHMARKS.md §4); where the thesis's Table 7.1 differs, a flag's help gives the table's value, and
-    scripts/reproduce_thesis.py runs the table."""
+    scripts/benchmarks/reproduce_thesis.py runs the table."""
 
     exp_name: str = os.path.basename(__file__)[: -len(".py")]
     """the name of this experiment"""

@@ -67,6 +67,7 @@ from typing import Literal
 
 from analysis_common import ALGOS_DIR, import_script, pyplot, run_cli
 from envs.specs import closest_matches
+from sweep_common import open_storage, optuna_module, shown
 
 try:
     import tomllib
@@ -101,8 +102,6 @@ GREEDY_LINE = re.compile(r"global_step=(\d+), greedy_return=(\S+)")
 INTERRUPTED = (130, 143, -signal.SIGINT, -signal.SIGTERM)
 #: a worker that fails this many trials in a row stops: its runs fail for a reason no sampled flag changes
 MAX_FAILURES_IN_A_ROW = 3
-#: the PostgreSQL advisory lock under which a process creates Optuna's tables: any fixed key, the same everywhere
-TABLES_LOCK_KEY = int.from_bytes(b"sweep.py", "big")
 
 
 @dataclass
@@ -150,14 +149,6 @@ class TrialFailed(Exception):
     """The trial's run ended with an error: the trial is marked failed and the sweep goes on."""
 
 
-def optuna_module():
-    try:
-        import optuna
-    except ImportError:
-        raise SystemExit('error: sweeps need Optuna, an optional extra of this project: pip install -e ".[sweep]"') from None
-    return optuna
-
-
 def load_space(args: Args, flag_names: set[str]) -> dict[str, dict]:
     """The flags to sample, each checked against the script's flags and the format above."""
     if args.space is None:
@@ -197,57 +188,6 @@ def suggest(trial, space: dict[str, dict]) -> list[str]:
             value = trial.suggest_float(flag, spec["low"], spec["high"], log=spec.get("log", False))
         words += [f"--{flag}", str(value)]
     return words
-
-
-def open_storage(url_or_path: str):
-    """An SQLAlchemy URL as Optuna's RDBStorage, anything else as a journal file that processes share through a
-    lock. A plain postgresql:// URL gets the driver of the sweep extra, psycopg 3 (SQLAlchemy < 2.1 would pick
-    psycopg2). A server that cannot be reached stops with one line that says which and what to check."""
-    optuna = optuna_module()
-    if "://" not in url_or_path:
-        Path(url_or_path).parent.mkdir(parents=True, exist_ok=True)
-        return optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(url_or_path))
-    import sqlalchemy
-
-    url = url_or_path
-    if url.startswith("postgresql://"):
-        url = "postgresql+psycopg://" + url[len("postgresql://") :]
-    try:
-        if url.startswith("postgresql"):
-            return rdb_storage_under_lock(url)
-        return optuna.storages.RDBStorage(url)
-    except sqlalchemy.exc.OperationalError as error:
-        reason = "; ".join(" ".join(line.split()) for line in str(error.orig or error).splitlines() if line.strip())
-        raise SystemExit(
-            f"error: cannot open the storage {shown(url_or_path)}: {reason} (check the URL's host, port, database and "
-            "user, and that the server is running)"
-        ) from None
-
-
-def rdb_storage_under_lock(url: str):
-    """Optuna's RDBStorage on PostgreSQL, built while this process holds an advisory lock: building it creates the
-    tables that are missing, and two processes creating them at once on a fresh database collide (UniqueViolation
-    on CREATE TYPE studydirection). The lock is held by a transaction on a connection of its own, whose end
-    releases it."""
-    import sqlalchemy
-
-    optuna = optuna_module()
-    lock_engine = sqlalchemy.create_engine(url, poolclass=sqlalchemy.pool.NullPool)
-    try:
-        with lock_engine.begin() as connection:
-            connection.execute(sqlalchemy.text("SELECT pg_advisory_xact_lock(:key)"), {"key": TABLES_LOCK_KEY})
-            return optuna.storages.RDBStorage(url)
-    finally:
-        lock_engine.dispose()
-
-
-def shown(storage: str) -> str:
-    """The storage as messages show it: a URL without its password."""
-    if "://" not in storage:
-        return storage
-    import sqlalchemy
-
-    return sqlalchemy.engine.make_url(storage).render_as_string(hide_password=True)
 
 
 def study_paths(args: Args) -> tuple[str, Path, str]:

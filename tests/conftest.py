@@ -5,7 +5,9 @@ import pytest
 
 TESTS_DIR = Path(__file__).parent
 sys.path.insert(0, str(TESTS_DIR))  # for the reference models next to the tests
-sys.path.insert(0, str(TESTS_DIR.parent / "scripts"))  # the scripts import each other, and tests import them
+# the shared modules of the scripts and of the benchmarks, which the tests import too
+sys.path.insert(0, str(TESTS_DIR.parent / "scripts" / "benchmarks"))
+sys.path.insert(0, str(TESTS_DIR.parent / "scripts"))
 
 DATA_DIR = TESTS_DIR / "data"
 
@@ -23,7 +25,7 @@ def simulink_fmu() -> Path:
 
 
 def load_script(relative_path: str):
-    """Import a script (``scripts/x.py``, ``algos/x.py``) as a module named ``x``, without running
+    """Import a script (``scripts/x.py``, ``scripts/benchmarks/x.py``, ``algos/x.py``) as a module named ``x``, without running
     it, so that the scripts that import ``x`` get this very module."""
     from analysis_common import import_script
 

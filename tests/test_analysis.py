@@ -24,7 +24,7 @@ curves = load_script("scripts/plot_learning_curves.py")
 rollout = load_script("scripts/plot_rollout.py")
 distributions = load_script("scripts/analyze_distributions.py")
 learnt_vs_true = load_script("scripts/learnt_vs_true.py")
-reproduce = load_script("scripts/reproduce_thesis.py")
+reproduce = load_script("scripts/benchmarks/reproduce_thesis.py")
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 # one torch thread per run: the tiny networks are ten times slower with two on a busy two-core machine

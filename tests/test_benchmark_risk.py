@@ -1,4 +1,4 @@
-"""scripts/benchmark_risk.py on two tiny real IQN runs: the table, the files, and a second call
+"""scripts/benchmarks/benchmark_risk.py on two tiny real IQN runs: the table, the files, and a second call
 that evaluates the saved models without training them again."""
 
 import shutil
@@ -11,7 +11,7 @@ from conftest import load_script
 
 REPO = Path(__file__).resolve().parents[1]
 
-risk = load_script("scripts/benchmark_risk.py")
+risk = load_script("scripts/benchmarks/benchmark_risk.py")
 evaluate_policy = load_script("scripts/evaluate_policy.py")
 
 TINY = dict(seeds=(1,), total_timesteps=1500, extra_flags="--learning-starts 500 --eval-episodes 1", episodes=20)

@@ -232,9 +232,7 @@ def test_the_estimators_agree_with_the_truth(logged):
 def test_the_expert_is_evaluated_on_its_own_log():
     """The expert acts on its history; on its own log its choice is each step's most likely
     action, so at the same epsilon every weight is 1 and at another each step's ratio is known."""
-    arrays, meta = ope.collect(
-        "PumpStartUp-v0", ope.PolicySpec(kind="expert", epsilon=0.05), 4, seed=3, log_outputs=False
-    )
+    arrays, meta = ope.collect("PumpStartUp-v0", ope.PolicySpec(kind="expert", epsilon=0.05), 4, seed=3, log_outputs=False)
     same = ope.evaluation_policy(ope.PolicySpec(kind="expert", epsilon=0.05), meta, arrays["obs"].shape[1:])
     e = ope.episodes(arrays, ope.evaluation_log_probs(same, arrays)[np.arange(len(arrays["action"])), arrays["action"]])
     assert np.abs(e.log_ratios).max() < 1e-6
@@ -437,7 +435,7 @@ def test_bad_inputs_stop_with_a_message(tmp_path, monkeypatch, script, flags, me
 
 
 def test_coverage_benchmark_end_to_end(tmp_path, capsys):
-    ope_coverage = load_script("scripts/ope_coverage.py")
+    ope_coverage = load_script("scripts/benchmarks/ope_coverage.py")
     summary = ope_coverage.main(
         ope_coverage.Args(
             env_id="BlowOut-v0", trials=3, episodes_per_trial=40, truth_episodes=100, jobs=1, out_dir=str(tmp_path)

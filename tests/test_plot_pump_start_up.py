@@ -1,4 +1,4 @@
-"""scripts/plot_pump_start_up.py on a small curves.csv of the benchmark's layout: each script drawn with its own
+"""scripts/benchmarks/plot_pump_start_up.py on a small curves.csv of the benchmark's layout: each script drawn with its own
 variant, the diagnosis of several runs, and the message for a variant with no runs."""
 
 import csv
@@ -7,7 +7,7 @@ import pytest
 
 from conftest import load_script
 
-plot = load_script("scripts/plot_pump_start_up.py")
+plot = load_script("scripts/benchmarks/plot_pump_start_up.py")
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -75,7 +75,7 @@ def test_a_value_of_the_wrong_type_is_refused_by_the_parser(tmp_path, capsys):
 
 
 def test_the_benchmark_trains_every_run_from_the_recipe_file():
-    benchmark = load_script("scripts/benchmark_pump_start_up.py")
+    benchmark = load_script("scripts/benchmarks/benchmark_pump_start_up.py")
     args = benchmark.Args(algos=["iqn"], seeds=[3], ablate="one-step", extra_flags="--max-grad-norm 10")
     flags = benchmark.flags_of("iqn", 3, args)
     assert flags == ["--recipe", str(PUMP_RECIPE), "--n-step", "1", "--max-grad-norm", "10", "--seed", "3", "--save-model"]
@@ -89,7 +89,7 @@ def test_the_benchmark_trains_every_run_from_the_recipe_file():
 def test_a_tiny_benchmark_writes_one_row_per_run_and_its_curves(tmp_path):
     """Two short QR-DQN runs from the recipe, one call each: one header, the rows, the evaluations on both plants,
     and the greedy evaluations and diagnostics during training in curves.csv."""
-    benchmark = load_script("scripts/benchmark_pump_start_up.py")
+    benchmark = load_script("scripts/benchmarks/benchmark_pump_start_up.py")
     tiny = "--total-timesteps 1100 --learning-starts 100 --eval-interval 500 --eval-episodes 2 --demo-episodes 1"
     for seed in (1, 2):
         args = benchmark.Args(
@@ -109,7 +109,7 @@ def test_a_tiny_benchmark_writes_one_row_per_run_and_its_curves(tmp_path):
 
 
 def test_a_run_keeps_the_start_up_while_every_later_evaluation_finishes_nine_in_ten():
-    benchmark = load_script("scripts/benchmark_pump_start_up.py")
+    benchmark = load_script("scripts/benchmarks/benchmark_pump_start_up.py")
     nine_in_ten = float(np.float32(0.9))  # as TensorBoard stores it, a hair below 0.9
     assert benchmark.kept(True, [1.0, nine_in_ten, 1.0], episodes=10)
     assert not benchmark.kept(True, [1.0, float(np.float32(0.8))], episodes=10)
@@ -131,7 +131,7 @@ def test_a_run_keeps_the_start_up_while_every_later_evaluation_finishes_nine_in_
     ],
 )
 def test_the_goals_of_a_run(change, met):
-    benchmark = load_script("scripts/benchmark_pump_start_up.py")
+    benchmark = load_script("scripts/benchmarks/benchmark_pump_start_up.py")
     row = {
         "final_done": 100, "final_trips": 0, "final_air_max_g": 21.5, "final_time_mean": 58.1,
         "noisy_done": 100, "noisy_trips": 0, "minutes": 6.6, "env_steps": 600_000,

@@ -26,7 +26,7 @@ from conftest import load_script
 
 REPO = Path(__file__).resolve().parents[1]
 SWEEP = REPO / "scripts" / "sweep.py"
-REPRODUCE = REPO / "scripts" / "reproduce_thesis.py"
+REPRODUCE = REPO / "scripts" / "benchmarks" / "reproduce_thesis.py"
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
 #: a run on CartPole-v1 for 4,000 steps with a greedy evaluation every 500: a trial of a few seconds
 CARTPOLE_RUN = (
@@ -464,10 +464,10 @@ def test_the_server_the_test_extra_installs_holds_a_study():
     """Where the system has no PostgreSQL, the tests run pgserver's: the same programs, the same cluster."""
     with postgres_server(pgserver_bin()) as server:
         url = server.createdb("study")
-        sweep_module = load_script("scripts/sweep.py")
-        study = optuna.create_study(study_name="s", storage=sweep_module.open_storage(url))
+        storages = load_script("scripts/sweep_common.py")
+        study = optuna.create_study(study_name="s", storage=storages.open_storage(url))
         study.optimize(lambda trial: trial.suggest_float("x", 0, 1), n_trials=2)
-        assert len(optuna.load_study(study_name="s", storage=sweep_module.open_storage(url)).trials) == 2
+        assert len(optuna.load_study(study_name="s", storage=storages.open_storage(url)).trials) == 2
 
 
 def test_two_workers_sweep_against_a_real_postgresql_server(tmp_path, postgres):
@@ -485,11 +485,11 @@ import sys
 import optuna
 import psycopg
 import sqlalchemy
-import sweep
+import sweep_common
 
 print("ready", flush=True)
 sys.stdin.readline()
-optuna.create_study(study_name="joined", storage=sweep.open_storage(sys.argv[1]), load_if_exists=True)
+optuna.create_study(study_name="joined", storage=sweep_common.open_storage(sys.argv[1]), load_if_exists=True)
 print("joined", flush=True)
 """
 

@@ -1,7 +1,7 @@
 """Risk-averse control, measured: IQN trained risk-neutral and with risk-averse distortions on a
 plant with Markov noise, each greedy policy then judged by many Monte-Carlo episodes.
 
-    python scripts/benchmark_risk.py --env-id BlowOutNoisy-v0 --seeds 1 2 3 --jobs 2
+    python scripts/benchmarks/benchmark_risk.py --env-id BlowOutNoisy-v0 --seeds 1 2 3 --jobs 2
 
 For each risk measure (``--risks``, ``measure`` or ``measure:eta``; the IQN script's
 ``--risk-measure`` and ``--risk-eta``) and seed, ``algos/iqn.py`` trains with its default
@@ -21,18 +21,21 @@ Writes ``risk.csv`` (per run), ``risk_returns.csv`` (every episode's return) and
 
 from __future__ import annotations
 
+import json
 import math
 import shlex
 import shutil
+import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-import evaluate_policy
-from analysis_common import ALGOS_DIR, in_parallel, pyplot, run_cli, run_logged, write_csv
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, where the shared modules are
+from analysis_common import ALGOS_DIR, REPO, in_parallel, pyplot, run_cli, run_logged, write_csv
 
 COLUMNS = ["risk", "seed", "episodes", "mean", "std", "q05", "cvar_0.05", "min", "trips", "model"]
 
@@ -123,6 +126,27 @@ def tail_statistics(returns: np.ndarray) -> dict[str, float]:
     }
 
 
+def evaluate(model: Path, args: Args) -> dict:
+    """The summary that ``scripts/evaluate_policy.py --json`` writes for `model`: its returns and trips."""
+    with tempfile.TemporaryDirectory() as folder:
+        summary = Path(folder) / "summary.json"
+        command = [sys.executable, str(REPO / "scripts" / "evaluate_policy.py"), "--model", str(model), "--env-id"]
+        command += [
+            args.env_id,
+            "--episodes",
+            str(args.episodes),
+            "--seed",
+            str(args.eval_seed),
+            "--quiet",
+            "--json",
+            str(summary),
+        ]
+        result = subprocess.run(command, capture_output=True, text=True)
+        if result.returncode != 0:
+            raise SystemExit(f"error: the evaluation of {model} failed ({shlex.join(command)}):\n{result.stderr.strip()}")
+        return json.loads(summary.read_text())
+
+
 def main(args: Args) -> list[dict]:
     start = time.time()
     for risk in args.risks:
@@ -136,9 +160,7 @@ def main(args: Args) -> list[dict]:
     print(f"trained in {time.time() - start:.0f} s; evaluating {args.episodes} episodes per model", flush=True)
     rows, returns, trips = [], {}, {}
     for (risk, seed), model in models.items():
-        summary = evaluate_policy.main(
-            evaluate_policy.Args(model=str(model), env_id=args.env_id, episodes=args.episodes, seed=args.eval_seed, quiet=True)
-        )
+        summary = evaluate(model, args)
         returns[risk, seed] = np.array(summary["returns"])
         trips[risk, seed] = summary["trips"]
         rows.append(

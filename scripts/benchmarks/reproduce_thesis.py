@@ -29,74 +29,29 @@ runs go ``--jobs`` at a time on this machine alone.
 (learning starts, replay buffer size, target network interval) shrink in proportion, and
 the batch size to at most the buffer, so that the run has the shape of the full one.
 
-    python scripts/reproduce_thesis.py --jobs 6                      # the full 30 runs
-    python scripts/reproduce_thesis.py --dry-run                     # print the commands
-    python scripts/reproduce_thesis.py --seeds 1 2 --total-timesteps 20000 --jobs 2 --out-dir quick
-    python scripts/reproduce_thesis.py --jobs 2 --storage postgresql://me@db/thesis   # on every machine
+    python scripts/benchmarks/reproduce_thesis.py --jobs 6                      # the full 30 runs
+    python scripts/benchmarks/reproduce_thesis.py --dry-run                     # print the commands
+    python scripts/benchmarks/reproduce_thesis.py --seeds 1 2 --total-timesteps 20000 --jobs 2 --out-dir quick
+    python scripts/benchmarks/reproduce_thesis.py --jobs 2 --storage postgresql://me@db/thesis   # on every machine
 """
 
 from __future__ import annotations
 
+import json
 import os
 import shlex
+import subprocess
 import sys
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-import plot_learning_curves
-import sweep
-from analysis_common import ALGOS_DIR, in_parallel, pyplot, run_cli, run_logged
+from benchmark_common import ALGORITHMS, THESIS_TIMESTEPS, as_flags, settings
 
-THESIS_TIMESTEPS = 305_000
-ALGORITHMS = ("c51", "os_c51", "qrdqn", "iqn", "fqf")
-#: Table 7.1, by each script's flags: what all five share, then each one's own
-TABLE_7_1_COMMON: dict[str, float] = {
-    "train-frequency": 8,
-    "batch-size": 1024,
-    "target-network-frequency": 10_000,
-    "gamma": 0.9995,
-    "buffer-size": 122_880,
-    "end-e": 0.0,
-}
-TABLE_7_1: dict[str, dict[str, float]] = {
-    "c51": {"n-atoms": 500, "learning-rate": 4e-4, "exploration-fraction": 0.4, "start-e": 0.4, "learning-starts": 1},
-    "os_c51": {"n-atoms": 4, "learning-rate": 5e-4, "exploration-fraction": 0.4, "start-e": 0.4, "learning-starts": 1},
-    "qrdqn": {
-        "n-quantiles": 100,
-        "learning-rate": 5e-4,
-        "exploration-fraction": 0.8,
-        "start-e": 0.4,
-        "learning-starts": 122_880,
-        "tau": 1.0,
-        "gradient-steps": 1,
-    },
-    "iqn": {
-        "num-quantile-samples": 100,
-        "num-tau-samples": 64,
-        "num-tau-prime-samples": 64,
-        "num-cosines": 64,
-        "learning-rate": 4e-4,
-        "exploration-fraction": 0.6,
-        "start-e": 0.4,
-        "learning-starts": 122_880,
-        "tau": 1.0,
-        "gradient-steps": 1,
-    },
-    "fqf": {
-        "num-fractions": 128,
-        "learning-rate": 0.02,
-        "fraction-lr": 1e-8,
-        "num-cosines": 64,
-        "exploration-fraction": 0.5,
-        "start-e": 0.6,
-        "learning-starts": 30_700,
-    },
-}
-#: the Table 7.1 settings of FQF that algos/fqf.py's defaults replace
-FQF_SCRIPT_DEFAULTS = ("num-fractions", "learning-rate", "fraction-lr")
-#: settings counted in environment steps, scaled down with a shorter --total-timesteps
-STEP_COUNTS = ("learning-starts", "buffer-size", "target-network-frequency")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, where the shared modules are
+from analysis_common import ALGOS_DIR, REPO, in_parallel, pyplot, run_cli, run_logged
+from sweep_common import open_storage, optuna_module
 
 
 @dataclass
@@ -140,23 +95,6 @@ class Job:
     log: Path
 
 
-def settings(algo: str, total_timesteps: int, fqf_table_settings: bool) -> dict[str, float]:
-    flags = {**TABLE_7_1_COMMON, **TABLE_7_1[algo]}
-    if algo == "fqf" and not fqf_table_settings:
-        for name in FQF_SCRIPT_DEFAULTS:
-            del flags[name]
-    if total_timesteps < THESIS_TIMESTEPS:
-        for name in STEP_COUNTS:
-            flags[name] = max(1, round(flags[name] * total_timesteps / THESIS_TIMESTEPS))
-        flags["batch-size"] = min(flags["batch-size"], flags["buffer-size"])
-    return flags
-
-
-def as_flags(flags: dict[str, float]) -> list[str]:
-    """``{"batch-size": 1024}`` as command-line flags: ``["--batch-size", "1024"]``."""
-    return [part for name, value in flags.items() for part in (f"--{name}", str(value))]
-
-
 def commands(args: Args, out_dir: Path) -> list[Job]:
     jobs = []
     for algo in args.algos:
@@ -188,7 +126,7 @@ class RunFailed(Exception):
 def run_grid(args: Args, jobs: list[Job], env: dict[str, str], out_dir: Path, record) -> None:
     """The grid as an Optuna study: every worker, here and on other machines, pulls a run nobody has started;
     the runs that failed or were interrupted before are run again."""
-    optuna = sweep.optuna_module()
+    optuna = optuna_module()
     from optuna.trial import TrialState
 
     optuna.logging.set_verbosity(optuna.logging.ERROR)  # not the grid sampler's warning when it hands a run out again
@@ -202,7 +140,7 @@ def run_grid(args: Args, jobs: list[Job], env: dict[str, str], out_dir: Path, re
 
     study = optuna.create_study(
         study_name=args.study or f"thesis__{args.env_id}__{args.total_timesteps}",
-        storage=sweep.open_storage(args.storage),
+        storage=open_storage(args.storage),
         sampler=Grid(grid),
         load_if_exists=True,
     )
@@ -242,6 +180,23 @@ def run_grid(args: Args, jobs: list[Job], env: dict[str, str], out_dir: Path, re
         return seconds  # a grid optimises nothing: the value is the run's wall time
 
     study.optimize(objective, n_jobs=args.jobs, catch=(RunFailed,))
+
+
+def run_tool(script: str, *flags: str) -> None:
+    """Run another script of scripts/ with `flags` and print what it printed; a failure stops with its error."""
+    command = [sys.executable, str(REPO / "scripts" / script), *flags]
+    result = subprocess.run(command, capture_output=True, text=True)
+    print(result.stdout, end="", flush=True)
+    if result.returncode != 0:
+        raise SystemExit(f"error: {shlex.join(command)} failed:\n{result.stderr.strip()}")
+
+
+def best_schedule_return(env_id: str) -> float:
+    """The best return of a valve schedule with at most 2 switches on `env_id` (``scripts/best_schedule.py``)."""
+    with tempfile.TemporaryDirectory() as folder:
+        result = Path(folder) / "best_schedule.json"
+        run_tool("best_schedule.py", "--env-id", env_id, "--max-switches", "2", "--json-out", str(result))
+        return json.loads(result.read_text())["best_return"]
 
 
 def main(args: Args) -> Path:
@@ -287,19 +242,12 @@ def main(args: Args) -> Path:
     if runs:
         reference = args.reference
         if reference is None and args.env_id == "BlowOut-v0":
-            import best_schedule
-
-            reference = best_schedule.main(best_schedule.Args(env_id=args.env_id, max_switches=2)).best_return
-        plot_learning_curves.main(
-            plot_learning_curves.Args(
-                runs=tuple(str(r) for r in runs),
-                every=args.every,
-                moving_average=args.moving_average,
-                reference=reference,
-                reference_label="best schedule",
-                out=str(out_dir / "learning_curves"),
-                title=f"{args.env_id}, {args.total_timesteps} steps, Table 7.1 settings",
-            )
+            reference = best_schedule_return(args.env_id)
+        curves = ["--runs", *(str(r) for r in runs), "--every", str(args.every), "--moving-average", str(args.moving_average)]
+        curves += ["--reference", str(reference)] if reference is not None else []
+        curves += ["--reference-label", "best schedule", "--out", str(out_dir / "learning_curves")]
+        run_tool(
+            "plot_learning_curves.py", *curves, "--title", f"{args.env_id}, {args.total_timesteps} steps, Table 7.1 settings"
         )
     if failed:
         listing = "\n".join(f"  {job.algo} seed {job.seed}: exit {code}, log {job.log}" for job, code in failed)

@@ -6,7 +6,7 @@ blow-out task written the way fmugym's README asks: a subclass of ``FMUGym`` wit
 same input, observations and reward as ``BlowOut-v0``. Prints one JSON line with the
 median cost of a step and of a reset.
 
-    <venv>/bin/python scripts/fmugym_driver.py BlowOut.fmu --episodes 50
+    <venv>/bin/python scripts/drivers/fmugym_driver.py BlowOut.fmu --episodes 50
 """
 
 import argparse

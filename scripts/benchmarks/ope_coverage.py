@@ -1,7 +1,7 @@
 """A benchmark of the off-policy estimators and bounds: many independent logged datasets against
 the Monte-Carlo truth, giving each estimator's bias and RMSE and each lower bound's coverage.
 
-    python scripts/ope_coverage.py --env-id BlowOut-v0 --behaviour.kind threshold --behaviour.epsilon 0.1 \\
+    python scripts/benchmarks/ope_coverage.py --env-id BlowOut-v0 --behaviour.kind threshold --behaviour.epsilon 0.1 \\
         --eval.kind threshold --eval.epsilon 0.05 --trials 100 --episodes-per-trial 200
 
 The truth is ``--truth-episodes`` on-policy episodes of the evaluation policy from seed 1,000,000;
@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import multiprocessing
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +27,7 @@ import numpy as np
 import scipy.stats
 import torch
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, where the shared modules are
 from analysis_common import pyplot, run_cli, write_csv
 from ope_common import (
     CSV_COLUMNS,

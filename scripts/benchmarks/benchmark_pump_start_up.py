@@ -16,9 +16,9 @@ after it ("kept" when it stays at 90 % or more). One CSV row per run in ``--out-
 (``pump_start_up.csv``), the greedy evaluations and the training diagnostics of every run
 in ``curves.csv``, a table on stdout. Runs go ``--jobs`` at a time, one torch thread each.
 
-    python scripts/benchmark_pump_start_up.py --algos qrdqn iqn --seeds 1 2 3 4 5 6 --jobs 2
-    python scripts/benchmark_pump_start_up.py --algos qrdqn --seeds 1 2 --ablate no-demos
-    python scripts/benchmark_pump_start_up.py --algos iqn --seeds 2 --variant margin-fade-0.5 \
+    python scripts/benchmarks/benchmark_pump_start_up.py --algos qrdqn iqn --seeds 1 2 3 4 5 6 --jobs 2
+    python scripts/benchmarks/benchmark_pump_start_up.py --algos qrdqn --seeds 1 2 --ablate no-demos
+    python scripts/benchmarks/benchmark_pump_start_up.py --algos iqn --seeds 2 --variant margin-fade-0.5 \
         --extra-flags="--demo-margin 1.0 --demo-margin-fade 0.5"
 """
 
@@ -41,10 +41,12 @@ import tyro
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 import envs  # noqa: F401  (registers the project's environments)
-from analysis_common import in_parallel, run_logged
 from envs.recipes import SCRIPTS, recipe_flags
 
-ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, where the shared modules are
+from analysis_common import in_parallel, run_logged
+
+ROOT = Path(__file__).resolve().parents[2]
 RECIPE = ROOT / "recipes" / "pump_start_up.toml"
 NOISY_ENV_ID = "PumpStartUpNoisy-v0"
 #: one lever undone at a time: flags that override the recipe's

@@ -1,4 +1,4 @@
-"""Time SB3-contrib's QRDQN on one environment; run by scripts/benchmark_training.py in the
+"""Time SB3-contrib's QRDQN on one environment; run by scripts/benchmarks/benchmark_training.py in the
 virtual environment it builds under .bench/sb3 (stable-baselines3 is no dependency of ours).
 
 Prints one JSON line: {"sps": environment steps per second of model.learn}.
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the project's envs, registered on import
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the project's envs, registered on import
 from sb3_contrib import QRDQN  # noqa: E402
 
 import envs  # noqa: E402, F401

@@ -4,7 +4,7 @@
    thesis's Table 7.1: 100 quantiles, batch 1024, a gradient step every 8 steps, ...), the
    same 64 x 64 network and the same environment, on CPU with one thread each. SB3-contrib
    runs in a virtual environment of its own that this script builds under ``.bench/sb3`` on
-   first use (``scripts/sb3_qrdqn_driver.py``), with the same torch and this project installed.
+   first use (``scripts/drivers/sb3_qrdqn_driver.py``), with the same torch and this project installed.
 2. Each of the five scripts with its Table 7.1 settings on ``BlowOut-v0``.
 3. Each of the five scripts with its defaults (the fast settings) on ``BlowOut-v0`` and
    ``PumpStartUp-v0``, against the rates recorded before the updates were made cheaper
@@ -19,9 +19,9 @@ a short run without a single update), so the rates are those of training, not of
 alone. The scripts' rate is their own ``charts/SPS`` at the end of the run; SB3's is the steps
 of ``model.learn`` over its time.
 
-    python scripts/benchmark_training.py
-    python scripts/benchmark_training.py --sb3-env-ids --algos --profile   # only 3, with the split
-    python scripts/benchmark_training.py --sb3-env-ids --algos --fast-env-ids   # only 4
+    python scripts/benchmarks/benchmark_training.py
+    python scripts/benchmarks/benchmark_training.py --sb3-env-ids --algos --profile   # only 3, with the split
+    python scripts/benchmarks/benchmark_training.py --sb3-env-ids --algos --fast-env-ids   # only 4
 """
 
 from __future__ import annotations
@@ -40,10 +40,9 @@ from typing import Optional
 import tyro
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from benchmark_env import bench_python
-from reproduce_thesis import THESIS_TIMESTEPS, as_flags, settings
+from benchmark_common import THESIS_TIMESTEPS, as_flags, bench_python, settings
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 ALGOS = ["c51", "os_c51", "qrdqn", "iqn", "fqf"]
 
 
@@ -178,7 +177,7 @@ def sb3_python() -> Path:
 def sb3_sps(env_id: str, args: Args) -> float:
     command = [
         str(sb3_python()),
-        str(ROOT / "scripts" / "sb3_qrdqn_driver.py"),
+        str(ROOT / "scripts" / "drivers" / "sb3_qrdqn_driver.py"),
         "--env-id",
         env_id,
         "--total-timesteps",

@@ -7,7 +7,7 @@ For each environment it times, on one core, the median cost of a step and of a r
 - ``ctypes loop``: the same three FMI calls on preallocated ctypes buffers, the floor
   for any Python wrapper
 - ``fmugym``: fmugym 0.2.0 (a published FMU-to-Gym wrapper) driving the blow-out FMU with
-  the same observations and reward (``scripts/fmugym_driver.py``), in a virtual
+  the same observations and reward (``scripts/drivers/fmugym_driver.py``), in a virtual
   environment of its own that this script builds under ``.bench/fmugym`` on first use,
   because fmugym pins Gymnasium 0.29
 
@@ -16,7 +16,7 @@ does, so the differences are the wrappers' own costs (the model's integration is
 of them). Then it measures throughput with 1, 2 and 4 environment instances, each in a
 process of its own stepping random actions.
 
-    python scripts/benchmark_env.py
+    python scripts/benchmarks/benchmark_env.py
 """
 
 from __future__ import annotations
@@ -26,7 +26,6 @@ import json
 import multiprocessing
 import statistics
 import subprocess
-import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -39,8 +38,9 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
 import envs  # noqa: F401
+from benchmark_common import bench_python
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @dataclass
@@ -145,19 +145,6 @@ class BareFMU:
         return statistics.median(step_us), float("nan")
 
 
-def bench_python(name: str, installs: list[list[str]], why: str) -> Path:
-    """The Python of the virtual environment .bench/{name}, built on first use by one
-    ``pip install`` per entry of ``installs``."""
-    venv = ROOT / ".bench" / name
-    python = venv / "bin" / "python"
-    if not python.exists():
-        print(f"building {venv} ({why}) ...", flush=True)
-        subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
-        for packages in installs:
-            subprocess.run([str(python), "-m", "pip", "install", "-q", *packages], check=True)
-    return python
-
-
 def fmugym_python() -> Path:
     return bench_python("fmugym", [["fmugym==0.2.0"]], "fmugym 0.2.0; it pins Gymnasium 0.29")
 
@@ -166,7 +153,7 @@ def time_fmugym(fmu_path: str, episodes: int, seed: int) -> tuple[float, float]:
     result = subprocess.run(
         [
             str(fmugym_python()),
-            str(ROOT / "scripts" / "fmugym_driver.py"),
+            str(ROOT / "scripts" / "drivers" / "fmugym_driver.py"),
             fmu_path,
             "--episodes",
             str(episodes),

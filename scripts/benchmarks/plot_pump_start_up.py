@@ -1,5 +1,5 @@
 """Figures of the pump start-up benchmark, from the ``curves.csv`` that
-``scripts/benchmark_pump_start_up.py`` writes (every greedy evaluation during training, and the
+``benchmark_pump_start_up.py`` writes (every greedy evaluation during training, and the
 training diagnostics every 1,000 decisions).
 
 ``--figure curves``: per script, the share of the 10 greedy start-ups during training that were
@@ -14,19 +14,21 @@ nothing to the time-out is worth there (the value below which waiting wins), the
 error, the margin loss on the demonstrations, their share of each batch, and the gap between
 the online and the target network's expected returns.
 
-    python scripts/plot_pump_start_up.py --figure curves --variant recipe
-    python scripts/plot_pump_start_up.py --figure curves --variant no-margin-no-share c51=share os_c51=share iqn=margin-fade-0.5
-    python scripts/plot_pump_start_up.py --figure diagnosis --variant baseline recipe --algos qrdqn iqn --seeds 1
+    python scripts/benchmarks/plot_pump_start_up.py --figure curves --variant recipe
+    python scripts/benchmarks/plot_pump_start_up.py --figure curves --variant no-margin-no-share c51=share os_c51=share iqn=margin-fade-0.5
+    python scripts/benchmarks/plot_pump_start_up.py --figure diagnosis --variant baseline recipe --algos qrdqn iqn --seeds 1
 """
 
 from __future__ import annotations
 
 import csv
+import sys
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, where the shared modules are
 from analysis_common import pyplot, run_cli
 
 #: the expert's mean return on the plants of the training evaluations (seeds 1-10), BENCHMARKS.md §6
@@ -63,7 +65,7 @@ class Args:
 def read_curves(path: str) -> dict[tuple[str, int, str], dict[str, tuple[list[int], list[float]]]]:
     """(algo, seed, variant) -> tag -> (steps, values), in step order."""
     if not Path(path).is_file():
-        raise SystemExit(f"error: --curves {path}: no such file (scripts/benchmark_pump_start_up.py writes it)")
+        raise SystemExit(f"error: --curves {path}: no such file (scripts/benchmarks/benchmark_pump_start_up.py writes it)")
     series = defaultdict(lambda: defaultdict(list))
     with open(path, newline="") as f:
         for row in csv.DictReader(f):

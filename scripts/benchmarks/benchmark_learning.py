@@ -10,14 +10,14 @@ episodes). The blow-out's reference, 97.3848, is the best schedule found by
 for the first 40 s); CartPole-v1's is its maximum, 500.
 
 Settings: ``--settings table`` runs each script with the thesis's Table 7.1 for 305,000
-steps (``scripts/reproduce_thesis.py``'s flags), ``--settings fast`` with ours for the
+steps (``reproduce_thesis.py``'s flags), ``--settings fast`` with ours for the
 blow-out (`FAST_FLAGS`), ``--settings cartpole`` with ours for a fixed CartPole-v1 budget
 of 50,000 steps (`CARTPOLE_FLAGS`); ``--extra-flags`` go to every run after them. Runs go
 ``--jobs`` at a time, one torch thread each; the runs' TensorBoard files stay in
 ``--out-dir``.
 
-    python scripts/benchmark_learning.py --settings fast --seeds 1 2 3 --jobs 2
-    python scripts/benchmark_learning.py --settings cartpole --env-id CartPole-v1 --eval-interval 5000
+    python scripts/benchmarks/benchmark_learning.py --settings fast --seeds 1 2 3 --jobs 2
+    python scripts/benchmarks/benchmark_learning.py --settings cartpole --env-id CartPole-v1 --eval-interval 5000
 """
 
 from __future__ import annotations
@@ -34,10 +34,12 @@ import numpy as np
 import tyro
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from analysis_common import in_parallel, run_logged
-from reproduce_thesis import THESIS_TIMESTEPS, as_flags, settings
+from benchmark_common import THESIS_TIMESTEPS, as_flags, settings
 
-ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, where the shared modules are
+from analysis_common import in_parallel, run_logged
+
+ROOT = Path(__file__).resolve().parents[2]
 ALGOS = ["c51", "os_c51", "qrdqn", "iqn", "fqf"]
 TABLE_FLAGS = {algo: as_flags(settings(algo, THESIS_TIMESTEPS, fqf_table_settings=True)) for algo in ALGOS}
 #: shared by all five: a smaller batch trained every 4 steps from step 1000, a shorter horizon

@@ -32,9 +32,9 @@ def test_the_command_line_overrides_the_recipe(script):
     args = module.parse_args(
         ["--seed", "7", "--recipe", str(PUMP_RECIPE), "--learning-rate", "1e-4", "--env-kwargs", "--no-save-model"]
     )
-    gamma = recipe_flags(PUMP_RECIPE, script)["gamma"]  # the recipe's: 0.995, or the script's own table's
+    gamma = recipe_flags(PUMP_RECIPE, script)["gamma"]  # the recipe's common part, which no script's table overrides
     assert (args.seed, args.learning_rate, args.env_kwargs, args.gamma) == (7, 1e-4, {}, gamma)
-    assert gamma == (0.998 if script in ("qrdqn", "iqn") else 0.995)
+    assert gamma == 0.998
 
 
 def test_each_script_gets_its_own_table(tmp_path):
@@ -81,7 +81,7 @@ def test_the_benchmark_trains_every_run_from_the_recipe_file():
     assert flags == ["--recipe", str(PUMP_RECIPE), "--n-step", "1", "--max-grad-norm", "10", "--seed", "3", "--save-model"]
     iqn = load_script("algos/iqn.py")
     parsed = iqn.parse_args(flags)
-    assert (parsed.n_step, parsed.max_grad_norm, parsed.seed, parsed.gamma) == (1, 10.0, 3, 0.998)  # IQN's table
+    assert (parsed.n_step, parsed.max_grad_norm, parsed.seed, parsed.gamma) == (1, 10.0, 3, 0.998)  # the recipe's γ
     for ablation in benchmark.ABLATIONS:  # every ablation is flags the scripts accept
         iqn.check_args(iqn.parse_args(benchmark.flags_of("iqn", 1, benchmark.Args(ablate=ablation))))
 

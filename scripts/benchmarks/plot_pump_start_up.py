@@ -16,7 +16,7 @@ the online and the target network's expected returns.
 
     python scripts/benchmarks/plot_pump_start_up.py --figure curves --variant recipe
     python scripts/benchmarks/plot_pump_start_up.py --figure curves --variant no-margin-no-share c51=share os_c51=share iqn=margin-fade-0.5
-    python scripts/benchmarks/plot_pump_start_up.py --figure diagnosis --variant baseline recipe --algos qrdqn iqn --seeds 1
+    python scripts/benchmarks/plot_pump_start_up.py --figure diagnosis --variant first-recipe margin+share --algos qrdqn iqn --seeds 1
 """
 
 from __future__ import annotations

@@ -59,6 +59,16 @@ def run_logged(command: Sequence[str], cwd: Path, log_path: Path, env: Mapping[s
     return code, time.time() - start
 
 
+def run_script(script: str, *flags: str, env: Mapping[str, str] | None = None) -> str:
+    """Run another tool of scripts/ (``evaluate_policy.py``, ``best_schedule.py``...) with `flags` as its command
+    line, as a user would; what it printed. A failure stops with the command and the tool's own error."""
+    command = [sys.executable, str(REPO / "scripts" / script), *flags]
+    result = subprocess.run(command, capture_output=True, text=True, env=env)
+    if result.returncode != 0:
+        raise SystemExit(f"error: {shlex.join(command)} failed:\n{result.stderr.strip()}")
+    return result.stdout
+
+
 def in_parallel(function: Callable, items: Iterable, jobs: int) -> Iterator:
     """function(item) for every item, `jobs` at a time (threads, each waiting on its own job), yielded in the order
     of the items as each is ready, so that a caller keeps every finished result whatever happens to the next."""

@@ -514,7 +514,7 @@ def collect(
     env_kwargs: dict | None = None,
     log_outputs: bool = True,
 ) -> tuple[dict[str, np.ndarray], dict]:
-    """``(arrays, meta)`` of ``episodes`` logged episodes (the file format of this script)."""
+    """``(arrays, meta)`` of ``episodes`` logged episodes (the file format of ``ope_collect.py``)."""
     if episodes < 1 or num_envs < 1:
         raise SystemExit(f"error: --episodes and --num-envs must be >= 1, got {episodes} and {num_envs}")
     spec.check("--policy")

@@ -34,14 +34,13 @@ import numpy as np
 import tyro
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from benchmark_common import THESIS_TIMESTEPS, as_flags, settings
+from benchmark_common import ALGORITHMS, THESIS_TIMESTEPS, as_flags, settings
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, where the shared modules are
 from analysis_common import in_parallel, run_logged
 
 ROOT = Path(__file__).resolve().parents[2]
-ALGOS = ["c51", "os_c51", "qrdqn", "iqn", "fqf"]
-TABLE_FLAGS = {algo: as_flags(settings(algo, THESIS_TIMESTEPS, fqf_table_settings=True)) for algo in ALGOS}
+TABLE_FLAGS = {algo: as_flags(settings(algo, THESIS_TIMESTEPS, fqf_table_settings=True)) for algo in ALGORITHMS}
 #: shared by all five: a smaller batch trained every 4 steps from step 1000, a shorter horizon
 #: (gamma 0.99: about 100 steps, the scale of the task's 40 s blow), a faster target
 FAST_COMMON = [
@@ -132,7 +131,7 @@ class Args:
     """the hyperparameters: the thesis's Table 7.1, ours for the blow-out (FAST_FLAGS), or ours for CartPole-v1"""
     env_id: str = "BlowOut-v0"
     """the environment (the cartpole settings are for CartPole-v1)"""
-    algos: list[str] = field(default_factory=lambda: list(ALGOS))
+    algos: list[str] = field(default_factory=lambda: list(ALGORITHMS))
     """the scripts to train"""
     seeds: list[int] = field(default_factory=lambda: [1, 2, 3])
     """one run per seed and script"""
@@ -195,9 +194,9 @@ def summarize(run: Path, args: Args) -> dict:
 
 
 def main(args: Args) -> None:
-    unknown = sorted(set(args.algos) - set(ALGOS))
+    unknown = sorted(set(args.algos) - set(ALGORITHMS))
     if unknown:
-        raise SystemExit(f"error: unknown --algos {unknown}; the scripts are {ALGOS}")
+        raise SystemExit(f"error: unknown --algos {unknown}; the scripts are {ALGORITHMS}")
     if args.jobs < 1 or args.eval_interval < 1:
         raise SystemExit("error: --jobs and --eval-interval must be >= 1")
     if args.reference is None:

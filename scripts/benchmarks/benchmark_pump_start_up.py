@@ -29,7 +29,6 @@ import fcntl
 import json
 import os
 import shlex
-import subprocess
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,7 +43,7 @@ import envs  # noqa: F401  (registers the project's environments)
 from envs.recipes import SCRIPTS, recipe_flags
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, where the shared modules are
-from analysis_common import in_parallel, run_logged
+from analysis_common import in_parallel, run_logged, run_script
 
 ROOT = Path(__file__).resolve().parents[2]
 RECIPE = ROOT / "recipes" / "pump_start_up.toml"
@@ -133,10 +132,9 @@ def expert_returns(env_id: str, seeds: list[int]) -> float:
 
 def evaluation(algo: str, model: Path, env_id: str, args: Args, json_path: Path, env: dict) -> dict:
     """evaluate_policy.py's summary of `model` on `env_id`, air in grams."""
-    command = [sys.executable, str(ROOT / "scripts" / "evaluate_policy.py"), "--model", str(model)]
-    command += ["--algo-script", str(ROOT / "algos" / f"{algo}.py"), "--env-id", env_id, "--episodes", str(args.eval_episodes)]
-    command += ["--seed", str(args.eval_seed), "--quiet", "--json", str(json_path)]
-    subprocess.run(command, env=env, check=True, stdout=subprocess.DEVNULL)
+    flags = ["--model", str(model), "--algo-script", str(ROOT / "algos" / f"{algo}.py"), "--env-id", env_id]
+    flags += ["--episodes", str(args.eval_episodes), "--seed", str(args.eval_seed), "--quiet", "--json", str(json_path)]
+    run_script("evaluate_policy.py", *flags, env=env)
     result = json.loads(json_path.read_text())
     result["air_max_g"] = None if result["air_max"] is None else 1000 * result["air_max"]
     return result

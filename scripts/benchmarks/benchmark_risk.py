@@ -25,7 +25,6 @@ import json
 import math
 import shlex
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
@@ -35,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, where the shared modules are
-from analysis_common import ALGOS_DIR, REPO, in_parallel, pyplot, run_cli, run_logged, write_csv
+from analysis_common import ALGOS_DIR, in_parallel, pyplot, run_cli, run_logged, run_script, write_csv
 
 COLUMNS = ["risk", "seed", "episodes", "mean", "std", "q05", "cvar_0.05", "min", "trips", "model"]
 
@@ -130,20 +129,8 @@ def evaluate(model: Path, args: Args) -> dict:
     """The summary that ``scripts/evaluate_policy.py --json`` writes for `model`: its returns and trips."""
     with tempfile.TemporaryDirectory() as folder:
         summary = Path(folder) / "summary.json"
-        command = [sys.executable, str(REPO / "scripts" / "evaluate_policy.py"), "--model", str(model), "--env-id"]
-        command += [
-            args.env_id,
-            "--episodes",
-            str(args.episodes),
-            "--seed",
-            str(args.eval_seed),
-            "--quiet",
-            "--json",
-            str(summary),
-        ]
-        result = subprocess.run(command, capture_output=True, text=True)
-        if result.returncode != 0:
-            raise SystemExit(f"error: the evaluation of {model} failed ({shlex.join(command)}):\n{result.stderr.strip()}")
+        flags = ["--model", str(model), "--env-id", args.env_id, "--episodes", str(args.episodes)]
+        run_script("evaluate_policy.py", *flags, "--seed", str(args.eval_seed), "--quiet", "--json", str(summary))
         return json.loads(summary.read_text())
 
 

@@ -40,10 +40,9 @@ from typing import Optional
 import tyro
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from benchmark_common import THESIS_TIMESTEPS, as_flags, bench_python, settings
+from benchmark_common import ALGORITHMS, THESIS_TIMESTEPS, as_flags, bench_python, settings
 
 ROOT = Path(__file__).resolve().parents[2]
-ALGOS = ["c51", "os_c51", "qrdqn", "iqn", "fqf"]
 
 
 @dataclass
@@ -54,13 +53,13 @@ class Args:
     """the step training starts at, in every run (one batch of Table 7.1's 1024)"""
     sb3_env_ids: list[str] = field(default_factory=lambda: ["CartPole-v1", "BlowOut-v0"])
     """environments of the qrdqn.py against SB3-contrib comparison (empty: skip it)"""
-    algos: list[str] = field(default_factory=lambda: list(ALGOS))
+    algos: list[str] = field(default_factory=lambda: list(ALGORITHMS))
     """scripts to time with their Table 7.1 settings on BlowOut-v0"""
     seed: int = 1
     """seed of every run"""
     fast_env_ids: list[str] = field(default_factory=lambda: list(BASELINE_SPS))
     """environments on which every script of --fast-algos runs with its defaults (empty: skip it)"""
-    fast_algos: list[str] = field(default_factory=lambda: list(ALGOS))
+    fast_algos: list[str] = field(default_factory=lambda: list(ALGORITHMS))
     """scripts to time with their defaults"""
     baseline_algos_dir: Optional[str] = None
     """a folder with other copies of the five scripts (say, a checkout of an older commit) to time beside these"""
@@ -195,9 +194,9 @@ def sb3_sps(env_id: str, args: Args) -> float:
 
 def main(args: Args) -> None:
     for flag, algos in (("--algos", args.algos), ("--fast-algos", args.fast_algos)):
-        unknown = sorted(set(algos) - set(ALGOS))
+        unknown = sorted(set(algos) - set(ALGORITHMS))
         if unknown:
-            raise SystemExit(f"error: unknown {flag} {unknown}; the scripts are {ALGOS}")
+            raise SystemExit(f"error: unknown {flag} {unknown}; the scripts are {ALGORITHMS}")
     if args.baseline_algos_dir and not all(Path(args.baseline_algos_dir, f"{a}.py").is_file() for a in args.fast_algos):
         raise SystemExit(f"error: --baseline-algos-dir {args.baseline_algos_dir} lacks some of {args.fast_algos} as .py files")
     if not 0 < args.learning_starts < args.total_timesteps:

@@ -40,7 +40,6 @@ from __future__ import annotations
 import json
 import os
 import shlex
-import subprocess
 import sys
 import tempfile
 from dataclasses import dataclass
@@ -50,7 +49,7 @@ from typing import Literal
 from benchmark_common import ALGORITHMS, THESIS_TIMESTEPS, as_flags, settings
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, where the shared modules are
-from analysis_common import ALGOS_DIR, REPO, in_parallel, pyplot, run_cli, run_logged
+from analysis_common import ALGOS_DIR, in_parallel, pyplot, run_cli, run_logged, run_script
 from sweep_common import open_storage, optuna_module
 
 
@@ -182,20 +181,11 @@ def run_grid(args: Args, jobs: list[Job], env: dict[str, str], out_dir: Path, re
     study.optimize(objective, n_jobs=args.jobs, catch=(RunFailed,))
 
 
-def run_tool(script: str, *flags: str) -> None:
-    """Run another script of scripts/ with `flags` and print what it printed; a failure stops with its error."""
-    command = [sys.executable, str(REPO / "scripts" / script), *flags]
-    result = subprocess.run(command, capture_output=True, text=True)
-    print(result.stdout, end="", flush=True)
-    if result.returncode != 0:
-        raise SystemExit(f"error: {shlex.join(command)} failed:\n{result.stderr.strip()}")
-
-
 def best_schedule_return(env_id: str) -> float:
     """The best return of a valve schedule with at most 2 switches on `env_id` (``scripts/best_schedule.py``)."""
     with tempfile.TemporaryDirectory() as folder:
         result = Path(folder) / "best_schedule.json"
-        run_tool("best_schedule.py", "--env-id", env_id, "--max-switches", "2", "--json-out", str(result))
+        print(run_script("best_schedule.py", "--env-id", env_id, "--max-switches", "2", "--json-out", str(result)), end="")
         return json.loads(result.read_text())["best_return"]
 
 
@@ -246,9 +236,8 @@ def main(args: Args) -> Path:
         curves = ["--runs", *(str(r) for r in runs), "--every", str(args.every), "--moving-average", str(args.moving_average)]
         curves += ["--reference", str(reference)] if reference is not None else []
         curves += ["--reference-label", "best schedule", "--out", str(out_dir / "learning_curves")]
-        run_tool(
-            "plot_learning_curves.py", *curves, "--title", f"{args.env_id}, {args.total_timesteps} steps, Table 7.1 settings"
-        )
+        title = f"{args.env_id}, {args.total_timesteps} steps, Table 7.1 settings"
+        print(run_script("plot_learning_curves.py", *curves, "--title", title), end="")
     if failed:
         listing = "\n".join(f"  {job.algo} seed {job.seed}: exit {code}, log {job.log}" for job, code in failed)
         raise SystemExit(

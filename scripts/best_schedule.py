@@ -9,8 +9,12 @@ cut when even the maximal reward for every remaining step could not beat the bes
 schedule found so far. Cutting only what provably cannot win keeps the search exact.
 
 Its best return is the reference every learning result on ``BlowOut-v0`` is compared with.
+On ``BlowOutStochastic-v0`` each of ``--seeds`` is the reset seed of one drawn plant, whose
+parameters hold for the whole episode, so that each plant has a best schedule of its own
+(``scripts/benchmarks/benchmark_blow_out_plants.py`` judges agents against them).
 
     python scripts/best_schedule.py --max-switches 4
+    python scripts/best_schedule.py --env-id BlowOutStochastic-v0 --seeds 10000 10001 --max-switches 3
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ import json
 import math
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import gymnasium as gym
 import tyro
@@ -33,12 +37,15 @@ class Args:
     """a deterministic environment with a Discrete(2) action space"""
     max_switches: int = 4
     """search every schedule with at most this many changes of the action"""
+    seeds: list[int] = field(default_factory=lambda: [0])
+    """the reset seed of each plant searched (a stochastic id draws its plant from it; a deterministic one has one plant)"""
     json_out: str | None = None
-    """also write the result to this JSON file"""
+    """also write the results, one entry of `plants` per seed, to this JSON file"""
 
 
 @dataclass
 class Result:
+    seed: int
     best_return: float
     schedule: list[int]
     schedules_covered: int
@@ -59,7 +66,7 @@ def count_schedules(horizon: int, max_switches: int) -> int:
     return total
 
 
-def search(env: envs.FMUEnv, horizon: int, max_switches: int) -> Result:
+def search(env: envs.FMUEnv, horizon: int, max_switches: int, seed: int = 0) -> Result:
     r_max = env.reward_range[1]
     best = {"return": -math.inf, "schedule": []}
     steps = 0
@@ -88,11 +95,13 @@ def search(env: envs.FMUEnv, horizon: int, max_switches: int) -> Result:
                 explore(t + 1, action, switches + (action != previous), gained + reward)
             schedule.pop()
 
-    env.reset(seed=0)
+    env.reset(seed=seed)
     sys.setrecursionlimit(max(1000, 4 * horizon))
     start = time.perf_counter()
     explore(0, 0, 0, 0.0)
-    return Result(best["return"], best["schedule"], count_schedules(horizon, max_switches), steps, time.perf_counter() - start)
+    return Result(
+        seed, best["return"], best["schedule"], count_schedules(horizon, max_switches), steps, time.perf_counter() - start
+    )
 
 
 def intervals(schedule: list[int]) -> list[tuple[int, int]]:
@@ -107,34 +116,32 @@ def intervals(schedule: list[int]) -> list[tuple[int, int]]:
     return out
 
 
-def main(args: Args) -> Result:
+def main(args: Args) -> list[Result]:
     env = gym.make(args.env_id)
     horizon = env.spec.max_episode_steps
     if not isinstance(env.action_space, gym.spaces.Discrete) or env.action_space.n != 2:
         raise SystemExit(f"{args.env_id}: the search needs a Discrete(2) action space")
     if args.max_switches < 0:
         raise SystemExit("--max-switches must be 0 or more")
-    result = search(env.unwrapped, horizon, args.max_switches)
+    if not args.seeds:
+        raise SystemExit("--seeds needs at least one seed")
+    results = []
+    for seed in args.seeds:
+        result = search(env.unwrapped, horizon, args.max_switches, seed)
+        results.append(result)
+        plant = f" (plant of seed {seed})" if len(args.seeds) > 1 else ""
+        print(
+            f"{args.env_id}{plant}: best return {result.best_return:.4f} over all "
+            f"{result.schedules_covered:,} schedules with <= {args.max_switches} switches "
+            f"({result.steps_simulated:,} steps simulated, {result.seconds:.1f} s)"
+        )
+        print("valve open during [s): " + ", ".join(f"[{a}, {b})" for a, b in intervals(result.schedule)), flush=True)
     env.close()
-    print(
-        f"{args.env_id}: best return {result.best_return:.4f} over all "
-        f"{result.schedules_covered:,} schedules with <= {args.max_switches} switches "
-        f"({result.steps_simulated:,} steps simulated, {result.seconds:.1f} s)"
-    )
-    print("valve open during [s): " + ", ".join(f"[{a}, {b})" for a, b in intervals(result.schedule)))
     if args.json_out:
+        plants = [{**result.__dict__, "open_intervals": intervals(result.schedule)} for result in results]
         with open(args.json_out, "w") as f:
-            json.dump(
-                {
-                    "env_id": args.env_id,
-                    "max_switches": args.max_switches,
-                    **result.__dict__,
-                    "open_intervals": intervals(result.schedule),
-                },
-                f,
-                indent=1,
-            )
-    return result
+            json.dump({"env_id": args.env_id, "max_switches": args.max_switches, "plants": plants}, f, indent=1)
+    return results
 
 
 if __name__ == "__main__":

@@ -1,7 +1,9 @@
 """The exhaustive schedule search that gives the reference return of BlowOut-v0."""
 
 import itertools
+import json
 
+import gymnasium as gym
 import pytest
 
 from conftest import load_script
@@ -19,7 +21,24 @@ def test_counts_the_schedules_it_covers(horizon, k):
 
 
 def test_finds_the_single_blow_with_two_switches(tmp_path):
-    result = best_schedule.main(best_schedule.Args(max_switches=2, json_out=str(tmp_path / "b.json")))
+    (result,) = best_schedule.main(best_schedule.Args(max_switches=2, json_out=str(tmp_path / "b.json")))
     assert best_schedule.intervals(result.schedule) == [(0, 40)]
     assert result.best_return == pytest.approx(97.38, abs=0.01)
     assert (tmp_path / "b.json").read_text().count("open_intervals") == 1
+
+
+def test_each_seed_of_a_stochastic_id_is_a_plant_of_its_own(tmp_path):
+    args = best_schedule.Args(
+        env_id="BlowOutStochastic-v0", seeds=[10000, 10001], max_switches=1, json_out=str(tmp_path / "p.json")
+    )
+    results = best_schedule.main(args)
+    assert [result.seed for result in results] == [10000, 10001]
+    assert results[0].best_return != results[1].best_return
+    env = gym.make("BlowOutStochastic-v0")
+    for result in results:  # replayed on the plant of its seed, the schedule earns what the search says
+        env.reset(seed=result.seed)
+        replayed = sum(env.step(action)[1] for action in result.schedule)
+        assert replayed == pytest.approx(result.best_return, abs=1e-9)
+    env.close()
+    plants = json.loads((tmp_path / "p.json").read_text())["plants"]
+    assert [plant["seed"] for plant in plants] == [10000, 10001]

@@ -145,6 +145,10 @@ class Args:
     """greedy episodes per evaluation (default: 1 on the deterministic BlowOut-v0, else 10)"""
     fraction: float = 0.95
     """a run has learnt when its greedy return reaches this fraction of the reference"""
+    final_fraction: float = 0.99
+    """a run ends at the optimum when its final greedy return reaches this fraction of the reference"""
+    kept_fraction: float = 0.90
+    """a run keeps what it learnt when no evaluation after the first at --fraction falls below this fraction of the reference"""
     jobs: int = 2
     """runs at a time"""
     out_dir: str = "runs/benchmark_learning"
@@ -183,14 +187,53 @@ def summarize(run: Path, args: Args) -> dict:
     greedy = events.Scalars("eval/greedy_return")
     target = args.fraction * args.reference
     reached = next((e.step for e in greedy if e.value >= target), None)
+    after = [e.value for e in greedy if reached is not None and e.step > reached]
     final = float(np.mean([e.value for e in events.Scalars("eval/episodic_return")]))
     sps = events.Scalars("charts/SPS")[-1].value
     return {
         "steps_to_target": reached,
         "final_greedy_return": final,
         "best_greedy_return": max(e.value for e in greedy),
+        "lowest_after_target": min(after) if after else None,
         "sps": sps,
     }
+
+
+def print_table(rows: list[dict], args: Args) -> None:
+    """Per run, then per script: reached (--fraction), final at the optimum (--final-fraction), kept (--kept-fraction)."""
+    at_optimum = args.final_fraction * args.reference
+    floor = args.kept_fraction * args.reference
+    print(
+        f"\n{'script':<10}{'seed':>6}{'steps to target':>17}{'final greedy':>14}{'best greedy':>13}"
+        f"{'lowest after':>14}{'SPS':>7}"
+    )
+    for row in rows:
+        reached = "not reached" if row["steps_to_target"] is None else f"{row['steps_to_target']:d}"
+        lowest = "-" if row["lowest_after_target"] is None else f"{row['lowest_after_target']:.2f}"
+        print(
+            f"{row['algo']:<10}{row['seed']:>6}{reached:>17}{row['final_greedy_return']:14.2f}"
+            f"{row['best_greedy_return']:13.2f}{lowest:>14}{row['sps']:7.0f}"
+        )
+    print(
+        f"\n{'script':<10}{'reached':>9}{'median steps':>14}{'final mean ± std':>20}"
+        f"{f'final >= {at_optimum:.2f}':>18}{f'kept >= {floor:.2f}':>16}"
+    )
+    for algo in args.algos:
+        mine = [row for row in rows if row["algo"] == algo]
+        if not mine:
+            continue
+        steps = [row["steps_to_target"] for row in mine if row["steps_to_target"] is not None]
+        finals = [row["final_greedy_return"] for row in mine]
+        optimal = sum(final >= at_optimum for final in finals)
+        kept = sum(
+            row["steps_to_target"] is not None and (row["lowest_after_target"] is None or row["lowest_after_target"] >= floor)
+            for row in mine
+        )
+        median = f"{np.median(steps):.0f}" if steps else "-"
+        print(
+            f"{algo:<10}{len(steps):>4}/{len(mine):<4}{median:>14}{np.mean(finals):12.2f} ± {np.std(finals):.2f}"
+            f"{f'{optimal}/{len(mine)}':>18}{f'{kept}/{len(mine)}':>16}"
+        )
 
 
 def main(args: Args) -> None:
@@ -224,22 +267,7 @@ def main(args: Args) -> None:
         writer.writeheader()
         writer.writerows(rows)
 
-    print(f"\n{'script':<10}{'seed':>6}{'steps to target':>17}{'final greedy':>14}{'best greedy':>13}{'SPS':>7}")
-    for row in rows:
-        reached = "not reached" if row["steps_to_target"] is None else f"{row['steps_to_target']:d}"
-        print(
-            f"{row['algo']:<10}{row['seed']:>6}{reached:>17}{row['final_greedy_return']:14.2f}"
-            f"{row['best_greedy_return']:13.2f}{row['sps']:7.0f}"
-        )
-    print(f"\n{'script':<10}{'reached':>9}{'median steps':>14}{'final mean ± std':>20}")
-    for algo in args.algos:
-        mine = [row for row in rows if row["algo"] == algo]
-        if not mine:
-            continue
-        steps = [row["steps_to_target"] for row in mine if row["steps_to_target"] is not None]
-        finals = [row["final_greedy_return"] for row in mine]
-        median = f"{np.median(steps):.0f}" if steps else "-"
-        print(f"{algo:<10}{len(steps):>4}/{len(mine):<4}{median:>14}{np.mean(finals):12.2f} ± {np.std(finals):.2f}")
+    print_table(rows, args)
     print(f"\n{time.time() - start:.0f} s; results in {results}")
     if failed:
         raise SystemExit(f"error: {len(failed)} runs failed: {failed}")

@@ -186,7 +186,7 @@ def best_schedule_return(env_id: str) -> float:
     with tempfile.TemporaryDirectory() as folder:
         result = Path(folder) / "best_schedule.json"
         print(run_script("best_schedule.py", "--env-id", env_id, "--max-switches", "2", "--json-out", str(result)), end="")
-        return json.loads(result.read_text())["best_return"]
+        return json.loads(result.read_text())["plants"][0]["best_return"]
 
 
 def main(args: Args) -> Path:

@@ -1,0 +1,136 @@
+"""Which blow-out policy each learning objective prefers, against the 120 s return the agents are judged by.
+
+The blow-out's episodes end after 120 s, and its best schedule (BENCHMARKS.md §1) blows once,
+for the first 40 s, just deep enough that the level stays in the band to the end. An agent that
+does not see the time and bootstraps through the time limit learns instead to hold the level for
+ever; one that sees the time (``max_time=120``) learns the 120 s task, discounted by γ. This
+script rolls out two-threshold policies on ``BlowOut-v0`` (open the valve when the level reaches
+``high``, close it when it falls to ``low``) for ``--horizon`` seconds past the time limit, and
+gives for each objective the pair it ranks best and what that pair earns in the 120 s episode:
+
+- ``120 s``: the undiscounted return of the episode (the judgement)
+- ``hold, γ``: the discounted return of the whole rollout (what bootstrapping through the limit
+  estimates)
+- ``120 s, γ``: the discounted return of the first 120 s (what a time-aware agent estimates)
+
+With ``--models``, each saved model's greedy episode on ``BlowOut-v0`` too: its open intervals
+and the return's terms beside the best schedule's, which show where its points go.
+
+    python scripts/benchmarks/blow_out_objectives.py --gammas 0.99 0.995 1.0
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, where the shared modules are
+from analysis_common import greedy_actions, load_saved_model, make_env, run_cli
+
+EPISODE_STEPS = 120
+BEST_SCHEDULE_CLOSES = 40  # s, BENCHMARKS.md §1
+
+
+@dataclass
+class Args:
+    gammas: tuple[float, ...] = (0.99, 0.995, 0.998, 1.0)
+    """the discount factors whose objectives are compared"""
+    horizon: int = 1000
+    """seconds each threshold policy is rolled out for (the hold objective's horizon; 0.99^1000 is 4e-5)"""
+    lows: tuple[float, float, float] = (0.14, 0.30, 0.01)
+    """the closing levels tried (m): start, stop, step"""
+    highs: tuple[float, float, float] = (0.30, 0.395, 0.005)
+    """the opening levels tried (m): start, stop, step"""
+    models: tuple[str, ...] = ()
+    """saved blow-out models whose greedy episodes to take apart"""
+
+
+def rollout(env, steps: int, policy) -> tuple[np.ndarray, dict[str, float]]:
+    """Rewards of `steps` steps of policy(t, level) from the reset, and the first 120 s's reward terms."""
+    obs, info = env.reset(seed=0)
+    level, rewards, terms = info["outputs"]["water_level"], [], {}
+    for t in range(steps):
+        _, reward, terminated, _, info = env.step(policy(t, level))
+        level = info["outputs"]["water_level"]
+        rewards.append(reward)
+        if t < EPISODE_STEPS:
+            for name, value in info["reward_terms"].items():
+                terms[name] = terms.get(name, 0.0) + value
+        if terminated:  # an FMU failure
+            break
+    return np.array(rewards), terms
+
+
+def threshold_policy(low: float, high: float):
+    valve = {"open": 0}
+
+    def act(t: int, level: float) -> int:
+        if level <= low:
+            valve["open"] = 0
+        elif level >= high:
+            valve["open"] = 1
+        return valve["open"]
+
+    return act
+
+
+def open_intervals(actions: list[int]) -> str:
+    edges = np.flatnonzero(np.diff([0, *actions, 0]))
+    return ", ".join(f"[{a}, {b})" for a, b in zip(edges[::2], edges[1::2]))
+
+
+def main(args: Args) -> dict:
+    if args.horizon < EPISODE_STEPS or not args.gammas or not all(0 < g <= 1 for g in args.gammas):
+        raise SystemExit(f"error: --horizon must be at least {EPISODE_STEPS} and each of --gammas in (0, 1]")
+    env = gym.make("BlowOut-v0").unwrapped  # no time limit: the rollouts go on past 120 s
+    rows = []
+    for low in np.arange(*args.lows):
+        for high in np.arange(*args.highs):
+            if high <= low:
+                continue
+            rewards, _ = rollout(env, args.horizon, threshold_policy(low, high))
+            if len(rewards) < args.horizon:
+                continue
+            row = {"low": low, "high": high, "120 s": rewards[:EPISODE_STEPS].sum()}
+            for gamma in args.gammas:
+                discounts = gamma ** np.arange(args.horizon)
+                row[f"hold, γ {gamma:g}"] = float(rewards @ discounts)
+                row[f"120 s, γ {gamma:g}"] = float(rewards[:EPISODE_STEPS] @ discounts[:EPISODE_STEPS])
+            rows.append(row)
+    print(f"{len(rows)} threshold policies, {args.horizon} s each")
+    print(f"{'objective':<16}{'close at (m)':>14}{'open at (m)':>13}{'its 120 s return':>18}")
+    best = {}
+    for objective in [key for key in rows[0] if key not in ("low", "high")]:
+        row = max(rows, key=lambda r: r[objective])
+        best[objective] = row
+        print(f"{objective:<16}{row['low']:14.3f}{row['high']:13.3f}{row['120 s']:18.2f}")
+
+    best_rewards, best_terms = rollout(env, EPISODE_STEPS, lambda t, level: int(t < BEST_SCHEDULE_CLOSES))
+    print(f"\nthe best schedule: open [0, {BEST_SCHEDULE_CLOSES}), {best_rewards.sum():.2f}: ", end="")
+    print(", ".join(f"{name} {value:.2f}" for name, value in best_terms.items()))
+    env.close()
+    for path in args.models:
+        model, saved = load_saved_model(path)
+        model_env = make_env("BlowOut-v0", saved)
+        obs, _ = model_env.reset(seed=0)
+        actions, terms, total, done = [], {}, 0.0, False
+        while not done:
+            action = int(greedy_actions(model, obs[None])[0])
+            obs, reward, terminated, truncated, info = model_env.step(action)
+            actions.append(action)
+            total += reward
+            for name, value in info["reward_terms"].items():
+                terms[name] = terms.get(name, 0.0) + value
+            done = terminated or truncated
+        model_env.close()
+        print(f"{path}: open {open_intervals(actions)}, {total:.2f}: ", end="")
+        print(", ".join(f"{name} {value:.2f} ({value - best_terms[name]:+.2f})" for name, value in terms.items()))
+    return best
+
+
+if __name__ == "__main__":
+    run_cli(main, Args, __doc__)

@@ -1,0 +1,34 @@
+"""scripts/benchmarks/blow_out_objectives.py: the 120 s return prefers the single deep blow, holding the
+level for ever (what bootstrapping through the time limit learns) a shallow blow and top-ups."""
+
+from pathlib import Path
+
+import pytest
+
+from conftest import load_script
+
+REPO = Path(__file__).resolve().parents[1]
+
+objectives = load_script("scripts/benchmarks/blow_out_objectives.py")
+
+
+def test_the_objectives_rank_the_deep_and_the_shallow_blow_apart(capsys):
+    args = objectives.Args(gammas=(0.99,), horizon=600, lows=(0.15, 0.30, 0.12), highs=(0.39, 0.40, 0.01))
+    best = objectives.main(args)
+    assert best["120 s"]["low"] == pytest.approx(0.15) and best["120 s"]["120 s"] == pytest.approx(97.38, abs=0.01)
+    assert best["120 s, γ 0.99"]["low"] == pytest.approx(0.15)
+    assert best["hold, γ 0.99"]["low"] == pytest.approx(0.27)
+    assert best["hold, γ 0.99"]["120 s"] == pytest.approx(95.58, abs=0.01)
+    assert "the best schedule: open [0, 40), 97.38" in capsys.readouterr().out
+
+
+def test_a_model_s_episode_is_taken_apart_term_by_term(capsys):
+    args = objectives.Args(gammas=(0.99,), horizon=120, lows=(0.15, 0.16, 0.01), highs=(0.39, 0.40, 0.01))
+    objectives.main(objectives.Args(**{**vars(args), "models": (str(REPO / "models" / "blow_out_qrdqn.pt"),)}))
+    line = capsys.readouterr().out.splitlines()[-1]
+    assert "open [0, 23), [57, 69), [103, 118), 92.18" in line and "switch -4.80 (-3.20)" in line
+
+
+def test_bad_input_stops_with_a_message():
+    with pytest.raises(SystemExit, match="--horizon must be at least 120"):
+        objectives.main(objectives.Args(horizon=60))

@@ -66,9 +66,13 @@ def count_schedules(horizon: int, max_switches: int) -> int:
     return total
 
 
-def search(env: envs.FMUEnv, horizon: int, max_switches: int, seed: int = 0) -> Result:
+def search(env: envs.FMUEnv, horizon: int, max_switches: int, seed: int = 0, incumbent: Result | None = None) -> Result:
+    """The best schedule with at most `max_switches` switches on the plant of `seed`. A known schedule
+    (`incumbent`, e.g. the best with fewer switches) cuts every branch that cannot beat it from the start."""
     r_max = env.reward_range[1]
     best = {"return": -math.inf, "schedule": []}
+    if incumbent is not None:
+        best = {"return": incumbent.best_return, "schedule": list(incumbent.schedule)}
     steps = 0
     schedule: list[int] = []
 
@@ -104,6 +108,19 @@ def search(env: envs.FMUEnv, horizon: int, max_switches: int, seed: int = 0) -> 
     )
 
 
+def deepening_search(env: envs.FMUEnv, horizon: int, max_switches: int, seed: int) -> Result:
+    """`search` with 0, 1, ... `max_switches` switches in turn, each seeded with the best before it: the search
+    grows about 15-fold with each switch, so the smaller ones cost little and their best cuts the larger ones'
+    branches early (3 switches on the plant of seed 10,009: 275,000 steps against 434,000; with 2 it about breaks
+    even). Steps and seconds add up over the searches."""
+    result = None
+    steps = seconds = 0.0
+    for switches in range(max_switches + 1):
+        result = search(env, horizon, switches, seed, incumbent=result)
+        steps, seconds = steps + result.steps_simulated, seconds + result.seconds
+    return Result(seed, result.best_return, result.schedule, result.schedules_covered, int(steps), seconds)
+
+
 def intervals(schedule: list[int]) -> list[tuple[int, int]]:
     """Open intervals [start, end) in seconds of a 0/1 schedule."""
     out, start = [], None
@@ -127,7 +144,7 @@ def main(args: Args) -> list[Result]:
         raise SystemExit("--seeds needs at least one seed")
     results = []
     for seed in args.seeds:
-        result = search(env.unwrapped, horizon, args.max_switches, seed)
+        result = deepening_search(env.unwrapped, horizon, args.max_switches, seed)
         results.append(result)
         plant = f" (plant of seed {seed})" if len(args.seeds) > 1 else ""
         print(

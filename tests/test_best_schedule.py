@@ -42,3 +42,11 @@ def test_each_seed_of_a_stochastic_id_is_a_plant_of_its_own(tmp_path):
     env.close()
     plants = json.loads((tmp_path / "p.json").read_text())["plants"]
     assert [plant["seed"] for plant in plants] == [10000, 10001]
+
+
+def test_seeding_with_the_best_of_fewer_switches_finds_the_same_best():
+    env = gym.make("BlowOutStochastic-v0").unwrapped
+    plain = best_schedule.search(env, 120, 2, seed=10_002)
+    deepening = best_schedule.deepening_search(env, 120, 2, seed=10_002)
+    env.close()
+    assert deepening.best_return == plain.best_return and deepening.schedule == plain.schedule

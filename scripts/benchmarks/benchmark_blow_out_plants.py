@@ -10,9 +10,10 @@ The best schedules come from ``scripts/best_schedule.py`` (every schedule with a
 ``--max-switches`` valve switches, on the plants of seeds ``--seed`` to ``--seed`` +
 ``--episodes`` - 1), searched once and kept in ``--out-dir`` for the next call; the agents'
 episodes from ``scripts/evaluate_policy.py`` on the same seeds (episode i resets with
-``--seed`` + i). A schedule with more switches could beat the searched one, so the shares
-are upper bounds where a plant would need more; the table says how many plants' best
-schedules used every switch allowed (raise ``--max-switches`` if that count is not 0).
+``--seed`` + i). A schedule with more switches could beat the searched one, so a share is an
+upper bound where a plant would need more: the table says how many plants' best schedules used
+every switch allowed, and on how many plants a model did better than the search (``> 100 %``);
+raise ``--max-switches`` until both are 0.
 
 Writes ``best_schedules.json`` (the search) and ``plants.csv`` (per model and plant: the
 agent's return, the best return, their ratio) in ``--out-dir``.
@@ -106,7 +107,7 @@ def main(args: Args) -> list[dict]:
     rows = []
     print(f"{args.episodes} plants of {args.env_id} (seeds {args.seed}-{args.seed + args.episodes - 1}), ", end="")
     print(f"best schedules with <= {args.max_switches} switches ({at_limit} of them use all {args.max_switches})")
-    print(f"{'mean ratio':>11}{'lowest':>9}{'>= 99 %':>9}{'mean return':>13}{'mean best':>11}  model")
+    print(f"{'mean ratio':>11}{'lowest':>9}{'>= 99 %':>9}{'> 100 %':>9}{'mean return':>13}{'mean best':>11}  model")
     for model in args.models:
         returns = greedy_returns(model, args, out)
         ratios = [r / plant["best_return"] for r, plant in zip(returns, best.values())]
@@ -114,7 +115,7 @@ def main(args: Args) -> list[dict]:
             [model, seed, r, plant["best_return"], ratio] for (seed, plant), r, ratio in zip(best.items(), returns, ratios)
         ]
         print(
-            f"{np.mean(ratios):11.2%}{np.min(ratios):9.2%}{np.mean(np.array(ratios) >= 0.99):9.0%}"
+            f"{np.mean(ratios):11.2%}{np.min(ratios):9.2%}{np.mean(np.array(ratios) >= 0.99):9.0%}{np.sum(np.array(ratios) > 1):9d}"
             f"{np.mean(returns):13.2f}{np.mean([p['best_return'] for p in best.values()]):11.2f}  {model}",
             flush=True,
         )

@@ -35,13 +35,16 @@ def test_each_plant_is_judged_against_its_own_best_schedule(model, tmp_path):
     assert [row["ratio"] for row in rows] == pytest.approx([row["return"] / row["best_return"] for row in rows])
     assert (tmp_path / "plants.csv").read_text().count("\n") == 4
 
-    # a second call on the same plants reuses the search; a call on more plants searches anew
+    # a second call reuses the plants searched with the same settings, and searches only the new ones
     saved = tmp_path / "best_schedules.json"
     saved.write_text(saved.read_text().replace(str(rows[0]["best_return"]), "1000.0", 1))
     assert plants.main(args)[0]["best_return"] == 1000.0
     more = plants.main(plants.Args(models=(model,), episodes=4, max_switches=1, out_dir=str(tmp_path)))
-    assert more[0]["best_return"] == pytest.approx(rows[0]["best_return"])
-    assert len(json.loads(saved.read_text())["plants"]) == 4
+    assert more[0]["best_return"] == 1000.0 and more[2]["best_return"] == pytest.approx(rows[2]["best_return"])
+    assert [plant["seed"] for plant in json.loads(saved.read_text())["plants"]] == [10_000, 10_001, 10_002, 10_003]
+    # other settings search every plant again
+    again = plants.main(plants.Args(models=(model,), episodes=1, max_switches=0, out_dir=str(tmp_path)))
+    assert again[0]["best_return"] != 1000.0 and json.loads(saved.read_text())["max_switches"] == 0
 
 
 @pytest.mark.parametrize(

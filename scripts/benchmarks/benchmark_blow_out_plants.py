@@ -32,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, where 
 from analysis_common import in_parallel, run_cli, run_script, write_csv
 
 COLUMNS = ["model", "seed", "return", "best_return", "ratio"]
+SEARCH_BATCH = 5  # plants per search process: each batch is saved as it finishes
 
 
 @dataclass
@@ -49,34 +50,36 @@ class Args:
     jobs: int = 2
     """searches at a time (each a process of scripts/best_schedule.py on a share of the plants)"""
     out_dir: str = "runs/benchmark_blow_out_plants"
-    """where best_schedules.json and plants.csv go; a best_schedules.json of the same plants is reused"""
+    """where best_schedules.json and plants.csv go; the plants a best_schedules.json there holds with the same settings are reused"""
 
 
 def best_schedules(args: Args, out: Path) -> dict[int, dict]:
-    """The best schedule of every plant, by seed: from ``out/best_schedules.json`` where it covers these plants
-    with these settings, else searched (``--jobs`` processes, each on every ``--jobs``-th plant) and saved there."""
+    """The best schedule of every plant, by seed. Those ``out/best_schedules.json`` holds for the same id and
+    ``--max-switches`` are reused; the rest are searched, ``--jobs`` processes at a time on batches of a few plants,
+    and each batch is added to the file as it finishes, so that a search stopped midway keeps what it found."""
     seeds = list(range(args.seed, args.seed + args.episodes))
     path = out / "best_schedules.json"
+    known = {}
     if path.exists():
         saved = json.loads(path.read_text())
-        plants = {plant["seed"]: plant for plant in saved["plants"]}
-        if (saved["env_id"], saved["max_switches"]) == (args.env_id, args.max_switches) and set(seeds) <= set(plants):
-            return {seed: plants[seed] for seed in seeds}
+        if (saved["env_id"], saved["max_switches"]) == (args.env_id, args.max_switches):
+            known = {plant["seed"]: plant for plant in saved["plants"]}
 
-    def search(share: list[int]) -> list[dict]:
-        part = out / f"best_schedules_{share[0]}.json"
+    def search(batch: list[int]) -> list[dict]:
+        part = out / f"best_schedules_{batch[0]}.json"
         flags = ["--env-id", args.env_id, "--max-switches", str(args.max_switches), "--json-out", str(part)]
-        run_script("best_schedule.py", *flags, "--seeds", *map(str, share))
+        run_script("best_schedule.py", *flags, "--seeds", *map(str, batch))
         plants = json.loads(part.read_text())["plants"]
         part.unlink()
         return plants
 
-    shares = [seeds[i :: args.jobs] for i in range(min(args.jobs, len(seeds)))]
-    plants = {plant["seed"]: plant for share in in_parallel(search, shares, args.jobs) for plant in share}
-    path.write_text(
-        json.dumps({"env_id": args.env_id, "max_switches": args.max_switches, "plants": [plants[s] for s in seeds]})
-    )
-    return {seed: plants[seed] for seed in seeds}
+    missing = [seed for seed in seeds if seed not in known]
+    batches = [missing[i : i + SEARCH_BATCH] for i in range(0, len(missing), SEARCH_BATCH)]
+    for plants in in_parallel(search, batches, args.jobs):
+        known.update((plant["seed"], plant) for plant in plants)
+        everything = [known[seed] for seed in sorted(known)]
+        path.write_text(json.dumps({"env_id": args.env_id, "max_switches": args.max_switches, "plants": everything}))
+    return {seed: known[seed] for seed in seeds}
 
 
 def greedy_returns(model: str, args: Args, out: Path) -> list[float]:

@@ -10,11 +10,13 @@ from __future__ import annotations
 import csv
 import functools
 import importlib.util
+import json
 import os
 import pickle
 import shlex
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -67,6 +69,27 @@ def run_script(script: str, *flags: str, env: Mapping[str, str] | None = None) -
     if result.returncode != 0:
         raise SystemExit(f"error: {shlex.join(command)} failed:\n{result.stderr.strip()}")
     return result.stdout
+
+
+def run_script_json(script: str, json_flag: str, *flags: str, env: Mapping[str, str] | None = None) -> tuple[str, dict]:
+    """`run_script` of a tool that writes its results to the JSON file of `json_flag` (``--json``, ``--json-out``):
+    what it printed, and the JSON it wrote (to a temporary file)."""
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "result.json"
+        printed = run_script(script, *flags, json_flag, str(path), env=env)
+        return printed, json.loads(path.read_text())
+
+
+def open_intervals(schedule: Sequence[int]) -> list[tuple[int, int]]:
+    """The [start, end) steps in which a 0/1 valve schedule is open."""
+    out, start = [], None
+    for t, a in enumerate([*schedule, 0]):
+        if a and start is None:
+            start = t
+        elif not a and start is not None:
+            out.append((start, t))
+            start = None
+    return out
 
 
 def in_parallel(function: Callable, items: Iterable, jobs: int) -> Iterator:

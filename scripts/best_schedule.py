@@ -29,6 +29,7 @@ import gymnasium as gym
 import tyro
 
 import envs  # noqa: F401
+from analysis_common import open_intervals
 
 
 @dataclass
@@ -121,18 +122,6 @@ def deepening_search(env: envs.FMUEnv, horizon: int, max_switches: int, seed: in
     return Result(seed, result.best_return, result.schedule, result.schedules_covered, int(steps), seconds)
 
 
-def intervals(schedule: list[int]) -> list[tuple[int, int]]:
-    """Open intervals [start, end) in seconds of a 0/1 schedule."""
-    out, start = [], None
-    for t, a in enumerate(schedule + [0]):
-        if a and start is None:
-            start = t
-        elif not a and start is not None:
-            out.append((start, t))
-            start = None
-    return out
-
-
 def main(args: Args) -> list[Result]:
     env = gym.make(args.env_id)
     horizon = env.spec.max_episode_steps
@@ -152,10 +141,10 @@ def main(args: Args) -> list[Result]:
             f"{result.schedules_covered:,} schedules with <= {args.max_switches} switches "
             f"({result.steps_simulated:,} steps simulated, {result.seconds:.1f} s)"
         )
-        print("valve open during [s): " + ", ".join(f"[{a}, {b})" for a, b in intervals(result.schedule)), flush=True)
+        print("valve open during [s): " + ", ".join(f"[{a}, {b})" for a, b in open_intervals(result.schedule)), flush=True)
     env.close()
     if args.json_out:
-        plants = [{**result.__dict__, "open_intervals": intervals(result.schedule)} for result in results]
+        plants = [{**result.__dict__, "open_intervals": open_intervals(result.schedule)} for result in results]
         with open(args.json_out, "w") as f:
             json.dump({"env_id": args.env_id, "max_switches": args.max_switches, "plants": plants}, f, indent=1)
     return results

@@ -22,7 +22,7 @@ def test_counts_the_schedules_it_covers(horizon, k):
 
 def test_finds_the_single_blow_with_two_switches(tmp_path):
     (result,) = best_schedule.main(best_schedule.Args(max_switches=2, json_out=str(tmp_path / "b.json")))
-    assert best_schedule.intervals(result.schedule) == [(0, 40)]
+    assert best_schedule.open_intervals(result.schedule) == [(0, 40)]
     assert result.best_return == pytest.approx(97.38, abs=0.01)
     assert (tmp_path / "b.json").read_text().count("open_intervals") == 1
 

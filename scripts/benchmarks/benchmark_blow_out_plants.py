@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, where the shared modules are
-from analysis_common import in_parallel, run_cli, run_script, write_csv
+from analysis_common import in_parallel, run_cli, run_script_json, write_csv
 
 COLUMNS = ["model", "seed", "return", "best_return", "ratio"]
 SEARCH_BATCH = 5  # plants per search process: each batch is saved as it finishes
@@ -66,12 +66,8 @@ def best_schedules(args: Args, out: Path) -> dict[int, dict]:
             known = {plant["seed"]: plant for plant in saved["plants"]}
 
     def search(batch: list[int]) -> list[dict]:
-        part = out / f"best_schedules_{batch[0]}.json"
-        flags = ["--env-id", args.env_id, "--max-switches", str(args.max_switches), "--json-out", str(part)]
-        run_script("best_schedule.py", *flags, "--seeds", *map(str, batch))
-        plants = json.loads(part.read_text())["plants"]
-        part.unlink()
-        return plants
+        flags = ["--env-id", args.env_id, "--max-switches", str(args.max_switches), "--seeds", *map(str, batch)]
+        return run_script_json("best_schedule.py", "--json-out", *flags)[1]["plants"]
 
     missing = [seed for seed in seeds if seed not in known]
     batches = [missing[i : i + SEARCH_BATCH] for i in range(0, len(missing), SEARCH_BATCH)]
@@ -82,14 +78,10 @@ def best_schedules(args: Args, out: Path) -> dict[int, dict]:
     return {seed: known[seed] for seed in seeds}
 
 
-def greedy_returns(model: str, args: Args, out: Path) -> list[float]:
+def greedy_returns(model: str, args: Args) -> list[float]:
     """The model's greedy return on each plant, in the order of the seeds (``scripts/evaluate_policy.py``)."""
-    summary = out / "evaluation.json"
     flags = ["--model", model, "--env-id", args.env_id, "--episodes", str(args.episodes), "--seed", str(args.seed)]
-    run_script("evaluate_policy.py", *flags, "--json", str(summary), "--quiet")
-    returns = json.loads(summary.read_text())["returns"]
-    summary.unlink()
-    return returns
+    return run_script_json("evaluate_policy.py", "--json", *flags, "--quiet")[1]["returns"]
 
 
 def main(args: Args) -> list[dict]:
@@ -112,7 +104,7 @@ def main(args: Args) -> list[dict]:
     print(f"best schedules with <= {args.max_switches} switches ({at_limit} of them use all {args.max_switches})")
     print(f"{'mean ratio':>11}{'lowest':>9}{'>= 99 %':>9}{'> 100 %':>9}{'mean return':>13}{'mean best':>11}  model")
     for model in args.models:
-        returns = greedy_returns(model, args, out)
+        returns = greedy_returns(model, args)
         ratios = [r / plant["best_return"] for r, plant in zip(returns, best.values())]
         rows += [
             [model, seed, r, plant["best_return"], ratio] for (seed, plant), r, ratio in zip(best.items(), returns, ratios)

@@ -21,12 +21,10 @@ Writes ``risk.csv`` (per run), ``risk_returns.csv`` (every episode's return) and
 
 from __future__ import annotations
 
-import json
 import math
 import shlex
 import shutil
 import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, where the shared modules are
-from analysis_common import ALGOS_DIR, in_parallel, pyplot, run_cli, run_logged, run_script, write_csv
+from analysis_common import ALGOS_DIR, in_parallel, pyplot, run_cli, run_logged, run_script_json, write_csv
 
 COLUMNS = ["risk", "seed", "episodes", "mean", "std", "q05", "cvar_0.05", "min", "trips", "model"]
 
@@ -127,11 +125,8 @@ def tail_statistics(returns: np.ndarray) -> dict[str, float]:
 
 def evaluate(model: Path, args: Args) -> dict:
     """The summary that ``scripts/evaluate_policy.py --json`` writes for `model`: its returns and trips."""
-    with tempfile.TemporaryDirectory() as folder:
-        summary = Path(folder) / "summary.json"
-        flags = ["--model", str(model), "--env-id", args.env_id, "--episodes", str(args.episodes)]
-        run_script("evaluate_policy.py", *flags, "--seed", str(args.eval_seed), "--quiet", "--json", str(summary))
-        return json.loads(summary.read_text())
+    flags = ["--model", str(model), "--env-id", args.env_id, "--episodes", str(args.episodes)]
+    return run_script_json("evaluate_policy.py", "--json", *flags, "--seed", str(args.eval_seed), "--quiet")[1]
 
 
 def main(args: Args) -> list[dict]:

@@ -29,7 +29,7 @@ import gymnasium as gym
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, where the shared modules are
-from analysis_common import greedy_actions, load_saved_model, make_env, run_cli
+from analysis_common import greedy_actions, load_saved_model, make_env, open_intervals, run_cli
 
 EPISODE_STEPS = 120
 BEST_SCHEDULE_CLOSES = 40  # s, BENCHMARKS.md §1
@@ -78,15 +78,11 @@ def threshold_policy(low: float, high: float):
     return act
 
 
-def open_intervals(actions: list[int]) -> str:
-    edges = np.flatnonzero(np.diff([0, *actions, 0]))
-    return ", ".join(f"[{a}, {b})" for a, b in zip(edges[::2], edges[1::2]))
-
-
 def main(args: Args) -> dict:
     if args.horizon < EPISODE_STEPS or not args.gammas or not all(0 < g <= 1 for g in args.gammas):
         raise SystemExit(f"error: --horizon must be at least {EPISODE_STEPS} and each of --gammas in (0, 1]")
     env = gym.make("BlowOut-v0").unwrapped  # no time limit: the rollouts go on past 120 s
+    discounts = {gamma: gamma ** np.arange(args.horizon) for gamma in args.gammas}
     rows = []
     for low in np.arange(*args.lows):
         for high in np.arange(*args.highs):
@@ -96,10 +92,9 @@ def main(args: Args) -> dict:
             if len(rewards) < args.horizon:
                 continue
             row = {"low": low, "high": high, "120 s": rewards[:EPISODE_STEPS].sum()}
-            for gamma in args.gammas:
-                discounts = gamma ** np.arange(args.horizon)
-                row[f"hold, γ {gamma:g}"] = float(rewards @ discounts)
-                row[f"120 s, γ {gamma:g}"] = float(rewards[:EPISODE_STEPS] @ discounts[:EPISODE_STEPS])
+            for gamma, weights in discounts.items():
+                row[f"hold, γ {gamma:g}"] = float(rewards @ weights)
+                row[f"120 s, γ {gamma:g}"] = float(rewards[:EPISODE_STEPS] @ weights[:EPISODE_STEPS])
             rows.append(row)
     print(f"{len(rows)} threshold policies, {args.horizon} s each")
     print(f"{'objective':<16}{'close at (m)':>14}{'open at (m)':>13}{'its 120 s return':>18}")
@@ -127,7 +122,8 @@ def main(args: Args) -> dict:
                 terms[name] = terms.get(name, 0.0) + value
             done = terminated or truncated
         model_env.close()
-        print(f"{path}: open {open_intervals(actions)}, {total:.2f}: ", end="")
+        opened = ", ".join(f"[{a}, {b})" for a, b in open_intervals(actions))
+        print(f"{path}: open {opened}, {total:.2f}: ", end="")
         print(", ".join(f"{name} {value:.2f} ({value - best_terms[name]:+.2f})" for name, value in terms.items()))
     return best
 

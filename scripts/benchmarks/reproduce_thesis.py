@@ -37,11 +37,9 @@ the batch size to at most the buffer, so that the run has the shape of the full 
 
 from __future__ import annotations
 
-import json
 import os
 import shlex
 import sys
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -49,7 +47,7 @@ from typing import Literal
 from benchmark_common import ALGORITHMS, THESIS_TIMESTEPS, as_flags, settings
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, where the shared modules are
-from analysis_common import ALGOS_DIR, in_parallel, pyplot, run_cli, run_logged, run_script
+from analysis_common import ALGOS_DIR, in_parallel, pyplot, run_cli, run_logged, run_script, run_script_json
 from sweep_common import open_storage, optuna_module
 
 
@@ -183,10 +181,9 @@ def run_grid(args: Args, jobs: list[Job], env: dict[str, str], out_dir: Path, re
 
 def best_schedule_return(env_id: str) -> float:
     """The best return of a valve schedule with at most 2 switches on `env_id` (``scripts/best_schedule.py``)."""
-    with tempfile.TemporaryDirectory() as folder:
-        result = Path(folder) / "best_schedule.json"
-        print(run_script("best_schedule.py", "--env-id", env_id, "--max-switches", "2", "--json-out", str(result)), end="")
-        return json.loads(result.read_text())["plants"][0]["best_return"]
+    printed, result = run_script_json("best_schedule.py", "--json-out", "--env-id", env_id, "--max-switches", "2")
+    print(printed, end="")
+    return result["plants"][0]["best_return"]
 
 
 def main(args: Args) -> Path:

@@ -140,6 +140,8 @@ class Args:
     """the demonstrations' returns stop after this many steps and bootstrap there (1: no target carries the expert's own later actions, whose return is not the greedy policy's); None: --n-step, as the agent's own"""
     max_grad_norm: float = 0.0
     """clip the norm of each update's gradient to this (0: no clipping)"""
+    policy_averaging: float = 0.0
+    """the greedy policy (evaluations during training, the saved models) acts with a moving average of the online network's weights, moved this far towards them after every update (e.g. 0.001: over about the last 1,000 updates; Polyak-Ruppert averaging, which steadies a policy whose greedy actions flip from one update to the next); 0: the online network itself"""
 
 
 DEFAULT_RISK_ETA = {"neutral": None, "cvar": 0.25, "wang": -0.75, "cpw": 0.71, "pow": -2.0}
@@ -247,6 +249,8 @@ def check_args(args: Args) -> None:
         )
     if args.max_grad_norm < 0:
         errors.append(f"--max-grad-norm ({args.max_grad_norm}) must be >= 0 (0: no clipping).")
+    if not 0 <= args.policy_averaging <= 1:
+        errors.append(f"--policy-averaging ({args.policy_averaging}) must be in [0, 1] (0: the online network acts).")
     if args.torch_threads < 0:
         errors.append(f"--torch-threads ({args.torch_threads}) must be >= 0 (0: torch's default).")
     if args.demo_margin < 0 or args.demo_margin_weight < 0:
@@ -752,6 +756,14 @@ def duration(seconds: float) -> str:
     return f"{hours}h{minutes:02d}m" if hours else f"{minutes}m{seconds:02d}s" if minutes else f"{seconds}s"
 
 
+def polyak_update(online: nn.Module, averaged: nn.Module, weight: float) -> None:
+    """Move each of `averaged`'s weights `weight` of the way towards `online`'s (1: a copy): the target network's
+    update, and the moving average --policy-averaging acts with."""
+    with torch.no_grad():
+        for param, averaged_param in zip(online.parameters(), averaged.parameters()):
+            averaged_param.lerp_(param, weight)
+
+
 def linear_schedule(start_e: float, end_e: float, duration: float, t: int) -> float:
     """ε moves linearly from start_e to end_e over `duration` steps, then stays at end_e."""
     return end_e if t >= duration else start_e + (end_e - start_e) * t / duration
@@ -850,6 +862,9 @@ def main(args: Args) -> None:
         "fraction_network": fraction_network,
         "fraction_optimizer": fraction_optimizer,
     }  # what a checkpoint holds
+    greedy_agent = agent  # ψ and ξ both
+    if args.policy_averaging > 0:
+        greedy_agent = trained["averaged_agent"] = copy.deepcopy(agent)
     rb = ReplayBuffer(
         args.buffer_size,
         obs_dim,
@@ -888,8 +903,8 @@ def main(args: Args) -> None:
                 "args": dict(vars(args)),
                 "obs_dim": obs_dim,
                 "n_actions": n_actions,
-                "model_state_dict": q_network.state_dict(),
-                "fraction_state_dict": fraction_network.state_dict(),
+                "model_state_dict": greedy_agent.quantile_network.state_dict(),
+                "fraction_state_dict": greedy_agent.fraction_network.state_dict(),
             },
             path,
         )
@@ -990,6 +1005,8 @@ def main(args: Args) -> None:
                 fraction_optimizer.zero_grad()
                 fraction_objective.backward()
                 fraction_optimizer.step()
+                if args.policy_averaging > 0:
+                    polyak_update(agent, greedy_agent, args.policy_averaging)
 
             if n_updates and n_multiples(global_step, args.num_envs, 100):
                 writer.add_scalar("losses/loss", loss.item(), global_step)
@@ -1014,16 +1031,14 @@ def main(args: Args) -> None:
                 writer.add_scalar("charts/fraction_max_width", taus.diff(dim=1).max(1).values.mean().item(), global_step)
 
             if n_multiples(global_step, args.num_envs, args.target_network_frequency):
-                with torch.no_grad():
-                    for param, target_param in zip(q_network.parameters(), target_network.parameters()):
-                        target_param.lerp_(param, args.tau)
+                polyak_update(q_network, target_network, args.tau)
 
         if n_multiples(global_step, args.num_envs, 100):
             writer.add_scalar("charts/SPS", int((global_step + args.num_envs) / (time.time() - start_time)), global_step)
             writer.add_scalar("charts/epsilon", epsilon, global_step)
         if args.eval_interval and n_multiples(global_step, args.num_envs, args.eval_interval):
             # on an environment of its own, so that the training episodes run on undisturbed
-            returns, successes = greedy_returns(agent, eval_env, args.eval_episodes, args.seed, str(device))
+            returns, successes = greedy_returns(greedy_agent, eval_env, args.eval_episodes, args.seed, str(device))
             writer.add_scalar("eval/greedy_return", np.mean(returns), global_step)
             if successes:
                 writer.add_scalar("eval/success_rate", np.mean(successes), global_step)

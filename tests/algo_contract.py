@@ -81,6 +81,7 @@ COMMON_BAD_FLAGS = [
         id="demo_return_bound",
     ),
     pytest.param(["--max-grad-norm", "-1"], "--max-grad-norm (-1.0) must be >= 0", id="max_grad_norm"),
+    pytest.param(["--policy-averaging", "1.5"], "--policy-averaging (1.5) must be in [0, 1]", id="policy_averaging"),
     pytest.param(["--torch-threads", "-1"], "--torch-threads (-1) must be >= 0", id="torch_threads"),
     pytest.param(["--demo-margin-fade", "0"], "--demo-margin-fade (0.0) must lie in (0, 1]", id="demo_margin_fade"),
     pytest.param(
@@ -230,6 +231,65 @@ def check_anneal_lr(module, tmp_path: Path, monkeypatch, **size_args) -> None:
             assert checkpoint[name]["param_groups"][0]["lr"] == pytest.approx(expected, rel=1e-9), name
 
 
+def check_policy_averaging(module, tmp_path: Path, monkeypatch, **size_args) -> None:
+    """--policy-averaging 0.25: from a copy of the initial network, after every update the averaged weights move a
+    quarter of the way towards the online ones (recomputed here in float64 from the online weights after each
+    update); the evaluations during training act with the averaged network and the saved model is it, while the
+    online network trains exactly as without the flag."""
+    averaged_updates, evaluated = [], []
+    update, greedy_returns = module.polyak_update, module.greedy_returns
+
+    def recording_update(online, averaged, weight):
+        if weight == 0.25:  # the target network's updates copy (--tau 1)
+            if not averaged_updates:
+                initial = [param.detach().double().clone() for param in averaged.parameters()]
+                averaged_updates.append((averaged, initial))
+            averaged_updates.append([param.detach().double().clone() for param in online.parameters()])
+        update(online, averaged, weight)
+
+    def recording_greedy_returns(model, *rest, **kwargs):
+        evaluated.append(model)
+        return greedy_returns(model, *rest, **kwargs)
+
+    monkeypatch.setattr(module, "polyak_update", recording_update)
+    monkeypatch.setattr(module, "greedy_returns", recording_greedy_returns)
+    monkeypatch.chdir(tmp_path)
+    for averaging in (0.0, 0.25):
+        module.main(
+            module.Args(
+                env_id="CounterEnv-v0",
+                exp_name=f"averaging_{averaging}",
+                total_timesteps=200,
+                learning_starts=10,
+                batch_size=8,
+                buffer_size=200,
+                checkpoint_interval=200,
+                eval_interval=100,
+                eval_episodes=1,
+                save_model=True,
+                cuda=False,
+                policy_averaging=averaging,
+                **size_args,
+            )
+        )
+    (averaged, expected), *online_weights = averaged_updates
+    assert len(online_weights) == (200 - 11) // 4  # an update every 4 steps after learning starts
+    for weights in online_weights:
+        expected = [average + 0.25 * (weight - average) for average, weight in zip(expected, weights)]
+    for average, param in zip(expected, averaged.parameters()):
+        assert torch.allclose(param.double(), average, rtol=0, atol=1e-6)
+
+    assert evaluated[-2] is averaged  # the last evaluation during training; the final one loads the saved model
+    (plain_dir,), (averaged_dir,) = ((tmp_path / "runs").glob(f"*averaging_{a}*") for a in (0.0, 0.25))
+    saved, _ = module.load_model(str(averaged_dir / "averaging_0.25.pt"))
+    averaged_state = averaged.state_dict()
+    assert all(torch.equal(weights, averaged_state[name]) for name, weights in saved.state_dict().items())
+    plain, with_averaging = (torch.load(path / "checkpoint.pt", weights_only=False) for path in (plain_dir, averaged_dir))
+    assert "averaged_network" not in plain and "averaged_agent" not in plain
+    for name, weights in plain["q_network"].items():
+        assert torch.equal(weights, with_averaging["q_network"][name]), name
+
+
 def record_transitions(module, monkeypatch) -> list[tuple]:
     """Every transition the script's replay buffer stores from now on: (obs, next_obs, reward, discount)."""
     stored = []
@@ -362,6 +422,8 @@ INTERRUPT_FLAGS = [
     "--save-model",
     "--progress-interval",
     "0.2",
+    "--policy-averaging",  # the averaged network resumes too: the saved model is it
+    "0.01",
 ]
 
 

@@ -19,6 +19,7 @@ from algo_contract import (
     check_interrupt_and_resume,
     check_learns,
     check_n_step_transitions,
+    check_policy_averaging,
     check_return_distribution,
     check_terminate_without_buffer,
     run_script,
@@ -282,6 +283,10 @@ def test_collection_stores_true_next_states_and_sums_reward_terms(tmp_path, monk
 
 def test_anneal_lr_falls_linearly_to_zero(tmp_path, monkeypatch):
     check_anneal_lr(fqf, tmp_path, monkeypatch, num_fractions=5)
+
+
+def test_policy_averaging_acts_with_a_moving_average_of_the_weights(tmp_path, monkeypatch):
+    check_policy_averaging(fqf, tmp_path, monkeypatch, num_fractions=5)
 
 
 def test_n_step_transitions_sum_the_discounted_rewards_and_stop_at_the_episode_end(tmp_path, monkeypatch):

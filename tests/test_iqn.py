@@ -19,6 +19,7 @@ from algo_contract import (
     check_interrupt_and_resume,
     check_learns,
     check_n_step_transitions,
+    check_policy_averaging,
     check_return_distribution,
     check_terminate_without_buffer,
     run_script,
@@ -232,6 +233,10 @@ def test_training_chooses_actions_on_the_levels_it_is_told(tmp_path, monkeypatch
 
 def test_anneal_lr_falls_linearly_to_zero(tmp_path, monkeypatch):
     check_anneal_lr(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7)
+
+
+def test_policy_averaging_acts_with_a_moving_average_of_the_weights(tmp_path, monkeypatch):
+    check_policy_averaging(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7)
 
 
 def test_n_step_transitions_sum_the_discounted_rewards_and_stop_at_the_episode_end(tmp_path, monkeypatch):

@@ -82,8 +82,14 @@ def test_the_benchmark_trains_every_run_from_the_recipe_file():
     iqn = load_script("algos/iqn.py")
     parsed = iqn.parse_args(flags)
     assert (parsed.n_step, parsed.max_grad_norm, parsed.seed, parsed.gamma) == (1, 10.0, 3, 0.998)  # the recipe's γ
-    for ablation in benchmark.ABLATIONS:  # every ablation is flags the scripts accept
-        iqn.check_args(iqn.parse_args(benchmark.flags_of("iqn", 1, benchmark.Args(ablate=ablation))))
+    for script in SCRIPTS:  # every ablation is flags every script accepts
+        module = load_script(f"algos/{script}.py")
+        for ablation in benchmark.ABLATIONS:
+            module.check_args(module.parse_args(benchmark.flags_of(script, 1, benchmark.Args(ablate=ablation))))
+    no_demos = iqn.parse_args(benchmark.flags_of("c51", 1, benchmark.Args(ablate="no-demos")))
+    assert (no_demos.demo_episodes, no_demos.demo_margin, no_demos.demo_batch_share) == (0, 0.0, None)
+    no_repeat = iqn.parse_args(benchmark.flags_of("iqn", 1, benchmark.Args(ablate="no-repeat")))
+    assert no_repeat.gamma**3 == pytest.approx(0.998, abs=1e-5) and no_repeat.n_step == 30  # the recipe's horizon
 
 
 def test_a_tiny_benchmark_writes_one_row_per_run_and_its_curves(tmp_path):

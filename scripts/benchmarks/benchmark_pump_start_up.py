@@ -52,10 +52,15 @@ NOISY_ENV_ID = "PumpStartUpNoisy-v0"
 ABLATIONS = {
     "no-flow-error": ["--env-kwargs"],
     "no-demos": [
-        "--demo-episodes", "0", "--start-e", "1.0", "--end-e", "0.01", "--exploration-fraction", "0.3", "--learning-starts", "5000"
+        "--demo-episodes", "0", "--demo-margin", "0", "--demo-batch-share", "None", "--demo-n-step", "None",
+        "--start-e", "1.0", "--end-e", "0.01", "--exploration-fraction", "0.3", "--learning-starts", "5000",
     ],
     "one-step": ["--n-step", "1"],
-    "no-repeat": ["--action-repeat", "1", "--gamma", "0.999", "--n-step", "30", "--total-timesteps", "600000"],
+    # a decision every FMU step, the same horizon (γ 0.998 per 0.6 s), FMU steps and updates per FMU step as the recipe
+    "no-repeat": [
+        "--action-repeat", "1", "--gamma", "0.99933", "--n-step", "30", "--total-timesteps", "600000",
+        "--train-frequency", "12", "--target-network-frequency", "750", "--eval-interval", "30000",
+    ],
     "no-stop-at-exploration": ["--no-n-step-stop-at-exploration"],
 }  # fmt: skip
 #: the training diagnostics kept in curves.csv, every 1,000 decisions (start_q/4: doing nothing at the start,

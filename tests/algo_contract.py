@@ -201,27 +201,31 @@ def check_collection(module, tmp_path: Path, monkeypatch, **size_args) -> None:
     assert [e.value for e in events.Scalars("reward_terms/bonus")] == [0.5 * n for n in lengths]
 
 
+def run_on_counter(module, exp_name: str, **flags) -> Path:
+    """A 200-step run of the script on CounterEnv (a checkpoint at its end), in the working directory; its run folder."""
+    module.main(
+        module.Args(
+            env_id="CounterEnv-v0",
+            exp_name=exp_name,
+            total_timesteps=200,
+            learning_starts=10,
+            batch_size=8,
+            buffer_size=200,
+            checkpoint_interval=200,
+            cuda=False,
+            **flags,
+        )
+    )
+    (run_dir,) = Path("runs").glob(f"*__{exp_name}__*")
+    return run_dir.resolve()
+
+
 def check_anneal_lr(module, tmp_path: Path, monkeypatch, **size_args) -> None:
     """--anneal-lr: each update's learning rate falls linearly to 0 at the last step (the last one, at step 199 of
     200, is 1/200 of --learning-rate), for every optimizer of the script; without it the rate stays."""
     monkeypatch.chdir(tmp_path)
     for anneal in (True, False):
-        module.main(
-            module.Args(
-                env_id="CounterEnv-v0",
-                exp_name=f"anneal_{anneal}",
-                total_timesteps=200,
-                learning_starts=10,
-                batch_size=8,
-                buffer_size=200,
-                checkpoint_interval=200,
-                eval_interval=0,
-                cuda=False,
-                anneal_lr=anneal,
-                **size_args,
-            )
-        )
-        (run_dir,) = (tmp_path / "runs").glob(f"*anneal_{anneal}*")
+        run_dir = run_on_counter(module, f"anneal_{anneal}", eval_interval=0, anneal_lr=anneal, **size_args)
         checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=False)
         rates = {"optimizer": checkpoint["args"]["learning_rate"]}
         if "fraction_optimizer" in checkpoint:
@@ -254,24 +258,13 @@ def check_policy_averaging(module, tmp_path: Path, monkeypatch, **size_args) -> 
     monkeypatch.setattr(module, "polyak_update", recording_update)
     monkeypatch.setattr(module, "greedy_returns", recording_greedy_returns)
     monkeypatch.chdir(tmp_path)
-    for averaging in (0.0, 0.25):
-        module.main(
-            module.Args(
-                env_id="CounterEnv-v0",
-                exp_name=f"averaging_{averaging}",
-                total_timesteps=200,
-                learning_starts=10,
-                batch_size=8,
-                buffer_size=200,
-                checkpoint_interval=200,
-                eval_interval=100,
-                eval_episodes=1,
-                save_model=True,
-                cuda=False,
-                policy_averaging=averaging,
-                **size_args,
-            )
+    plain_dir, averaged_dir = (
+        run_on_counter(
+            module, f"averaging_{averaging}", eval_interval=100, eval_episodes=1, save_model=True,
+            policy_averaging=averaging, **size_args,
         )
+        for averaging in (0.0, 0.25)
+    )  # fmt: skip
     (averaged, expected), *online_weights = averaged_updates
     assert len(online_weights) == (200 - 11) // 4  # an update every 4 steps after learning starts
     for weights in online_weights:
@@ -280,7 +273,6 @@ def check_policy_averaging(module, tmp_path: Path, monkeypatch, **size_args) -> 
         assert torch.allclose(param.double(), average, rtol=0, atol=1e-6)
 
     assert evaluated[-2] is averaged  # the last evaluation during training; the final one loads the saved model
-    (plain_dir,), (averaged_dir,) = ((tmp_path / "runs").glob(f"*averaging_{a}*") for a in (0.0, 0.25))
     saved, _ = module.load_model(str(averaged_dir / "averaging_0.25.pt"))
     averaged_state = averaged.state_dict()
     assert all(torch.equal(weights, averaged_state[name]) for name, weights in saved.state_dict().items())

@@ -96,8 +96,11 @@ def plot_curves(series, args: Args, plt):
             for axis, tag in ((top, "eval/success_rate"), (bottom, "eval/greedy_return")):
                 if tag in tags:
                     steps, values = tags[tag]
-                    axis.plot([3 * s / 1000 for s in steps], values, lw=1, label=f"seed {seed}")
-        top.set_title(algo if len(set(variants[a] for a in algos)) == 1 else f"{algo}: {variants[algo]}", fontsize=9)
+                    # a seed's colour is the same in every panel, whichever seeds a script ran
+                    axis.plot([3 * s / 1000 for s in steps], values, lw=1, color=f"C{(seed - 1) % 10}", label=f"seed {seed}")
+        # a variant's levers, one a line: long names would run into the next panel's
+        levers = "\n+".join(variants[algo].split("+"))
+        top.set_title(algo if len(set(variants[a] for a in algos)) == 1 else f"{algo}: {levers}", fontsize=8)
         top.set_ylim(-0.05, 1.05)
         top.axhline(0.9, color="grey", ls=":", lw=0.8)
         bottom.axhline(EXPERT_RETURN, color="k", ls="--", lw=0.8, label="expert")

@@ -62,6 +62,8 @@ ABLATIONS = {
         "--train-frequency", "12", "--target-network-frequency", "750", "--eval-interval", "30000",
     ],
     "no-stop-at-exploration": ["--no-n-step-stop-at-exploration"],
+    "gamma-0.995": ["--gamma", "0.995"],
+    "no-averaging": ["--policy-averaging", "0"],  # the same training: only the greedy policy differs
 }  # fmt: skip
 #: the training diagnostics kept in curves.csv, every 1,000 decisions (start_q/4: doing nothing at the start,
 #: start_q/16: the expert's first command, the air valve open)

@@ -126,6 +126,8 @@ class Args:
     """the weight of a loss that keeps the expected return of each expert transition at least the discounted return its episode went on to get (self-imitation learning's lower bound, Oh et al. 2018): what the expert showed a state to be worth, the agent's values cannot sink below; 0: off"""
     demo_n_step: Optional[int] = None
     """the demonstrations' returns stop after this many steps and bootstrap there (1: no target carries the expert's own later actions, whose return is not the greedy policy's); None: --n-step, as the agent's own"""
+    demo_td_loss: bool = True
+    """the demonstrations' transitions in the distributional loss; --no-demo-td-loss counts them zero in its mean over the batch, so that no expert return reaches a learnt distribution and the demonstrations act only through --demo-margin and --demo-return-bound"""
     max_grad_norm: float = 0.0
     """clip the norm of each update's gradient to this (0: no clipping)"""
     policy_averaging: float = 0.0
@@ -909,7 +911,10 @@ def main(args: Args) -> None:
                 # normalised over the taken action's atoms only: a 1/n_actions share of the softmax's work
                 all_logits = q_network.logits(data.obs)
                 log_probs = F.log_softmax(all_logits[batch_idx, data.actions], dim=-1)
-                td_loss = -(target_probs * log_probs).sum(-1).mean()  # cross-entropy
+                cross_entropy = -(target_probs * log_probs).sum(-1)
+                if not args.demo_td_loss:  # the demonstrations count zero in the mean over the batch
+                    cross_entropy = cross_entropy * (1 - data.demos)
+                td_loss = cross_entropy.mean()
                 loss = td_loss
                 if args.demo_margin > 0:
                     q_values = torch.softmax(all_logits, dim=-1) @ q_network.atoms

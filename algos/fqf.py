@@ -138,6 +138,8 @@ class Args:
     """the weight of a loss that keeps the expected return of each expert transition at least the discounted return its episode went on to get (self-imitation learning's lower bound, Oh et al. 2018): what the expert showed a state to be worth, the agent's values cannot sink below; 0: off"""
     demo_n_step: Optional[int] = None
     """the demonstrations' returns stop after this many steps and bootstrap there (1: no target carries the expert's own later actions, whose return is not the greedy policy's); None: --n-step, as the agent's own"""
+    demo_td_loss: bool = True
+    """the demonstrations' transitions in the distributional loss; --no-demo-td-loss counts them zero in its mean over the batch, so that no expert return reaches a learnt distribution and the demonstrations act only through --demo-margin and --demo-return-bound"""
     max_grad_norm: float = 0.0
     """clip the norm of each update's gradient to this (0: no clipping)"""
     policy_averaging: float = 0.0
@@ -386,19 +388,25 @@ class FQF(nn.Module):
         return values, taus.diff(dim=1)[:, None].expand_as(values)
 
 
-def quantile_huber_loss(quantiles, tau_hats, target_quantiles, target_weights, kappa: float) -> torch.Tensor:
+def quantile_huber_loss(
+    quantiles, tau_hats, target_quantiles, target_weights, kappa: float, weights: Optional[torch.Tensor] = None
+) -> torch.Tensor:
     """Quantile Huber loss of quantiles [batch, N] at the levels tau_hats [batch, N] against the target
     distribution Σ_j w_j δ_{target_j}, target_quantiles and target_weights [batch, N']. With
     δ[b, i, j] = target_j - pred_i, ρ = |τ̂_i - 1{δ < 0}| L_κ(δ) / κ is summed over i, averaged over j
-    with the weights w_j and over the batch. The weights are the target's probabilities τ_{j+1} - τ_j:
-    Yang et al.'s 1/N equals them only while the fractions are uniform."""
+    with the weights w_j and over the batch, each transition weighted by weights [batch] where given (0: it
+    counts zero in the mean). The w_j are the target's probabilities τ_{j+1} - τ_j: Yang et al.'s 1/N
+    equals them only while the fractions are uniform."""
     n, n_target = quantiles.shape[1], target_quantiles.shape[1]
     # [batch, N, N'] views, no copies: huber_loss forms δ in the same pass
     pred = quantiles[:, :, None].expand(-1, -1, n_target)
     target = target_quantiles[:, None, :].expand(-1, n, -1)
     weight = torch.where(target < pred, 1 - tau_hats[:, :, None], tau_hats[:, :, None])
     per_target = (weight * F.huber_loss(pred, target, reduction="none", delta=kappa)).sum(1)
-    return (per_target * target_weights).sum(1).mean() / kappa
+    per_transition = (per_target * target_weights).sum(1)
+    if weights is not None:
+        per_transition = per_transition * weights
+    return per_transition.mean() / kappa
 
 
 def fraction_loss(taus: torch.Tensor, quantiles_at_taus: torch.Tensor, quantiles: torch.Tensor) -> torch.Tensor:
@@ -982,10 +990,12 @@ def main(args: Args) -> None:
                     next_quantiles = target_network(next_embedding, tau_hats)[batch_idx, :, next_q.argmax(1)]
                     target_quantiles = data.rewards[:, None] + data.discounts[:, None] * next_quantiles
                     quantiles_at_taus = q_network(embedding, taus[:, 1:-1])[batch_idx, :, data.actions]
-                td_loss = quantile_huber_loss(quantiles, tau_hats, target_quantiles, taus.diff(dim=1).detach(), args.kappa)
+                widths = taus.diff(dim=1).detach()  # the probabilities of the levels τ̂
+                demo_weights = None if args.demo_td_loss else 1 - data.demos
+                td_loss = quantile_huber_loss(quantiles, tau_hats, target_quantiles, widths, args.kappa, demo_weights)
                 loss = td_loss
                 if args.demo_margin > 0:  # on the expected return, the fraction-weighted quantiles
-                    q_values = (taus.diff(dim=1).detach()[:, :, None] * all_quantiles).sum(1)
+                    q_values = (widths[:, :, None] * all_quantiles).sum(1)
                     demo_loss = margin_loss(q_values, data.actions, data.demos, args.demo_margin)
                     margin_weight = args.demo_margin_weight
                     if args.demo_margin_fade is not None:
@@ -993,7 +1003,7 @@ def main(args: Args) -> None:
                         margin_weight = linear_schedule(margin_weight, 0.0, fade_steps, global_step)
                     loss = loss + margin_weight * demo_loss
                 if args.demo_return_bound > 0:
-                    bound_loss = return_bound_loss((taus.diff(dim=1).detach() * quantiles).sum(1), data.demo_returns)
+                    bound_loss = return_bound_loss((widths * quantiles).sum(1), data.demo_returns)
                     loss = loss + args.demo_return_bound * bound_loss
                 fraction_objective = fraction_loss(taus, quantiles_at_taus, quantiles) - args.ent_coef * entropy.mean()
 
@@ -1018,7 +1028,6 @@ def main(args: Args) -> None:
                     writer.add_scalar("losses/return_bound_loss", bound_loss.item(), global_step)
                 writer.add_scalar("charts/demo_share", data.demos.mean().item(), global_step)
                 with torch.no_grad():  # expected returns: the TD error, and how far the online network ran from the target
-                    widths = taus.diff(dim=1)
                     q_taken = (widths * quantiles).sum(1)
                     td_error = (widths * target_quantiles).sum(1) - q_taken
                     target_taken = target_network(target_network.embed(data.obs), tau_hats)[batch_idx, :, data.actions]

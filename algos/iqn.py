@@ -140,6 +140,8 @@ class Args:
     """the weight of a loss that keeps the expected return of each expert transition at least the discounted return its episode went on to get (self-imitation learning's lower bound, Oh et al. 2018): what the expert showed a state to be worth, the agent's values cannot sink below; 0: off"""
     demo_n_step: Optional[int] = None
     """the demonstrations' returns stop after this many steps and bootstrap there (1: no target carries the expert's own later actions, whose return is not the greedy policy's); None: --n-step, as the agent's own"""
+    demo_td_loss: bool = True
+    """the demonstrations' transitions in the distributional loss; --no-demo-td-loss counts them zero in its mean over the batch, so that no expert return reaches a learnt distribution and the demonstrations act only through --demo-margin and --demo-return-bound"""
     max_grad_norm: float = 0.0
     """clip the norm of each update's gradient to this (0: no clipping)"""
     policy_averaging: float = 0.0
@@ -340,17 +342,25 @@ class QuantileNetwork(nn.Module):
 
 
 def quantile_huber_loss(
-    quantiles: torch.Tensor, taus: torch.Tensor, target_quantiles: torch.Tensor, kappa: float
+    quantiles: torch.Tensor,
+    taus: torch.Tensor,
+    target_quantiles: torch.Tensor,
+    kappa: float,
+    weights: Optional[torch.Tensor] = None,
 ) -> torch.Tensor:
     """Quantile Huber loss (thesis eq. 24) of quantiles [batch, N] at the levels taus [batch, N] against
     target samples [batch, N']. With δ[b, i, j] = target_j - pred_i, ρ = |τ_i - 1{δ < 0}| L_κ(δ) / κ is
-    summed over i and averaged over j and the batch."""
+    summed over i and averaged over j and the batch, each transition weighted by weights [batch] where
+    given (0: it counts zero in the mean)."""
     n, n_target = quantiles.shape[1], target_quantiles.shape[1]
     # [batch, N, N'] views, no copies: huber_loss forms δ in the same pass
     pred = quantiles[:, :, None].expand(-1, -1, n_target)
     target = target_quantiles[:, None, :].expand(-1, n, -1)
     weight = torch.where(target < pred, 1 - taus[:, :, None], taus[:, :, None])
-    return (weight * F.huber_loss(pred, target, reduction="none", delta=kappa)).sum(1).mean() / kappa
+    per_target = (weight * F.huber_loss(pred, target, reduction="none", delta=kappa)).sum(1)
+    if weights is not None:
+        per_target = per_target * weights[:, None]
+    return per_target.mean() / kappa
 
 
 class Batch(NamedTuple):
@@ -925,7 +935,8 @@ def main(args: Args) -> None:
                 taus = torch.rand(args.batch_size, N, device=device)
                 all_quantiles = q_network(data.obs, taus)
                 quantiles = all_quantiles[batch_idx, :, data.actions]
-                td_loss = quantile_huber_loss(quantiles, taus, target_quantiles, args.kappa)
+                demo_weights = None if args.demo_td_loss else 1 - data.demos
+                td_loss = quantile_huber_loss(quantiles, taus, target_quantiles, args.kappa, demo_weights)
                 loss = td_loss
                 if args.demo_margin > 0:  # on the expected return, the mean over the sampled levels
                     demo_loss = margin_loss(all_quantiles.mean(1), data.actions, data.demos, args.demo_margin)

@@ -123,6 +123,8 @@ class Args:
     """the weight of a loss that keeps the expected return of each expert transition at least the discounted return its episode went on to get (self-imitation learning's lower bound, Oh et al. 2018): what the expert showed a state to be worth, the agent's values cannot sink below; 0: off"""
     demo_n_step: Optional[int] = None
     """the demonstrations' returns stop after this many steps and bootstrap there (1: no target carries the expert's own later actions, whose return is not the greedy policy's); None: --n-step, as the agent's own"""
+    demo_td_loss: bool = True
+    """the demonstrations' transitions in the distributional loss; --no-demo-td-loss counts them zero in its mean over the batch, so that no expert return reaches a learnt distribution and the demonstrations act only through --demo-margin and --demo-return-bound"""
     max_grad_norm: float = 0.0
     """clip the norm of each update's gradient to this (0: no clipping)"""
     policy_averaging: float = 0.0
@@ -292,11 +294,14 @@ class QNetwork(nn.Module):
         return quantiles, torch.full_like(quantiles, 1 / self.n_quantiles)
 
 
-def quantile_huber_loss(quantiles: torch.Tensor, target_quantiles: torch.Tensor, kappa: float) -> torch.Tensor:
+def quantile_huber_loss(
+    quantiles: torch.Tensor, target_quantiles: torch.Tensor, kappa: float, weights: Optional[torch.Tensor] = None
+) -> torch.Tensor:
     """Quantile Huber loss (thesis eq. 22) of predicted quantiles [batch, N] against target samples [batch, N'].
 
     Prediction i is the quantile at τ̂_i = (2i + 1) / 2N (0-based). With δ[b, i, j] = target_j - pred_i,
-    ρ = |τ̂_i - 1{δ < 0}| L_κ(δ) / κ is summed over i and averaged over j and the batch.
+    ρ = |τ̂_i - 1{δ < 0}| L_κ(δ) / κ is summed over i and averaged over j and the batch, each transition
+    weighted by weights [batch] where given (0: it counts zero in the mean).
     """
     n, n_target = quantiles.shape[1], target_quantiles.shape[1]
     tau = ((torch.arange(n, dtype=quantiles.dtype, device=quantiles.device) + 0.5) / n)[:, None]
@@ -304,10 +309,13 @@ def quantile_huber_loss(quantiles: torch.Tensor, target_quantiles: torch.Tensor,
     # of about a million they stay in cache and in the allocator's pool, which halves the time on CPU.
     rows = max(1, 2**20 // (n * n_target))
     total = 0.0
-    for pred, target in zip(quantiles.split(rows), target_quantiles.split(rows)):
-        pred = pred[:, :, None].expand(-1, -1, n_target)  # views, no copies: huber_loss forms δ in its own pass
-        target = target[:, None, :].expand(-1, n, -1)
+    for first in range(0, len(quantiles), rows):
+        # views, no copies: huber_loss forms δ in its own pass
+        pred = quantiles[first : first + rows, :, None].expand(-1, -1, n_target)
+        target = target_quantiles[first : first + rows, None, :].expand(-1, n, -1)
         weight = torch.where(target < pred, 1 - tau, tau)
+        if weights is not None:
+            weight = weight * weights[first : first + rows, None, None]
         total = total + (weight * F.huber_loss(pred, target, reduction="none", delta=kappa)).sum()
     return total / (len(quantiles) * n_target * kappa)
 
@@ -861,7 +869,8 @@ def main(args: Args) -> None:
                     )
                 all_quantiles = q_network(data.obs)
                 quantiles = all_quantiles[batch_idx, data.actions]
-                td_loss = quantile_huber_loss(quantiles, target_quantiles, args.kappa)
+                demo_weights = None if args.demo_td_loss else 1 - data.demos
+                td_loss = quantile_huber_loss(quantiles, target_quantiles, args.kappa, demo_weights)
                 loss = td_loss
                 if args.demo_margin > 0:
                     demo_loss = margin_loss(all_quantiles.mean(-1), data.actions, data.demos, args.demo_margin)

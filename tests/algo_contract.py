@@ -282,6 +282,31 @@ def check_policy_averaging(module, tmp_path: Path, monkeypatch, **size_args) -> 
         assert torch.equal(weights, with_averaging["q_network"][name]), name
 
 
+def check_demo_td_loss(module, tmp_path: Path, monkeypatch, **size_args) -> None:
+    """--no-demo-td-loss: with every batch drawn from the demonstrations and no margin, the distributional loss
+    counts every transition zero, and the network ends as it began (FQF's fraction network, which its own loss
+    trains, aside); with the demonstrations in the loss the same updates move it."""
+    monkeypatch.chdir(tmp_path)
+
+    def final_weights(exp_name: str, **flags) -> dict:
+        module.main(
+            module.Args(
+                env_id="PumpStartUp-v0", exp_name=exp_name, total_timesteps=40, batch_size=8, buffer_size=2000,
+                demo_episodes=1, demo_batch_share=1.0, eval_interval=0, eval_episodes=1, save_model=True,
+                cuda=False, **size_args, **flags,
+            )
+        )  # fmt: skip
+        (run_dir,) = Path("runs").glob(f"*__{exp_name}__*")
+        model, _ = module.load_model(str(run_dir / f"{exp_name}.pt"))
+        return {name: w for name, w in model.state_dict().items() if not name.startswith("fraction_network")}
+
+    untrained = final_weights("untrained", learning_starts=39)  # training would start after the last step
+    excluded = final_weights("excluded", learning_starts=10, demo_td_loss=False)
+    included = final_weights("included", learning_starts=10)
+    assert all(torch.equal(untrained[name], excluded[name]) for name in untrained)
+    assert not all(torch.equal(untrained[name], included[name]) for name in untrained)
+
+
 def record_transitions(module, monkeypatch) -> list[tuple]:
     """Every transition the script's replay buffer stores from now on: (obs, next_obs, reward, discount)."""
     stored = []

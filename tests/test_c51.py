@@ -13,6 +13,7 @@ from algo_contract import (
     check_bad_flags,
     check_bad_resume_and_run_directory,
     check_collection,
+    check_demo_td_loss,
     check_end_to_end,
     check_env_kwargs,
     check_fmu_errors_stay_out_of_the_buffer,
@@ -114,6 +115,10 @@ def test_anneal_lr_falls_linearly_to_zero(categorical, tmp_path, monkeypatch):
 
 def test_policy_averaging_acts_with_a_moving_average_of_the_weights(categorical, tmp_path, monkeypatch):
     check_policy_averaging(categorical, tmp_path, monkeypatch, n_atoms=11, v_min=-10.0, v_max=10.0)
+
+
+def test_no_demo_td_loss_leaves_the_demonstrations_out_of_the_distributional_loss(categorical, tmp_path, monkeypatch):
+    check_demo_td_loss(categorical, tmp_path, monkeypatch, n_atoms=11, v_min=-10.0, v_max=10.0)
 
 
 def test_n_step_transitions_sum_the_discounted_rewards_and_stop_at_the_episode_end(categorical, tmp_path, monkeypatch):

@@ -13,6 +13,7 @@ from algo_contract import (
     check_bad_flags,
     check_bad_resume_and_run_directory,
     check_collection,
+    check_demo_td_loss,
     check_end_to_end,
     check_env_kwargs,
     check_fmu_errors_stay_out_of_the_buffer,
@@ -203,6 +204,22 @@ def test_quantile_huber_loss_matches_its_definition(kappa):
     assert loss == pytest.approx(reference_loss(pred, tau_hats, target, weights, kappa).item())
 
 
+def test_a_transition_of_weight_zero_counts_zero_in_the_mean_over_the_batch():
+    """weights (what --no-demo-td-loss passes, 1 - demos): the loss of the weighted batch is that of its rows of
+    weight 1 times their share of the batch; all-one weights change nothing."""
+    generator = torch.Generator().manual_seed(3)
+    pred = torch.randn(6, 4, generator=generator, dtype=torch.float64)
+    tau_hats = torch.rand(6, 4, generator=generator, dtype=torch.float64).sort(1).values
+    target = torch.randn(6, 4, generator=generator, dtype=torch.float64) * 2
+    widths = torch.softmax(torch.randn(6, 4, generator=generator, dtype=torch.float64), 1)
+    own = torch.tensor([True, False, True, True, False, True])
+    weighted = fqf.quantile_huber_loss(pred, tau_hats, target, widths, 1.0, own.double())
+    alone = fqf.quantile_huber_loss(pred[own], tau_hats[own], target[own], widths[own], 1.0)
+    torch.testing.assert_close(weighted, alone * 4 / 6)
+    all_ones = fqf.quantile_huber_loss(pred, tau_hats, target, widths, 1.0, torch.ones(6, dtype=torch.float64))
+    torch.testing.assert_close(all_ones, fqf.quantile_huber_loss(pred, tau_hats, target, widths, 1.0))
+
+
 def test_minimising_the_loss_recovers_the_quantiles_of_a_weighted_target():
     """Targets 0, 1, 2, 3 with probabilities 0.1, 0.2, 0.3, 0.4: the τ̂-quantiles of that distribution."""
     target = torch.tensor([[0.0, 1.0, 2.0, 3.0]])
@@ -287,6 +304,10 @@ def test_anneal_lr_falls_linearly_to_zero(tmp_path, monkeypatch):
 
 def test_policy_averaging_acts_with_a_moving_average_of_the_weights(tmp_path, monkeypatch):
     check_policy_averaging(fqf, tmp_path, monkeypatch, num_fractions=5)
+
+
+def test_no_demo_td_loss_leaves_the_demonstrations_out_of_the_distributional_loss(tmp_path, monkeypatch):
+    check_demo_td_loss(fqf, tmp_path, monkeypatch, num_fractions=5)
 
 
 def test_n_step_transitions_sum_the_discounted_rewards_and_stop_at_the_episode_end(tmp_path, monkeypatch):

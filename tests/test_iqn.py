@@ -13,6 +13,7 @@ from algo_contract import (
     check_bad_flags,
     check_bad_resume_and_run_directory,
     check_collection,
+    check_demo_td_loss,
     check_end_to_end,
     check_env_kwargs,
     check_fmu_errors_stay_out_of_the_buffer,
@@ -103,6 +104,20 @@ def test_quantile_huber_loss_matches_its_definition(kappa):
     target = torch.randn(3, 7, generator=generator, dtype=torch.float64) * 2
     loss = iqn.quantile_huber_loss(pred, taus, target, kappa).item()
     assert loss == pytest.approx(reference_loss(pred, taus, target, kappa).item())
+
+
+def test_a_transition_of_weight_zero_counts_zero_in_the_mean_over_the_batch():
+    """weights (what --no-demo-td-loss passes, 1 - demos): the loss of the weighted batch is that of its rows of
+    weight 1 times their share of the batch; all-one weights change nothing."""
+    generator = torch.Generator().manual_seed(3)
+    pred = torch.randn(6, 4, generator=generator, dtype=torch.float64)
+    taus = torch.rand(6, 4, generator=generator, dtype=torch.float64)
+    target = torch.randn(6, 5, generator=generator, dtype=torch.float64) * 2
+    own = torch.tensor([True, False, True, True, False, True])
+    weighted = iqn.quantile_huber_loss(pred, taus, target, 1.0, own.double())
+    torch.testing.assert_close(weighted, iqn.quantile_huber_loss(pred[own], taus[own], target[own], 1.0) * 4 / 6)
+    all_ones = iqn.quantile_huber_loss(pred, taus, target, 1.0, torch.ones(6, dtype=torch.float64))
+    torch.testing.assert_close(all_ones, iqn.quantile_huber_loss(pred, taus, target, 1.0))
 
 
 SAMPLES = torch.tensor([4.0, -3.0, 10.0, 0.0, 1.0, 2.5, -1.0, 7.0])
@@ -237,6 +252,10 @@ def test_anneal_lr_falls_linearly_to_zero(tmp_path, monkeypatch):
 
 def test_policy_averaging_acts_with_a_moving_average_of_the_weights(tmp_path, monkeypatch):
     check_policy_averaging(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7)
+
+
+def test_no_demo_td_loss_leaves_the_demonstrations_out_of_the_distributional_loss(tmp_path, monkeypatch):
+    check_demo_td_loss(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7)
 
 
 def test_n_step_transitions_sum_the_discounted_rewards_and_stop_at_the_episode_end(tmp_path, monkeypatch):

@@ -11,6 +11,7 @@ from algo_contract import (
     check_bad_flags,
     check_bad_resume_and_run_directory,
     check_collection,
+    check_demo_td_loss,
     check_end_to_end,
     check_env_kwargs,
     check_fmu_errors_stay_out_of_the_buffer,
@@ -66,6 +67,19 @@ def test_loss_computed_in_slices_equals_the_whole_batch_formula():
     torch.testing.assert_close(torch.autograd.grad(qrdqn.quantile_huber_loss(pred, target, 0.5), pred)[0], expected_grad)
 
 
+def test_a_transition_of_weight_zero_counts_zero_in_the_mean_over_the_batch():
+    """weights (what --no-demo-td-loss passes, 1 - demos): the loss of the weighted batch is that of its rows of
+    weight 1 times their share of the batch, slices included; all-one weights change nothing."""
+    generator = torch.Generator().manual_seed(3)
+    pred = torch.randn(600, 64, generator=generator, dtype=torch.float64)
+    target = torch.randn(600, 48, generator=generator, dtype=torch.float64) * 3
+    own = torch.arange(600) % 3 != 0  # every third row a demonstration
+    weighted = qrdqn.quantile_huber_loss(pred, target, 1.0, own.double())
+    torch.testing.assert_close(weighted, qrdqn.quantile_huber_loss(pred[own], target[own], 1.0) * 400 / 600)
+    all_ones = qrdqn.quantile_huber_loss(pred, target, 1.0, torch.ones(600, dtype=torch.float64))
+    torch.testing.assert_close(all_ones, qrdqn.quantile_huber_loss(pred, target, 1.0))
+
+
 def test_minimising_the_loss_recovers_the_quantiles_of_a_sample_set():
     """N = 4 predictions at τ̂ = 1/8, 3/8, 5/8, 7/8 against N' = 5 fixed samples: the minimiser is the
     τ̂-quantile of the samples, the ceil(τ̂ N')-th smallest (unique here, τ̂ N' is never an integer)."""
@@ -104,6 +118,10 @@ def test_anneal_lr_falls_linearly_to_zero(tmp_path, monkeypatch):
 
 def test_policy_averaging_acts_with_a_moving_average_of_the_weights(tmp_path, monkeypatch):
     check_policy_averaging(qrdqn, tmp_path, monkeypatch, n_quantiles=11)
+
+
+def test_no_demo_td_loss_leaves_the_demonstrations_out_of_the_distributional_loss(tmp_path, monkeypatch):
+    check_demo_td_loss(qrdqn, tmp_path, monkeypatch, n_quantiles=11)
 
 
 def test_n_step_transitions_sum_the_discounted_rewards_and_stop_at_the_episode_end(tmp_path, monkeypatch):

@@ -268,9 +268,9 @@ def test_prediction_and_target_share_the_detached_tau_hats(tmp_path, monkeypatch
         fraction_inputs.append(embedding)
         return fraction_forward(self, embedding)
 
-    def recording_loss(quantiles, tau_hats, target_quantiles, target_weights, kappa):
+    def recording_loss(quantiles, tau_hats, target_quantiles, target_weights, kappa, weights=None):
         losses.append((tau_hats, target_weights))
-        return loss_fn(quantiles, tau_hats, target_quantiles, target_weights, kappa)
+        return loss_fn(quantiles, tau_hats, target_quantiles, target_weights, kappa, weights)
 
     monkeypatch.setattr(fqf.QuantileNetwork, "forward", recording_quantiles)
     monkeypatch.setattr(fqf.FractionProposalNetwork, "forward", recording_fractions)

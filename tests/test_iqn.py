@@ -190,9 +190,9 @@ def test_the_loss_weights_with_the_embedded_levels_and_only_actions_are_distorte
         embedded.append(taus)
         return forward(self, obs, taus)
 
-    def recording_loss(quantiles, taus, target_quantiles, kappa):
+    def recording_loss(quantiles, taus, target_quantiles, kappa, weights=None):
         losses.append((taus, target_quantiles.shape[1]))
-        return loss_fn(quantiles, taus, target_quantiles, kappa)
+        return loss_fn(quantiles, taus, target_quantiles, kappa, weights)
 
     monkeypatch.setattr(iqn.QuantileNetwork, "forward", recording_forward)
     monkeypatch.setattr(iqn, "quantile_huber_loss", recording_loss)

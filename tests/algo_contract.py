@@ -201,21 +201,14 @@ def check_collection(module, tmp_path: Path, monkeypatch, **size_args) -> None:
     assert [e.value for e in events.Scalars("reward_terms/bonus")] == [0.5 * n for n in lengths]
 
 
-def run_on_counter(module, exp_name: str, **flags) -> Path:
-    """A 200-step run of the script on CounterEnv (a checkpoint at its end), in the working directory; its run folder."""
-    module.main(
-        module.Args(
-            env_id="CounterEnv-v0",
-            exp_name=exp_name,
-            total_timesteps=200,
-            learning_starts=10,
-            batch_size=8,
-            buffer_size=200,
-            checkpoint_interval=200,
-            cuda=False,
-            **flags,
-        )
-    )
+def short_run(module, exp_name: str, **flags) -> Path:
+    """A short run of the script in the working directory, by default 200 steps on CounterEnv with a checkpoint at
+    its end (flags override any of it); its run folder."""
+    settings = dict(
+        env_id="CounterEnv-v0", total_timesteps=200, learning_starts=10, batch_size=8, buffer_size=200,
+        checkpoint_interval=200, cuda=False,
+    )  # fmt: skip
+    module.main(module.Args(exp_name=exp_name, **{**settings, **flags}))
     (run_dir,) = Path("runs").glob(f"*__{exp_name}__*")
     return run_dir.resolve()
 
@@ -225,7 +218,7 @@ def check_anneal_lr(module, tmp_path: Path, monkeypatch, **size_args) -> None:
     200, is 1/200 of --learning-rate), for every optimizer of the script; without it the rate stays."""
     monkeypatch.chdir(tmp_path)
     for anneal in (True, False):
-        run_dir = run_on_counter(module, f"anneal_{anneal}", eval_interval=0, anneal_lr=anneal, **size_args)
+        run_dir = short_run(module, f"anneal_{anneal}", eval_interval=0, anneal_lr=anneal, **size_args)
         checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=False)
         rates = {"optimizer": checkpoint["args"]["learning_rate"]}
         if "fraction_optimizer" in checkpoint:
@@ -259,7 +252,7 @@ def check_policy_averaging(module, tmp_path: Path, monkeypatch, **size_args) -> 
     monkeypatch.setattr(module, "greedy_returns", recording_greedy_returns)
     monkeypatch.chdir(tmp_path)
     plain_dir, averaged_dir = (
-        run_on_counter(
+        short_run(
             module, f"averaging_{averaging}", eval_interval=100, eval_episodes=1, save_model=True,
             policy_averaging=averaging, **size_args,
         )
@@ -289,14 +282,10 @@ def check_demo_td_loss(module, tmp_path: Path, monkeypatch, **size_args) -> None
     monkeypatch.chdir(tmp_path)
 
     def final_weights(exp_name: str, **flags) -> dict:
-        module.main(
-            module.Args(
-                env_id="PumpStartUp-v0", exp_name=exp_name, total_timesteps=40, batch_size=8, buffer_size=2000,
-                demo_episodes=1, demo_batch_share=1.0, eval_interval=0, eval_episodes=1, save_model=True,
-                cuda=False, **size_args, **flags,
-            )
+        run_dir = short_run(
+            module, exp_name, env_id="PumpStartUp-v0", total_timesteps=40, buffer_size=2000, demo_episodes=1,
+            demo_batch_share=1.0, eval_interval=0, eval_episodes=1, save_model=True, **size_args, **flags,
         )  # fmt: skip
-        (run_dir,) = Path("runs").glob(f"*__{exp_name}__*")
         model, _ = module.load_model(str(run_dir / f"{exp_name}.pt"))
         return {name: w for name, w in model.state_dict().items() if not name.startswith("fraction_network")}
 

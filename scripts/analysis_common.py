@@ -265,6 +265,13 @@ def mean_and_variance(values: np.ndarray, weights: np.ndarray) -> tuple[np.ndarr
     return mean, (weights * (values - mean[..., None]) ** 2).sum(-1)
 
 
+def weighted_quantiles(values: np.ndarray, weights: np.ndarray, levels: list[float]) -> list[float]:
+    """The quantiles of the distribution sum_k w_k delta_{v_k}: the smallest v whose cumulative weight reaches the level."""
+    order = np.argsort(values)
+    cumulative = np.cumsum(weights[order]) / weights.sum()
+    return [float(values[order][min(np.searchsorted(cumulative, level - 1e-12), len(values) - 1)]) for level in levels]
+
+
 def discounted_return(rewards: Sequence[float], gamma: float) -> float:
     return float(np.sum(np.asarray(rewards, dtype=float) * gamma ** np.arange(len(rewards))))
 

@@ -92,6 +92,7 @@ from analysis_common import (
     return_distributions,
     run_cli,
     wasserstein_1,
+    weighted_quantiles,
     write_csv,
 )
 
@@ -398,13 +399,6 @@ def main(args: Args) -> dict:
         Path(args.json).write_text(json.dumps(numbers, indent=2, allow_nan=False))
         print(f"wrote {args.json}")
     return summary
-
-
-def weighted_quantiles(values: np.ndarray, weights: np.ndarray, levels: list[float]) -> list[float]:
-    """The quantiles of the distribution sum_k w_k delta_{v_k}: the smallest v whose cumulative weight reaches the level."""
-    order = np.argsort(values)
-    cumulative = np.cumsum(weights[order]) / weights.sum()
-    return [float(values[order][min(np.searchsorted(cumulative, level - 1e-12), len(values) - 1)]) for level in levels]
 
 
 if __name__ == "__main__":

@@ -19,15 +19,29 @@ sum of every reward term (``info["reward_terms"]``), and plots the FMU outputs
 ``--compare`` runs more models on the same environment and draws them beside the first,
 each labelled by its algorithm (the five start-ups of the shipped pump controllers, say).
 
+``--quantiles`` is the operator's view of a distributional agent: for ``--model``'s episodes,
+at every decision the learnt return distribution of the action it chose (the 5-95 % and
+25-75 % bands and the median of the quantiles or atoms) beside the discounted return-to-go
+the episode then realised, ``sum_k gamma^k r_{t+k}`` with the run's gamma
+(``rollout_quantiles.png``): a realised line outside the bands is a return the agent did
+not expect. With 10 episodes or more (``--episodes``, on a noisy plant) a second panel sets,
+decision by decision, the width of the learnt 5-95 % band (averaged over the episodes)
+beside the 5-95 % range of the return-to-go the episodes realised from there: where the
+agent is unsure against where the plant is (the episodes' states differ a little at a
+given decision, so the realised range is a shade wider than any one state's).
+
 Writes ``rollout.png`` and ``rollout.csv`` (one row per time point, t = 0 the reset:
 ``episode``, ``seed``, ``step``, ``time``, ``action``, ``reward``, ``reward_<term>`` for
 every reward term, then every FMU output by name in SI units, for the pump start-up also
-the four commands and the speed in rpm) beside the model, or in ``--out-dir``.
+the four commands and the speed in rpm; with ``--quantiles`` also ``learnt_q05`` ...
+``learnt_q95`` and ``return_to_go`` at every decision's row) beside the model, or in
+``--out-dir``.
 
     python scripts/plot_rollout.py --model runs/BlowOut-v0__qrdqn__1__1700000000/qrdqn.pt
     python scripts/plot_rollout.py --model runs/.../qrdqn.pt --parameters w_start 0.3
     python scripts/plot_rollout.py --model runs/.../c51.pt --env-id BlowOutStochastic-v0 --episodes 5
     python scripts/plot_rollout.py --model models/pump_start_up_qrdqn.pt --compare models/pump_start_up_iqn.pt --with-expert
+    python scripts/plot_rollout.py --model models/pump_start_up_qrdqn.pt --env-id PumpStartUpNoisy-v0 --quantiles --episodes 50
 """
 
 from __future__ import annotations
@@ -47,7 +61,9 @@ from analysis_common import (
     make_env,
     out_dir,
     pyplot,
+    return_distributions,
     run_cli,
+    weighted_quantiles,
     write_csv,
 )
 from envs.blow_out import BlowOutEnv
@@ -56,6 +72,8 @@ from envs.pump_start_up import ACTION_INPUTS, PumpStartUpEnv, decode_action
 
 RPM_PER_RAD_S = 60 / (2 * math.pi)
 BASE_COLUMNS = ("episode", "seed", "step", "time", "action", "reward")
+QUANTILE_LEVELS = (0.05, 0.25, 0.5, 0.75, 0.95)
+QUANTILE_COLUMNS = tuple(f"learnt_q{round(100 * level):02d}" for level in QUANTILE_LEVELS)
 
 
 @dataclass
@@ -78,6 +96,9 @@ class Args:
     """pump start-up ids: also run the manual expert on the same seeds, drawn beside the learnt policy"""
     compare: list[str] = field(default_factory=list)
     """more models, run on --model's environment and drawn beside it, each labelled by its algorithm"""
+    quantiles: bool = False
+    """also draw, at every decision of --model's episodes, the learnt return distribution of the chosen action
+    beside the discounted return-to-go realised from there (rollout_quantiles.png)"""
 
 
 @dataclass
@@ -100,8 +121,11 @@ class Episode:
         return self.series("time")
 
 
-def run_episode(env, act, index: int, seed: int, parameters: dict[str, float], gamma: float) -> tuple[Episode, dict]:
-    """One episode of `act` (observation -> action), and a summary of its return."""
+def run_episode(
+    env, act, index: int, seed: int, parameters: dict[str, float], gamma: float, describe=None
+) -> tuple[Episode, dict]:
+    """One episode of `act` (observation -> action), and a summary of its return. `describe(obs, action)`, if given,
+    adds its columns to the row of every decision's observation, and that row gets the return-to-go from it."""
     inner = env.unwrapped
     fmu = isinstance(inner, FMUEnv)
     obs, info = env.reset(seed=seed, options={"parameters": parameters} if parameters else None)
@@ -127,12 +151,19 @@ def run_episode(env, act, index: int, seed: int, parameters: dict[str, float], g
     done = False
     while not done:
         action = int(act(obs))
+        if describe is not None:
+            rows[-1].update(describe(obs, action))
         obs, reward, terminated, truncated, info = env.step(action)
         rewards.append(float(reward))
         for name, value in info.get("reward_terms", {}).items():
             terms[name] = terms.get(name, 0.0) + value
         rows.append(row(len(rows), obs, info, action, float(reward)))
         done = terminated or truncated
+    if describe is not None:
+        to_go = 0.0
+        for t in reversed(range(len(rewards))):
+            to_go = rewards[t] + gamma * to_go
+            rows[t]["return_to_go"] = to_go
     end = f"ended by an FMU error: {info['fmu_error']}" if "fmu_error" in info else "terminated" if terminated else "truncated"
     summary = {
         "return": sum(rewards),
@@ -232,6 +263,59 @@ def plot_pump_start_up(plt, env: PumpStartUpEnv, episodes: list[Episode], title:
     return fig
 
 
+def learnt_quantiles(model):
+    """`describe` for run_episode: the quantiles of `model`'s learnt return distribution of the chosen action."""
+
+    def describe(obs, action: int) -> dict:
+        values, weights = return_distributions(model, np.asarray(obs, dtype=np.float32)[None])
+        return dict(zip(QUANTILE_COLUMNS, weighted_quantiles(values[0, action], weights[0, action], list(QUANTILE_LEVELS))))
+
+    return describe
+
+
+def plot_quantiles(plt, episodes: list[Episode], title: str, gamma: float, truncated: int):
+    """The first episode's learnt bands with every episode's realised return-to-go; with 10 episodes or more, the
+    learnt band's width beside the realised range, decision by decision."""
+    compare = len(episodes) >= 10
+    fig, axes = plt.subplots(2 if compare else 1, 1, figsize=(10, 8 if compare else 5), sharex=True, squeeze=False)
+    first, ax = episodes[0], axes[0, 0]
+    t = first.time[:-1]  # the decisions: every row but the episode's last observation
+    q05, q25, q50, q75, q95 = (first.series(c)[:-1] for c in QUANTILE_COLUMNS)
+    ax.fill_between(t, q05, q95, color="C0", alpha=0.2, linewidth=0, label="learnt 5–95 %")
+    ax.fill_between(t, q25, q75, color="C0", alpha=0.4, linewidth=0, label="learnt 25–75 %")
+    ax.plot(t, q50, color="C0", label="learnt median")
+    for i, ep in enumerate(episodes[1:]):
+        label = f"realised, the other {len(episodes) - 1} episodes" if i == 0 else None
+        ax.plot(ep.time[:-1], ep.series("return_to_go")[:-1], color="grey", linewidth=0.6, alpha=0.5, label=label)
+    ax.plot(t, first.series("return_to_go")[:-1], color="black", label=f"realised return-to-go (seed {first.seed})")
+    ax.set_ylabel(f"return from the decision on (γ {gamma:g})")
+    ax.set_title(
+        title + (f"; {truncated} episode(s) truncated: their return after the time limit is not counted" if truncated else "")
+    )
+    if compare:
+        steps = max(len(ep.rows) for ep in episodes) - 1
+        learnt_width, realised_range, time = [], [], []
+        for k in range(steps):
+            running = [ep for ep in episodes if len(ep.rows) - 1 > k]
+            if len(running) < 10:
+                break
+            rows = [ep.rows[k] for ep in running]
+            learnt_width.append(np.mean([row[QUANTILE_COLUMNS[-1]] - row[QUANTILE_COLUMNS[0]] for row in rows]))
+            realised = np.quantile([row["return_to_go"] for row in rows], [0.05, 0.95])
+            realised_range.append(realised[1] - realised[0])
+            time.append(np.mean([row["time"] for row in rows]))
+        width_ax = axes[1, 0]
+        width_ax.plot(time, learnt_width, color="C0", label="learnt 5–95 % width, mean over the episodes")
+        width_ax.plot(time, realised_range, color="black", label="realised 5–95 % range over the episodes")
+        width_ax.set_ylabel("spread of the return")
+        width_ax.set_ylim(bottom=0)
+    for ax in axes[:, 0]:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="small", loc="best")
+    axes[-1, 0].set_xlabel("time [s]")
+    return fig
+
+
 def plot_generic(plt, episodes: list[Episode], title: str):
     names = sorted({k for row in episodes[0].rows for k in row if k.startswith("obs_")}, key=lambda k: int(k[4:]))
     fig, axes = plt.subplots(len(names) + 1, 1, figsize=(9, 2 + 1.6 * len(names)), sharex=True, squeeze=False)
@@ -269,15 +353,18 @@ def main(args: Args) -> tuple[Path, Path]:
     if args.with_expert and not isinstance(inner, PumpStartUpEnv):
         raise SystemExit(f"error: --with-expert needs a pump start-up environment; {env_id} is not one")
 
-    episodes = []
+    episodes, with_quantiles = [], []
     for policy, policy_saved, policy_env in policies:
+        describe = learnt_quantiles(policy) if args.quantiles and policy is model else None
 
         def greedy(obs, policy=policy):
             return greedy_actions(policy, np.asarray(obs, dtype=np.float32)[None])[0]
 
         name = label(policy_saved["args"]["exp_name"])
         for i in range(args.episodes):
-            episode, summary = run_episode(policy_env, greedy, len(episodes), args.seed + i, args.parameters, gamma)
+            episode, summary = run_episode(policy_env, greedy, len(episodes), args.seed + i, args.parameters, gamma, describe)
+            if describe is not None:
+                with_quantiles.append((episode, summary["end"] == "truncated"))
             if args.compare:
                 print(f"{name}:", end=" ")
             print_summary(len(episodes), args.seed + i, summary, gamma)
@@ -322,6 +409,14 @@ def main(args: Args) -> tuple[Path, Path]:
         columns,
         ([("" if row.get(c) is None else row[c]) for c in columns] for ep in episodes for row in ep.rows),
     )
+    if args.quantiles:
+        truncated = sum(cut for _, cut in with_quantiles)
+        quantiles_title = f"{label(run_args['exp_name'])} (seed {run_args['seed']}) on {env_id}: the chosen action's return"
+        fig = plot_quantiles(plt, [ep for ep, _ in with_quantiles], quantiles_title, gamma, truncated)
+        fig.tight_layout()
+        fig.savefig(folder / "rollout_quantiles.png", dpi=110)
+        plt.close(fig)
+        print(f"wrote {folder / 'rollout_quantiles.png'}")
     print(f"wrote {png} and {csv_path}")
     return png, csv_path
 

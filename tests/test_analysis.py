@@ -285,6 +285,36 @@ def test_shipped_start_ups_side_by_side_each_labelled_by_its_algorithm(tmp_path,
     assert "QR-DQN: episode 0 (seed 0)" in printed and "IQN: episode 1 (seed 0)" in printed
 
 
+def test_the_operators_view_sets_the_learnt_quantiles_beside_the_realised_return_to_go(tmp_path):
+    """--quantiles on a shipped FQF start-up (quantiles of unequal widths) over 10 noisy plants: each decision's row
+    holds the chosen action's learnt quantiles and the discounted return realised from it."""
+    model_path = REPO / "models" / "pump_start_up_fqf.pt"
+    png, path = rollout.main(
+        rollout.Args(model=str(model_path), env_id="PumpStartUpNoisy-v0", quantiles=True, episodes=10, out_dir=str(tmp_path))
+    )
+    assert_png(tmp_path / "rollout_quantiles.png")
+    _, rows = read_csv(path)
+    model, saved = common.load_saved_model(model_path)
+    gamma = saved["args"]["gamma"]
+    for episode in range(10):
+        steps = [r for r in rows if r["episode"] == str(episode)]
+        assert steps[-1]["return_to_go"] == "" and steps[-1]["learnt_q50"] == ""  # no decision at the last observation
+        for here, after in zip(steps[:-1], steps[1:]):
+            to_go_after = float(after["return_to_go"]) if after["return_to_go"] else 0.0
+            assert float(here["return_to_go"]) == pytest.approx(float(after["reward"]) + gamma * to_go_after)
+            quantiles = [float(here[c]) for c in rollout.QUANTILE_COLUMNS]
+            assert quantiles == sorted(quantiles)
+    env = common.make_env("PumpStartUpNoisy-v0", saved)
+    obs, _ = env.reset(seed=0)
+    values, weights = common.return_distributions(model, obs[None])
+    action = int(common.greedy_actions(model, obs[None])[0])
+    cumulative = np.cumsum(weights[0, action][np.argsort(values[0, action])])
+    median = np.sort(values[0, action])[np.searchsorted(cumulative, 0.5 - 1e-12)]
+    assert float(rows[0]["learnt_q50"]) == pytest.approx(median) and rows[0]["action"] == ""
+    assert int(rows[1]["action"]) == action
+    env.close()
+
+
 def test_with_expert_needs_a_pump_start_up(trained, tmp_path):
     with pytest.raises(SystemExit, match="--with-expert needs a pump start-up environment"):
         rollout.main(rollout.Args(model=str(trained["qrdqn"]), with_expert=True, out_dir=str(tmp_path)))

@@ -190,6 +190,13 @@ def steps_of(ax, episode: Episode, name: str, **kwargs):
     return ax.plot(episode.time, episode.series(name), drawstyle="steps-pre", **kwargs)
 
 
+def legend(ax, most: int = 12) -> None:
+    """The axis's legend, its first `most` entries: many episodes would otherwise bury the plot."""
+    handles, labels = ax.get_legend_handles_labels()
+    if handles:
+        ax.legend(handles[:most], labels[:most], fontsize="small", loc="best")
+
+
 def plot_blow_out(plt, env: BlowOutEnv, episodes: list[Episode], title: str):
     fig, axes = plt.subplots(3, 1, figsize=(9, 9), sharex=True)
     for i, ep in enumerate(episodes):
@@ -208,7 +215,7 @@ def plot_blow_out(plt, env: BlowOutEnv, episodes: list[Episode], title: str):
     axes[0].set_title(title)
     for ax in axes:
         ax.grid(alpha=0.3)
-        ax.legend(fontsize="small", loc="best")
+        legend(ax)
     return fig
 
 
@@ -255,8 +262,7 @@ def plot_pump_start_up(plt, env: PumpStartUpEnv, episodes: list[Episode], title:
         label=f"reward band ±{env.flow_band:g}",
     )
     for ax in axes.flat:
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize="small", loc="best")
+        legend(ax)
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
     fig.suptitle(title)

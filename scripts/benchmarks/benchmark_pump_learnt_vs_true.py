@@ -104,6 +104,13 @@ def run_one(algo: str, seed: int, args: Args, out_dir: Path) -> tuple[dict, dict
     return row, controller, curves
 
 
+def fmt(value) -> str:
+    """The table's cells: ratios (below 1 in size) to three digits, other numbers to one decimal."""
+    if isinstance(value, float) and abs(value) < 1:
+        return f"{value:.3g}"
+    return pump.fmt(value)
+
+
 def main(args: Args) -> Path:
     unknown = [a for a in args.algos if a not in W1_GOAL]
     if unknown:
@@ -124,7 +131,7 @@ def main(args: Args) -> Path:
         pump.append_rows(out_dir / "pump_start_up.csv", pump.COLUMNS, [controller])
         pump.append_rows(out_dir / "curves.csv", pump.CURVE_COLUMNS, curves)
         pump.append_rows(csv_path, COLUMNS, [row])
-        print(" | ".join(pump.fmt(row[c]) for c in COLUMNS), flush=True)
+        print(" | ".join(fmt(row[c]) for c in COLUMNS), flush=True)
     print(f"wrote {csv_path}")
     return csv_path
 

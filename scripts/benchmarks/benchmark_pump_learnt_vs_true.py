@@ -98,8 +98,11 @@ def run_one(algo: str, seed: int, args: Args, out_dir: Path) -> tuple[dict, dict
     for where, result in (("start", start), ("later", later)):
         for side in ("true", "learnt"):
             row[f"{where}_{side}_mean"], row[f"{where}_{side}_std"] = result[side]["mean"], result[side]["std"]
-    row["start_w1_over_range"], row["later_w1_over_start_range"] = start["w1"] / scale, later["w1"] / scale
-    row["w1_goal_met"] = max(row["start_w1_over_range"], row["later_w1_over_start_range"]) <= W1_GOAL[algo]
+    if scale > 0:
+        row["start_w1_over_range"], row["later_w1_over_start_range"] = start["w1"] / scale, later["w1"] / scale
+        row["w1_goal_met"] = max(row["start_w1_over_range"], row["later_w1_over_start_range"]) <= W1_GOAL[algo]
+    else:  # every true return the same (a policy that waits to the time-out): no scale to judge on
+        row.update({"start_w1_over_range": None, "later_w1_over_start_range": None, "w1_goal_met": False})
     row.update({"later_seconds": args.state_after, "minutes": controller["minutes"]})
     return row, controller, curves
 

@@ -22,10 +22,11 @@ def test_a_tiny_run_on_the_noisy_plant_gets_one_row_on_the_start_scale(tmp_path)
     (controller,) = csv.DictReader(open(tmp_path / "pump_start_up.csv"))
     assert (row["algo"], row["seed"], row["variant"]) == ("qrdqn", "1", "tiny")
     assert (controller["algo"], controller["final_done"]) == ("qrdqn", row["final_done"])
-    run = tmp_path / controller["model"]
-    assert torch.load(run, weights_only=False)["args"]["env_id"] == "PumpStartUpNoisy-v0"
-    start = json.loads((run.parent / "start.json").read_text())
-    later = json.loads((run.parent / "after_3s.json").read_text())
+    model = tmp_path / "models" / "qrdqn_tiny_seed1.pt"
+    assert model.read_bytes() == (tmp_path / controller["model"]).read_bytes()
+    assert torch.load(model, weights_only=False)["args"]["env_id"] == "PumpStartUpNoisy-v0"
+    start = json.loads((tmp_path / "json" / "qrdqn_tiny_seed1_start.json").read_text())
+    later = json.loads((tmp_path / "json" / "qrdqn_tiny_seed1_after_3s.json").read_text())
     assert later["state_after"] == pytest.approx(3.0, abs=0.6)  # whole decisions of 0.6 s
     assert float(row["true_range"]) == pytest.approx(start["range"])
     assert float(row["start_w1_over_range"]) == pytest.approx(start["w1"] / start["range"])

@@ -10,7 +10,10 @@ that training never saw), so its controller columns and curves land in this fold
 ``pump_start_up.csv`` and ``curves.csv``; then the two comparisons, ``--episodes`` greedy
 episodes each, the later state's W1 on the start's scale (the range of the true start-state
 returns: a late state is not judged on its own narrow range). One row per run in
-``pump_learnt_vs_true.csv``; the JSON of each comparison in the run's folder.
+``pump_learnt_vs_true.csv``; each run's model in ``models/<algo>_<variant>_seed<S>.pt`` and the
+JSON of each comparison in ``json/<algo>_<variant>_seed<S>_{start,after_<T>s}.json`` (the
+numbers ``learnt_vs_true.py --json`` writes); the run folders (logs, checkpoints, the
+comparisons' figures and per-episode CSVs) beside them.
 
     python scripts/benchmarks/benchmark_pump_learnt_vs_true.py --algos qrdqn --seeds 1 2 3
     python scripts/benchmarks/benchmark_pump_learnt_vs_true.py --algos qrdqn --seeds 1 2 3 \\
@@ -21,6 +24,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -68,9 +72,11 @@ class Args:
 
 
 def compare(algo: str, model: Path, json_path: Path, args: Args, state_after: float | None) -> dict:
-    """learnt_vs_true.py's numbers for `model` at the start (`state_after` None) or later."""
+    """learnt_vs_true.py's numbers for `model` at the start (`state_after` None) or later; its figure and CSV files
+    in the model's folder."""
+    where = "start" if state_after is None else f"after_{state_after:g}s"
     flags = ["--model", str(model), "--algo-script", str(pump.ROOT / "algos" / f"{algo}.py")]
-    flags += ["--episodes", str(args.episodes), "--json", str(json_path), "--out-dir", str(json_path.with_suffix(""))]
+    flags += ["--episodes", str(args.episodes), "--json", str(json_path), "--out-dir", str(model.parent / where)]
     if state_after is not None:
         flags += ["--state-after", str(state_after)]
     run_script("learnt_vs_true.py", *flags, env={**os.environ, "OMP_NUM_THREADS": "1"})
@@ -90,8 +96,12 @@ def run_one(algo: str, seed: int, args: Args, out_dir: Path) -> tuple[dict, dict
     )
     controller, curves = pump.run_one(algo, seed, training, out_dir)
     model = out_dir / controller["model"]
-    start = compare(algo, model, model.parent / "start.json", args, None)
-    later = compare(algo, model, model.parent / f"after_{args.state_after:g}s.json", args, args.state_after)
+    name = f"{algo}_{args.variant}_seed{seed}"
+    (out_dir / "models").mkdir(exist_ok=True)
+    (out_dir / "json").mkdir(exist_ok=True)
+    shutil.copy(model, out_dir / "models" / f"{name}.pt")
+    start = compare(algo, model, out_dir / "json" / f"{name}_start.json", args, None)
+    later = compare(algo, model, out_dir / "json" / f"{name}_after_{args.state_after:g}s.json", args, args.state_after)
     scale = start["range"]
     row = {c: controller[c] for c in COLUMNS[:8]}
     row.update({"true_range": scale, "w1_between_halves_over_range": start["w1_between_halves_over_range"]})

@@ -17,7 +17,7 @@ comparisons' figures and per-episode CSVs) beside them.
 
     python scripts/benchmarks/benchmark_pump_learnt_vs_true.py --algos qrdqn --seeds 1 2 3
     python scripts/benchmarks/benchmark_pump_learnt_vs_true.py --algos qrdqn --seeds 1 2 3 \\
-        --variant no-demo-td-loss --extra-flags="--no-demo-td-loss"
+        --variant end-e-0 --extra-flags="--end-e 0"
 """
 
 from __future__ import annotations

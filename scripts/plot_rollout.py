@@ -317,7 +317,7 @@ def plot_quantiles(plt, episodes: list[Episode], title: str, gamma: float, trunc
         width_ax.set_ylim(bottom=0)
     for ax in axes[:, 0]:
         ax.grid(alpha=0.3)
-        ax.legend(fontsize="small", loc="best")
+        legend(ax)
     axes[-1, 0].set_xlabel("time [s]")
     return fig
 

@@ -31,14 +31,27 @@ from pathlib import Path
 
 import tyro
 
+from envs.recipes import recipe_flags
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # scripts/benchmarks/, the pump benchmark
 import benchmark_pump_start_up as pump
 from analysis_common import in_parallel, run_script
 
 #: the goal of W1 over the start's true range, by the kind of distribution a script learns
 W1_GOAL = {"c51": 0.10, "os_c51": 0.10, "qrdqn": 0.05, "iqn": 0.05, "fqf": 0.05}
+#: the controller's columns of the pump benchmark's row that this table repeats
+CONTROLLER_COLUMNS = [
+    "algo",
+    "seed",
+    "variant",
+    "goals_met",
+    "final_done",
+    "final_trips",
+    "final_time_mean",
+    "final_air_max_g",
+]
 COLUMNS = (
-    ["algo", "seed", "variant", "goals_met", "final_done", "final_trips", "final_time_mean", "final_air_max_g"]
+    CONTROLLER_COLUMNS
     + ["true_range", "w1_between_halves_over_range"]
     + [f"{where}_{c}" for where in ("start", "later") for c in ("true_mean", "true_std", "learnt_mean", "learnt_std")]
     + ["start_w1_over_range", "later_w1_over_start_range", "w1_goal_met", "later_seconds", "minutes"]
@@ -71,10 +84,11 @@ class Args:
     """where the runs, pump_learnt_vs_true.csv and the controller's pump_start_up.csv and curves.csv go"""
 
 
-def compare(algo: str, model: Path, json_path: Path, args: Args, state_after: float | None) -> dict:
-    """learnt_vs_true.py's numbers for `model` at the start (`state_after` None) or later; its figure and CSV files
-    in the model's folder."""
+def compare(algo: str, model: Path, name: str, args: Args, out_dir: Path, state_after: float | None) -> dict:
+    """learnt_vs_true.py's numbers for `model` at the start (`state_after` None) or later, kept as
+    json/<name>_<state>.json; its figure and CSV files in the model's folder."""
     where = "start" if state_after is None else f"after_{state_after:g}s"
+    json_path = out_dir / "json" / f"{name}_{where}.json"
     flags = ["--model", str(model), "--algo-script", str(pump.ROOT / "algos" / f"{algo}.py")]
     flags += ["--episodes", str(args.episodes), "--json", str(json_path), "--out-dir", str(model.parent / where)]
     if state_after is not None:
@@ -97,13 +111,11 @@ def run_one(algo: str, seed: int, args: Args, out_dir: Path) -> tuple[dict, dict
     controller, curves = pump.run_one(algo, seed, training, out_dir)
     model = out_dir / controller["model"]
     name = f"{algo}_{args.variant}_seed{seed}"
-    (out_dir / "models").mkdir(exist_ok=True)
-    (out_dir / "json").mkdir(exist_ok=True)
     shutil.copy(model, out_dir / "models" / f"{name}.pt")
-    start = compare(algo, model, out_dir / "json" / f"{name}_start.json", args, None)
-    later = compare(algo, model, out_dir / "json" / f"{name}_after_{args.state_after:g}s.json", args, args.state_after)
+    start = compare(algo, model, name, args, out_dir, None)
+    later = compare(algo, model, name, args, out_dir, args.state_after)
     scale = start["range"]
-    row = {c: controller[c] for c in COLUMNS[:8]}
+    row = {c: controller[c] for c in CONTROLLER_COLUMNS}
     row.update({"true_range": scale, "w1_between_halves_over_range": start["w1_between_halves_over_range"]})
     for where, result in (("start", start), ("later", later)):
         for side in ("true", "learnt"):
@@ -133,9 +145,10 @@ def main(args: Args) -> Path:
     if args.state_after <= 0:
         raise SystemExit(f"error: --state-after ({args.state_after}) must be a positive number of seconds")
     for algo in args.algos:  # a bad recipe stops here, before any run
-        pump.recipe_flags(args.recipe, algo)
+        recipe_flags(args.recipe, algo)
     out_dir = Path(args.out_dir).resolve()
-    out_dir.mkdir(parents=True, exist_ok=True)
+    for folder in ("models", "json"):
+        (out_dir / folder).mkdir(parents=True, exist_ok=True)
     csv_path = out_dir / "pump_learnt_vs_true.csv"
     jobs = [(algo, seed) for seed in args.seeds for algo in args.algos]
     print(" | ".join(COLUMNS))

@@ -1,11 +1,12 @@
-"""scripts/benchmarks/benchmark_risk.py on two tiny real IQN runs: the table, the files, and a second call
-that evaluates the saved models without training them again."""
+"""scripts/benchmarks/benchmark_risk.py on tiny real IQN and FQF runs: the table, the files, the comparison
+with the neutral run, and a second call that evaluates the saved models without training them again."""
 
 import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from conftest import load_script
 
@@ -32,6 +33,9 @@ def test_risk_benchmark_trains_evaluates_and_reuses_its_models(tmp_path, capsys)
     assert rows[0]["cvar_0.05"] == pytest.approx(returns.min())  # the worst 5 % of 20 episodes is one
     assert (tmp_path / "risk.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "| cvar:0.1 | all |" in capsys.readouterr().out
+    assert rows[0]["mean_cost_pct"] == 0 and rows[0]["cvar_gain"] == 0
+    assert rows[1]["mean_cost_pct"] == pytest.approx(100 * (rows[0]["mean"] - rows[1]["mean"]) / abs(rows[0]["mean"]))
+    assert rows[1]["cvar_gain"] == pytest.approx(rows[1]["cvar_0.05"] - rows[0]["cvar_0.05"])
     assert sorted(p.name for p in tmp_path.glob("*.pt")) == ["cvar_0.1__seed1.pt", "neutral__seed1.pt"]
     assert [row["model"] for row in rows[:2]] == [str(tmp_path / "neutral__seed1.pt"), str(tmp_path / "cvar_0.1__seed1.pt")]
     # the models alone, elsewhere, are evaluated without training again
@@ -65,7 +69,18 @@ def test_on_the_pump_start_up_the_table_counts_the_trips_as_evaluate_policy_does
         evaluate_policy.Args(model=str(models / "neutral__seed1.pt"), episodes=3, seed=100_000, env_id="PumpStartUpNoisy-v0")
     )
     assert row["trips"] == judged["trips"] and row["mean"] == pytest.approx(np.mean(judged["returns"]))
+    assert row["done"] == judged["done"] and row["time_mean"] == pytest.approx(judged["time_mean"])
     assert not (tmp_path / "neutral__seed1").exists()  # evaluated, not trained
+
+
+def test_fqf_trains_with_the_measure_and_its_table_has_no_neutral_to_compare_with(tmp_path):
+    args = risk.Args(algo="fqf", risks=("wang:-0.75",), out_dir=str(tmp_path), **TINY)
+    (row, pooled) = risk.main(args)
+    assert (row["risk"], pooled["seed"]) == ("wang:-0.75", "all") and row["mean"] == pooled["mean"]
+    assert row["mean_cost_pct"] == "" and row["cvar_gain"] == ""
+    assert (tmp_path / "wang_-0.75__seed1/runs").is_dir() and (tmp_path / "wang_-0.75__seed1.pt").is_file()
+    saved = torch.load(tmp_path / "wang_-0.75__seed1.pt", weights_only=False)
+    assert saved["args"]["risk_measure"] == "wang" and saved["args"]["risk_eta"] == -0.75
 
 
 def test_a_risk_measure_must_be_known(tmp_path):

@@ -1,18 +1,24 @@
-"""Risk-averse control, measured: IQN trained risk-neutral and with risk-averse distortions on a
-plant with Markov noise, each greedy policy then judged by many Monte-Carlo episodes.
+"""Risk-averse control, measured: IQN or FQF trained risk-neutral and with risk-averse distortions
+on a plant with Markov noise, each greedy policy then judged by many Monte-Carlo episodes.
 
     python scripts/benchmarks/benchmark_risk.py --env-id BlowOutNoisy-v0 --seeds 1 2 3 --jobs 2
+    python scripts/benchmarks/benchmark_risk.py --algo fqf --env-id PumpStartUpNoisy-v0 --total-timesteps 200000 \
+        --extra-flags="--recipe recipes/pump_start_up.toml" --out-dir benchmarks/risk/pump_fqf
 
-For each risk measure (``--risks``, ``measure`` or ``measure:eta``; the IQN script's
-``--risk-measure`` and ``--risk-eta``) and seed, ``algos/iqn.py`` trains with its default
+For each risk measure (``--risks``, ``measure`` or ``measure:eta``; the script's
+``--risk-measure`` and ``--risk-eta``) and seed, ``algos/<algo>.py`` trains with its default
 settings and ``--extra-flags``, saving its model; the measure is saved with the model, so
 the greedy policy that is evaluated (and ``scripts/evaluate_policy.py``) acts on the same
 distorted expectation as in training. Each final model then runs ``--episodes`` greedy
-episodes from seeds kept apart from training's, judged by ``scripts/evaluate_policy.py``,
+episodes from seeds kept apart from training's, judged by ``scripts/evaluate_policy.py``
+(in the same job as its training, so that both cores stay busy),
 and the table gives the mean return, its standard deviation, the 5 % quantile, the 5 %
-lower-tail mean CVaR_0.05 (the mean of the worst 5 % of the episodes) and the episodes that
+lower-tail mean CVaR_0.05 (the mean of the worst 5 % of the episodes), the episodes that
 ended in a trip (the pump start-up's level switch or maximum pressure; the blow-out has no
-trips), per run and pooled over the seeds of a measure. A model already
+trips) and, on the pump, the start-ups done and their mean time to done, per run and pooled
+over the seeds of a measure. Beside the neutral run of the same seed (where ``neutral`` is
+among ``--risks``), ``mean_cost_pct`` is how much lower the mean return is, in per cent of
+the neutral's, and ``cvar_gain`` how much higher CVaR_0.05 is. A model already
 in ``--models-dir`` is evaluated without training again (``--retrain`` trains anew).
 
 Writes ``risk.csv`` (per run), ``risk_returns.csv`` (every episode's return) and
@@ -28,27 +34,45 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, where the shared modules are
 from analysis_common import ALGOS_DIR, in_parallel, pyplot, run_cli, run_logged, run_script_json, write_csv
 
-COLUMNS = ["risk", "seed", "episodes", "mean", "std", "q05", "cvar_0.05", "min", "trips", "model"]
+COLUMNS = [
+    "risk",
+    "seed",
+    "episodes",
+    "mean",
+    "std",
+    "q05",
+    "cvar_0.05",
+    "min",
+    "trips",
+    "done",
+    "time_mean",
+    "mean_cost_pct",
+    "cvar_gain",
+    "model",
+]
 
 
 @dataclass
 class Args:
+    algo: Literal["iqn", "fqf"] = "iqn"
+    """the script that trains: algos/iqn.py or algos/fqf.py (both take --risk-measure and --risk-eta)"""
     env_id: str = "BlowOutNoisy-v0"
     """the environment, trained on and evaluated on"""
     risks: tuple[str, ...] = ("neutral", "cvar:0.1", "cvar:0.25", "wang:-0.75")
-    """the risk measures, each iqn.py's --risk-measure with an optional :--risk-eta"""
+    """the risk measures, each the script's --risk-measure with an optional :--risk-eta"""
     seeds: tuple[int, ...] = (1, 2, 3)
     """one run per seed and risk measure"""
     total_timesteps: int = 60000
     """the environment steps of each run"""
     extra_flags: str = ""
-    """more flags for every run of iqn.py (e.g. --extra-flags="--gamma 0.995")"""
+    """more flags for every run of the script (e.g. --extra-flags="--gamma 0.995", or a recipe file)"""
     episodes: int = 500
     """greedy Monte-Carlo episodes of each final model"""
     eval_seed: int = 100_000
@@ -86,7 +110,7 @@ def train(risk: str, seed: int, args: Args, folder: Path) -> Path:
     run_dir.mkdir(parents=True, exist_ok=True)
     command = [
         sys.executable,
-        str(ALGOS_DIR / "iqn.py"),
+        str(ALGOS_DIR / f"{args.algo}.py"),
         "--env-id",
         args.env_id,
         "--seed",
@@ -102,7 +126,7 @@ def train(risk: str, seed: int, args: Args, folder: Path) -> Path:
     command += shlex.split(args.extra_flags)
     print(f"{risk} seed {seed}: {shlex.join(command[1:])}\n", end="", flush=True)  # one write: runs start in parallel
     code, _ = run_logged(command, run_dir, run_dir / "log.txt")
-    models = sorted(run_dir.glob("runs/*/iqn.pt"))
+    models = sorted(run_dir.glob(f"runs/*/{args.algo}.pt"))
     if code != 0 or not models:
         tail = (run_dir / "log.txt").read_text()[-2000:]
         raise SystemExit(f"error: {risk} seed {seed} failed (exit status {code}); the end of its log:\n{tail}")
@@ -129,6 +153,29 @@ def evaluate(model: Path, args: Args) -> dict:
     return run_script_json("evaluate_policy.py", "--json", *flags, "--seed", str(args.eval_seed), "--quiet")[1]
 
 
+def statistics(summaries: list[dict]) -> dict:
+    """The table's numbers of one run's evaluation summary, or of several pooled."""
+    returns = np.concatenate([summary["returns"] for summary in summaries])
+    done_times = [t for summary in summaries for t, done in zip(summary["times"], summary["done_flags"]) if done]
+    return {
+        "episodes": len(returns),
+        **tail_statistics(returns),
+        "trips": sum(summary["trips"] for summary in summaries),
+        "done": len(done_times),
+        "time_mean": float(np.mean(done_times)) if done_times else math.nan,
+    }
+
+
+def beside_neutral(row: dict, neutral: dict | None) -> dict:
+    """mean_cost_pct and cvar_gain of a row against the neutral row of its seed (blank without one)."""
+    if neutral is None:
+        return {"mean_cost_pct": "", "cvar_gain": ""}
+    return {
+        "mean_cost_pct": 100 * (neutral["mean"] - row["mean"]) / abs(neutral["mean"]),
+        "cvar_gain": row["cvar_0.05"] - neutral["cvar_0.05"],
+    }
+
+
 def main(args: Args) -> list[dict]:
     start = time.time()
     for risk in args.risks:
@@ -138,30 +185,25 @@ def main(args: Args) -> list[dict]:
     folder = Path(args.out_dir)
     folder.mkdir(parents=True, exist_ok=True)
     runs = [(risk, seed) for risk in args.risks for seed in args.seeds]
-    models = dict(zip(runs, in_parallel(lambda run: train(*run, args, folder), runs, args.jobs)))
-    print(f"trained in {time.time() - start:.0f} s; evaluating {args.episodes} episodes per model", flush=True)
-    rows, returns, trips = [], {}, {}
-    for (risk, seed), model in models.items():
-        summary = evaluate(model, args)
-        returns[risk, seed] = np.array(summary["returns"])
-        trips[risk, seed] = summary["trips"]
-        rows.append(
-            {
-                "risk": risk,
-                "seed": seed,
-                "episodes": len(returns[risk, seed]),
-                **tail_statistics(returns[risk, seed]),
-                "trips": trips[risk, seed],
-                "model": str(model),
-            }
-        )
-    for risk in args.risks:
-        pooled = np.concatenate([returns[risk, seed] for seed in args.seeds])
-        tripped = sum(trips[risk, seed] for seed in args.seeds)
-        rows.append(
-            {"risk": risk, "seed": "all", "episodes": len(pooled), **tail_statistics(pooled), "trips": tripped, "model": ""}
-        )
+
+    def train_and_evaluate(run: tuple[str, int]) -> tuple[Path, dict]:
+        model = train(*run, args, folder)
+        return model, evaluate(model, args)
+
+    judged = dict(zip(runs, in_parallel(train_and_evaluate, runs, args.jobs)))
+    rows = [
+        {"risk": risk, "seed": seed, **statistics([summary]), "model": str(model)}
+        for (risk, seed), (model, summary) in judged.items()
+    ]
+    rows += [
+        {"risk": risk, "seed": "all", **statistics([judged[risk, seed][1] for seed in args.seeds]), "model": ""}
+        for risk in args.risks
+    ]
+    neutral = {row["seed"]: row for row in rows if row["risk"] == "neutral"}
+    for row in rows:
+        row.update(beside_neutral(row, neutral.get(row["seed"])))
     write_csv(folder / "risk.csv", COLUMNS, ([row[c] for c in COLUMNS] for row in rows))
+    returns = {run: np.array(summary["returns"]) for run, (_, summary) in judged.items()}
     write_csv(
         folder / "risk_returns.csv",
         ["risk", "seed", "episode", "return"],
@@ -169,14 +211,18 @@ def main(args: Args) -> list[dict]:
     )
     plot(folder / "risk.png", args, returns)
     print(
-        f"{args.env_id}: IQN, {args.total_timesteps} steps, {args.episodes} greedy episodes per model from seed "
-        f"{args.eval_seed}"
+        f"{args.env_id}: {args.algo.upper()}, {args.total_timesteps} steps, {args.episodes} greedy episodes per model "
+        f"from seed {args.eval_seed}"
     )
-    print("| risk measure | seed | mean | std | q05 | CVaR 0.05 | min | trips |\n|---|---|---|---|---|---|---|---|")
+    print(
+        "| risk measure | seed | mean | std | q05 | CVaR 0.05 | min | trips | done | time to done (s) "
+        "| mean cost (%) | CVaR gain |\n|---|---|---|---|---|---|---|---|---|---|---|---|"
+    )
     for row in rows:
+        compared = "| - | - |" if row["cvar_gain"] == "" else f"| {row['mean_cost_pct']:.2f} | {row['cvar_gain']:+.2f} |"
         print(
             f"| {row['risk']} | {row['seed']} | {row['mean']:.2f} | {row['std']:.2f} | {row['q05']:.2f} | "
-            f"{row['cvar_0.05']:.2f} | {row['min']:.2f} | {row['trips']} |"
+            f"{row['cvar_0.05']:.2f} | {row['min']:.2f} | {row['trips']} | {row['done']} | {row['time_mean']:.1f} " + compared
         )
     print(f"wrote {folder / 'risk.csv'} and {folder / 'risk.png'} in {time.time() - start:.0f} s")
     return rows
@@ -207,7 +253,7 @@ def plot(path: Path, args: Args, returns: dict) -> None:
         axis.set_xlabel("return (undiscounted)")
         axis.legend(fontsize=8)
     figure.suptitle(
-        f"IQN greedy policies on {args.env_id}, {len(args.seeds)} seeds x {args.episodes} episodes each; dashed: CVaR 0.05"
+        f"{args.algo.upper()} greedy policies on {args.env_id}, {len(args.seeds)} seeds x {args.episodes} episodes each; dashed: CVaR 0.05"
     )
     figure.tight_layout()
     figure.savefig(path, dpi=120)

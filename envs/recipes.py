@@ -24,11 +24,17 @@ except ModuleNotFoundError:  # Python 3.10
 
 #: the scripts whose own tables a recipe may hold
 SCRIPTS = ("c51", "os_c51", "qrdqn", "iqn", "fqf")
+#: the project's root: a relative recipe path not found from the working directory is looked up here
+PROJECT = Path(__file__).resolve().parents[1]
 
 
 def read_recipe(path: str | Path) -> dict[str, Any]:
-    """The whole recipe file as a dict (the shared flags and one table per script)."""
+    """The whole recipe file as a dict (the shared flags and one table per script). A relative path is
+    looked up from the working directory, then from the project's root, so that ``recipes/pump_start_up.toml``
+    names the shipped recipe from anywhere (a benchmark's runs work in folders of their own)."""
     path = Path(path)
+    if not path.is_file() and not path.is_absolute() and (PROJECT / path).is_file():
+        path = PROJECT / path
     if not path.is_file():
         raise SystemExit(f"error: --recipe {path}: no such file (the project's recipes are in recipes/).")
     try:

@@ -54,6 +54,15 @@ def test_a_flag_no_script_has_is_named_with_the_closest_one(tmp_path):
         qrdqn.parse_args(["--recipe", str(recipe)])
 
 
+def test_the_shipped_recipe_is_found_by_its_project_path_from_any_working_directory(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # as a benchmark's run, in a folder of its own
+    qrdqn = load_script("algos/qrdqn.py")
+    args = qrdqn.parse_args(["--recipe", "recipes/pump_start_up.toml"])
+    assert args.env_id == "PumpStartUpStochastic-v0" and args.gamma == 0.998
+    with pytest.raises(SystemExit, match="--recipe recipes/nothing.toml: no such file"):
+        qrdqn.parse_args(["--recipe", "recipes/nothing.toml"])
+
+
 def test_a_missing_or_broken_recipe_file_is_refused_with_its_path(tmp_path):
     qrdqn = load_script("algos/qrdqn.py")
     with pytest.raises(SystemExit, match="no such file"):

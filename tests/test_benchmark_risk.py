@@ -28,8 +28,9 @@ def test_risk_benchmark_trains_evaluates_and_reuses_its_models(tmp_path, capsys)
         ("cvar:0.1", "all"),
     ]
     header, *lines = (tmp_path / "risk_returns.csv").read_text().splitlines()
-    assert header == "risk,seed,episode,return" and len(lines) == 40
-    returns = np.array([float(line.split(",")[-1]) for line in lines[:20]])
+    assert header == "risk,seed,episode,return,done,trip,time" and len(lines) == 40
+    returns = np.array([float(line.split(",")[3]) for line in lines[:20]])
+    assert all(line.split(",")[4:6] == ["True", "False"] for line in lines)  # a blow-out ends without a trip
     assert rows[0]["cvar_0.05"] == pytest.approx(returns.min())  # the worst 5 % of 20 episodes is one
     assert (tmp_path / "risk.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "| cvar:0.1 | all |" in capsys.readouterr().out

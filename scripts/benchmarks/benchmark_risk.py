@@ -21,7 +21,9 @@ among ``--risks``), ``mean_cost_pct`` is how much lower the mean return is, in p
 the neutral's, and ``cvar_gain`` how much higher CVaR_0.05 is. A model already
 in ``--models-dir`` is evaluated without training again (``--retrain`` trains anew).
 
-Writes ``risk.csv`` (per run), ``risk_returns.csv`` (every episode's return) and
+Writes ``risk.csv`` (per run), ``risk_returns.csv`` (every episode's return, whether it was done or
+ended in a trip, and its simulated time, so that a bad tail can be told apart: time-outs, trips or slow
+start-ups) and
 ``risk.png`` (the pooled return distributions overlaid, each CVaR_0.05 marked).
 """
 
@@ -206,8 +208,14 @@ def main(args: Args) -> list[dict]:
     returns = {run: np.array(summary["returns"]) for run, (_, summary) in judged.items()}
     write_csv(
         folder / "risk_returns.csv",
-        ["risk", "seed", "episode", "return"],
-        ((risk, seed, i, value) for (risk, seed), values in returns.items() for i, value in enumerate(values)),
+        ["risk", "seed", "episode", "return", "done", "trip", "time"],
+        (
+            (risk, seed, i, *episode)
+            for (risk, seed), (_, summary) in judged.items()
+            for i, episode in enumerate(
+                zip(summary["returns"], summary["done_flags"], summary["trip_flags"], summary["times"])
+            )
+        ),
     )
     plot(folder / "risk.png", args, returns)
     print(

@@ -71,6 +71,9 @@ def test_on_the_pump_start_up_the_table_counts_the_trips_as_evaluate_policy_does
     )
     assert row["trips"] == judged["trips"] and row["mean"] == pytest.approx(np.mean(judged["returns"]))
     assert row["done"] == judged["done"] and row["time_mean"] == pytest.approx(judged["time_mean"])
+    worst = int(np.argmin(judged["returns"]))  # the worst 5 % of 3 episodes is one
+    assert row["tail_trips"] == judged["trip_flags"][worst] and row["tail_not_done"] == (not judged["done_flags"][worst])
+    assert row["tail_time_mean"] == pytest.approx(judged["times"][worst])
     assert not (tmp_path / "neutral__seed1").exists()  # evaluated, not trained
 
 

@@ -10,21 +10,22 @@ For each risk measure (``--risks``, ``measure`` or ``measure:eta``; the script's
 settings and ``--extra-flags``, saving its model; the measure is saved with the model, so
 the greedy policy that is evaluated (and ``scripts/evaluate_policy.py``) acts on the same
 distorted expectation as in training. Each final model then runs ``--episodes`` greedy
-episodes from seeds kept apart from training's, judged by ``scripts/evaluate_policy.py``
-(in the same job as its training, so that both cores stay busy),
-and the table gives the mean return, its standard deviation, the 5 % quantile, the 5 %
-lower-tail mean CVaR_0.05 (the mean of the worst 5 % of the episodes), the episodes that
+episodes from seeds kept apart from training's, judged by ``scripts/evaluate_policy.py`` in the
+same job as its training (so that both cores stay busy). The table gives, per run and pooled
+over the seeds of a measure, the mean return, its standard deviation, the 5 % quantile, the
+5 % lower-tail mean CVaR_0.05 (the mean of the worst 5 % of the episodes), the episodes that
 ended in a trip (the pump start-up's level switch or maximum pressure; the blow-out has no
-trips) and, on the pump, the start-ups done and their mean time to done, per run and pooled
-over the seeds of a measure. Beside the neutral run of the same seed (where ``neutral`` is
-among ``--risks``), ``mean_cost_pct`` is how much lower the mean return is, in per cent of
-the neutral's, and ``cvar_gain`` how much higher CVaR_0.05 is. A model already
-in ``--models-dir`` is evaluated without training again (``--retrain`` trains anew).
+trips), the episodes done and the mean time to done (on the blow-out every episode that ran to
+its end counts as done), and what the worst 5 % are: ``tail_trips``, ``tail_not_done`` (trips
+and time-outs) and ``tail_time_mean`` (their mean simulated time: slow start-ups). Beside the
+neutral run of the same seed (where ``neutral`` is among ``--risks``), ``mean_cost_pct`` is how
+much lower the mean return is, in per cent of the neutral's, and ``cvar_gain`` how much higher
+CVaR_0.05 is. A model already in ``--models-dir`` is evaluated without training again
+(``--retrain`` trains anew).
 
-Writes ``risk.csv`` (per run), ``risk_returns.csv`` (every episode's return, whether it was done or
-ended in a trip, and its simulated time, so that a bad tail can be told apart: time-outs, trips or slow
-start-ups) and
-``risk.png`` (the pooled return distributions overlaid, each CVaR_0.05 marked).
+Writes ``risk.csv`` (per run), ``risk_returns.csv`` (every episode's return, whether it was done
+or ended in a trip, and its simulated time) and ``risk.png`` (the pooled return distributions
+overlaid, each CVaR_0.05 marked).
 """
 
 from __future__ import annotations
@@ -57,6 +58,9 @@ COLUMNS = [
     "time_mean",
     "mean_cost_pct",
     "cvar_gain",
+    "tail_trips",
+    "tail_not_done",
+    "tail_time_mean",
     "model",
 ]
 
@@ -156,15 +160,23 @@ def evaluate(model: Path, args: Args) -> dict:
 
 
 def statistics(summaries: list[dict]) -> dict:
-    """The table's numbers of one run's evaluation summary, or of several pooled."""
+    """The table's numbers of one run's evaluation summary, or of several pooled; ``tail_*`` describe the
+    worst ceil(5 %) of the episodes, those CVaR_0.05 averages: how many tripped, how many were not done
+    (trips and time-outs), and their mean simulated time."""
     returns = np.concatenate([summary["returns"] for summary in summaries])
-    done_times = [t for summary in summaries for t, done in zip(summary["times"], summary["done_flags"]) if done]
+    done = np.concatenate([summary["done_flags"] for summary in summaries]).astype(bool)
+    tripped = np.concatenate([summary["trip_flags"] for summary in summaries]).astype(bool)
+    times = np.concatenate([summary["times"] for summary in summaries]).astype(float)
+    worst = np.argsort(returns, kind="stable")[: max(1, math.ceil(0.05 * len(returns)))]
     return {
         "episodes": len(returns),
         **tail_statistics(returns),
-        "trips": sum(summary["trips"] for summary in summaries),
-        "done": len(done_times),
-        "time_mean": float(np.mean(done_times)) if done_times else math.nan,
+        "trips": int(tripped.sum()),
+        "done": int(done.sum()),
+        "time_mean": float(times[done].mean()) if done.any() else math.nan,
+        "tail_trips": int(tripped[worst].sum()),
+        "tail_not_done": int((~done[worst]).sum()),
+        "tail_time_mean": float(times[worst].mean()),
     }
 
 

@@ -141,14 +141,18 @@ def train(risk: str, seed: int, args: Args, folder: Path) -> Path:
     return model_path
 
 
+def worst_episodes(returns: np.ndarray) -> np.ndarray:
+    """The indices of the worst ceil(5 %) of the episodes, those CVaR_0.05 averages."""
+    return np.argsort(returns, kind="stable")[: max(1, math.ceil(0.05 * len(returns)))]
+
+
 def tail_statistics(returns: np.ndarray) -> dict[str, float]:
     """Mean, std, the 5 % quantile, CVaR_0.05 (the mean of the worst ceil(5 %) of the episodes) and the minimum."""
-    worst = np.sort(returns)[: max(1, math.ceil(0.05 * len(returns)))]
     return {
         "mean": float(returns.mean()),
         "std": float(returns.std(ddof=1)),
         "q05": float(np.quantile(returns, 0.05)),
-        "cvar_0.05": float(worst.mean()),
+        "cvar_0.05": float(returns[worst_episodes(returns)].mean()),
         "min": float(returns.min()),
     }
 
@@ -161,13 +165,13 @@ def evaluate(model: Path, args: Args) -> dict:
 
 def statistics(summaries: list[dict]) -> dict:
     """The table's numbers of one run's evaluation summary, or of several pooled; ``tail_*`` describe the
-    worst ceil(5 %) of the episodes, those CVaR_0.05 averages: how many tripped, how many were not done
-    (trips and time-outs), and their mean simulated time."""
+    worst episodes, those CVaR_0.05 averages: how many tripped, how many were not done (trips and time-outs),
+    and their mean simulated time."""
     returns = np.concatenate([summary["returns"] for summary in summaries])
     done = np.concatenate([summary["done_flags"] for summary in summaries]).astype(bool)
     tripped = np.concatenate([summary["trip_flags"] for summary in summaries]).astype(bool)
     times = np.concatenate([summary["times"] for summary in summaries]).astype(float)
-    worst = np.argsort(returns, kind="stable")[: max(1, math.ceil(0.05 * len(returns)))]
+    worst = worst_episodes(returns)
     return {
         "episodes": len(returns),
         **tail_statistics(returns),

@@ -1,9 +1,11 @@
 """scripts/benchmarks/blow_out_objectives.py: the 120 s return prefers the single deep blow, holding the
 level for ever (what bootstrapping through the time limit learns) a shallow blow and top-ups."""
 
+import re
 from pathlib import Path
 
 import pytest
+import torch
 
 from conftest import load_script
 
@@ -27,6 +29,18 @@ def test_a_model_s_episode_is_taken_apart_term_by_term(capsys):
     objectives.main(objectives.Args(**{**vars(args), "models": (str(REPO / "models" / "blow_out_qrdqn.pt"),)}))
     line = capsys.readouterr().out.splitlines()[-1]
     assert "open [0, 23), [57, 69), [103, 118), 92.18" in line and "switch -4.80 (-3.20)" in line
+
+
+def test_the_open_intervals_are_in_seconds_where_a_decision_holds_several_steps(tmp_path, capsys):
+    saved = torch.load(REPO / "models" / "blow_out_qrdqn.pt", weights_only=False)
+    saved["args"]["action_repeat"] = 4  # the same network, deciding every 4 s
+    torch.save(saved, tmp_path / "repeat_4.pt")
+    args = objectives.Args(gammas=(0.99,), horizon=120, lows=(0.15, 0.16, 0.01), highs=(0.39, 0.40, 0.01))
+    objectives.main(objectives.Args(**{**vars(args), "models": (str(tmp_path / "repeat_4.pt"),)}))
+    bounds = [
+        int(bound) for pair in re.findall(r"\[(\d+), (\d+)\)", capsys.readouterr().out.splitlines()[-1]) for bound in pair
+    ]
+    assert bounds and all(bound % 4 == 0 for bound in bounds) and max(bounds) > 30
 
 
 def test_bad_input_stops_with_a_message():

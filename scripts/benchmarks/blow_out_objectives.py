@@ -122,7 +122,8 @@ def main(args: Args) -> dict:
                 terms[name] = terms.get(name, 0.0) + value
             done = terminated or truncated
         model_env.close()
-        opened = ", ".join(f"[{a}, {b})" for a, b in open_intervals(actions))
+        seconds = saved["args"].get("action_repeat", 1) * model_env.unwrapped.step_size  # per decision
+        opened = ", ".join(f"[{a * seconds:g}, {b * seconds:g})" for a, b in open_intervals(actions))
         print(f"{path}: open {opened}, {total:.2f}: ", end="")
         print(", ".join(f"{name} {value:.2f} ({value - best_terms[name]:+.2f})" for name, value in terms.items()))
     return best

@@ -21,7 +21,12 @@ def test_the_objectives_rank_the_deep_and_the_shallow_blow_apart(capsys):
     assert best["120 s, γ 0.99"]["low"] == pytest.approx(0.15)
     assert best["hold, γ 0.99"]["low"] == pytest.approx(0.27)
     assert best["hold, γ 0.99"]["120 s"] == pytest.approx(95.58, abs=0.01)
-    assert "the best schedule: open [0, 40), 97.38" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "the best schedule: open [0, 40), 97.38" in out
+    # only the blows closing at 40 and 41 s end within 1 % of the best: a second early, the level ends above the band
+    single_blows = dict(re.findall(r"open \[0, (\d+)\): ([\d.]+), lowest", out))
+    assert [int(c) for c, value in single_blows.items() if float(value) >= 96.41] == [40, 41]
+    assert float(single_blows["39"]) == pytest.approx(94.79, abs=0.01)
 
 
 def test_a_model_s_episode_is_taken_apart_term_by_term(capsys):

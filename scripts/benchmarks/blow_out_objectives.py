@@ -13,7 +13,9 @@ gives for each objective the pair it ranks best and what that pair earns in the 
   estimates)
 - ``120 s, γ``: the discounted return of the first 120 s (what a time-aware agent estimates)
 
-With ``--models``, each saved model's greedy episode on ``BlowOut-v0`` too: its open intervals
+The single blows closing at each of ``--close-times`` show how narrow the optimum is: a second
+early and the level leaves the band's top before the end, a second or two late and it falls below
+the bottom. With ``--models``, each saved model's greedy episode on ``BlowOut-v0`` too: its open intervals
 and the return's terms beside the best schedule's, which show where its points go.
 
     python scripts/benchmarks/blow_out_objectives.py --gammas 0.99 0.995 1.0
@@ -45,6 +47,8 @@ class Args:
     """the closing levels tried (m): start, stop, step"""
     highs: tuple[float, float, float] = (0.30, 0.395, 0.005)
     """the opening levels tried (m): start, stop, step"""
+    close_times: tuple[int, int] = (36, 45)
+    """the single blows compared: closing at each second of [start, stop)"""
     models: tuple[str, ...] = ()
     """saved blow-out models whose greedy episodes to take apart"""
 
@@ -63,6 +67,17 @@ def rollout(env, steps: int, policy) -> tuple[np.ndarray, dict[str, float]]:
         if terminated:  # an FMU failure
             break
     return np.array(rewards), terms
+
+
+def single_blow(env, closes: int) -> tuple[float, float, float]:
+    """The 120 s return of the valve open for [0, closes) s and then closed, and the lowest and the last level (m)."""
+    env.reset(seed=0)
+    total, levels = 0.0, []
+    for t in range(EPISODE_STEPS):
+        _, reward, _, _, info = env.step(int(t < closes))
+        total += reward
+        levels.append(info["outputs"]["water_level"])
+    return total, min(levels), levels[-1]
 
 
 def threshold_policy(low: float, high: float):
@@ -107,6 +122,11 @@ def main(args: Args) -> dict:
     best_rewards, best_terms = rollout(env, EPISODE_STEPS, lambda t, level: int(t < BEST_SCHEDULE_CLOSES))
     print(f"\nthe best schedule: open [0, {BEST_SCHEDULE_CLOSES}), {best_rewards.sum():.2f}: ", end="")
     print(", ".join(f"{name} {value:.2f}" for name, value in best_terms.items()))
+    band = env.level_min * env.w_max, env.level_max * env.w_max
+    print(f"\nsingle blows (the band: [{band[0]:.3f}, {band[1]:.3f}] m)")
+    for closes in range(*args.close_times):
+        total, lowest, last = single_blow(env, closes)
+        print(f"open [0, {closes}): {total:.2f}, lowest level {lowest:.4f} m, at 120 s {last:.4f} m")
     env.close()
     for path in args.models:
         model, saved = load_saved_model(path)

@@ -1,7 +1,10 @@
 """scripts/benchmarks/blow_out_objectives.py: the 120 s return prefers the single deep blow, holding the
 level for ever (what bootstrapping through the time limit learns) a shallow blow and top-ups."""
 
+import os
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -51,3 +54,33 @@ def test_the_open_intervals_are_in_seconds_where_a_decision_holds_several_steps(
 def test_bad_input_stops_with_a_message():
     with pytest.raises(SystemExit, match="--horizon must be at least 120"):
         objectives.main(objectives.Args(horizon=60))
+
+
+def test_a_time_observing_model_s_action_values_stand_beside_the_true_ones(tmp_path, capsys):
+    flags = "--env-kwargs max_time 120 --gamma 1.0 --total-timesteps 1500 --learning-starts 500 --buffer-size 1500"
+    flags += " --batch-size 32 --eval-interval 0 --eval-episodes 1 --save-model"
+    run = subprocess.run(
+        [sys.executable, str(REPO / "algos" / "qrdqn.py"), *flags.split()],
+        cwd=tmp_path,
+        env=dict(os.environ, OMP_NUM_THREADS="1"),
+        capture_output=True,
+        text=True,
+    )
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    (model,) = tmp_path.glob("runs/*/qrdqn.pt")
+    args = objectives.Args(gammas=(1.0,), horizon=120, lows=(0.15, 0.16, 0.01), highs=(0.39, 0.40, 0.01))
+    objectives.main(objectives.Args(**{**vars(args), "models": (str(model),), "action_values": 30}))
+    rows = {int(line.split()[0]): [float(v) for v in line.split()[1:]] for line in capsys.readouterr().out.splitlines()[-8:]}
+    assert sorted(rows) == [0, 30, 37, 38, 39, 40, 60, 90]
+    # true values: the best schedule's return from the start; a closed valve holds the level in the band to the end
+    assert rows[0][4] == pytest.approx(97.38, abs=0.01)
+    assert rows[60][2] == pytest.approx(60.0) and rows[90][2] == pytest.approx(30.0)
+    assert rows[39][6] == pytest.approx(1.0, abs=0.01) and rows[40][6] == pytest.approx(-0.2, abs=0.01)
+
+
+def test_action_values_need_a_model_that_observes_the_time():
+    args = objectives.Args(gammas=(0.99,), horizon=120, lows=(0.15, 0.16, 0.01), highs=(0.39, 0.40, 0.01))
+    with pytest.raises(SystemExit, match="--action-values needs a model trained with --env-kwargs max_time 120"):
+        objectives.main(
+            objectives.Args(**{**vars(args), "models": (str(REPO / "models" / "blow_out_qrdqn.pt"),), "action_values": 10})
+        )

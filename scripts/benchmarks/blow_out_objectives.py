@@ -16,7 +16,12 @@ gives for each objective the pair it ranks best and what that pair earns in the 
 The single blows closing at each of ``--close-times`` show how narrow the optimum is: a second
 early and the level leaves the band's top before the end, a second or two late and it falls below
 the bottom. With ``--models``, each saved model's greedy episode on ``BlowOut-v0`` too: its open intervals
-and the return's terms beside the best schedule's, which show where its points go.
+and the return's terms beside the best schedule's, which show where its points go. With
+``--action-values`` as well, for a model that observes the time (``max_time=120``): at every
+``--action-values``-th second along the best schedule, the expected returns the model learnt for
+closing and for opening the valve beside the true ones, each the return of that action and the best
+rest of the episode with at most two more switches (discounted by the model's γ; exact for a valve
+that stays closed to the end).
 
     python scripts/benchmarks/blow_out_objectives.py --gammas 0.99 0.995 1.0
 """
@@ -29,6 +34,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, where the shared modules are
 from analysis_common import greedy_actions, load_saved_model, make_env, open_intervals, run_cli
@@ -51,6 +57,8 @@ class Args:
     """the single blows compared: closing at each second of [start, stop)"""
     models: tuple[str, ...] = ()
     """saved blow-out models whose greedy episodes to take apart"""
+    action_values: int = 0
+    """every this many seconds along the best schedule, each time-observing model's learnt and true action values (0: none)"""
 
 
 def rollout(env, steps: int, policy) -> tuple[np.ndarray, dict[str, float]]:
@@ -78,6 +86,63 @@ def single_blow(env, closes: int) -> tuple[float, float, float]:
         total += reward
         levels.append(info["outputs"]["water_level"])
     return total, min(levels), levels[-1]
+
+
+def best_rest(env, t: int, previous: int, switches: int, gamma: float) -> float:
+    """The best discounted return of seconds t, t + 1, ... of the episode from the environment's state, with at
+    most `switches` valve switches (depth first, cutting a branch that could not win with a perfect remainder)."""
+    r_max, best = env.reward_range[1], [-np.inf]
+
+    def explore(t: int, previous: int, switches: int, gained: float, weight: float) -> None:
+        if t == EPISODE_STEPS:
+            best[0] = max(best[0], gained)
+            return
+        if gained + weight * (EPISODE_STEPS - t) * r_max <= best[0]:
+            return
+        options = [previous] + ([1 - previous] if switches else [])
+        snapshot = env.save_state() if len(options) > 1 else None
+        for i, action in enumerate(options):
+            if i:
+                env.restore_state(snapshot)
+            _, reward, terminated, _, _ = env.step(action)
+            if terminated:  # the end at 120 s
+                best[0] = max(best[0], gained + weight * reward)
+            else:
+                explore(t + 1, action, switches - (action != previous), gained + weight * reward, weight * gamma)
+
+    explore(t, previous, switches, 0.0, 1.0)
+    return best[0]
+
+
+def action_values(model, saved: dict, every: int) -> None:
+    """The model's learnt expected returns of closing and opening along the best schedule, beside the true ones."""
+    if saved["args"].get("env_kwargs", {}).get("max_time") != EPISODE_STEPS or saved["args"].get("action_repeat", 1) != 1:
+        raise SystemExit(
+            f"error: --action-values needs a model trained with --env-kwargs max_time {EPISODE_STEPS} and one decision a "
+            "second: one that does not see the time learns the return of holding the level for ever, not of the episode"
+        )
+    gamma = saved["args"]["gamma"]
+    env = make_env("BlowOut-v0", saved).unwrapped
+    obs, info = env.reset(seed=0)
+    print("  t (s)   level (m)   learnt close  true close   learnt open  true open   learnt gap  true gap")
+    for t in range(EPISODE_STEPS):
+        action = int(t < BEST_SCHEDULE_CLOSES)
+        if t % every == 0 or BEST_SCHEDULE_CLOSES - 3 <= t <= BEST_SCHEDULE_CLOSES:
+            with torch.no_grad():
+                learnt = model.q_values(torch.as_tensor(obs[None], dtype=torch.float32))[0].numpy()
+            snapshot, true = env.save_state(), []
+            for a in (0, 1):
+                env.restore_state(snapshot)
+                _, reward, terminated, _, _ = env.step(a)
+                true.append(reward + (0.0 if terminated else gamma * best_rest(env, t + 1, a, 2, gamma)))
+            env.restore_state(snapshot)
+            level = info["outputs"]["water_level"]
+            print(
+                f"{t:7d}{level:12.4f}{learnt[0]:15.2f}{true[0]:12.2f}{learnt[1]:14.2f}{true[1]:11.2f}"
+                f"{learnt[1] - learnt[0]:+13.2f}{true[1] - true[0]:+10.2f}"
+            )
+        obs, _, _, _, info = env.step(action)
+    env.close()
 
 
 def threshold_policy(low: float, high: float):
@@ -146,6 +211,8 @@ def main(args: Args) -> dict:
         opened = ", ".join(f"[{a * seconds:g}, {b * seconds:g})" for a, b in open_intervals(actions))
         print(f"{path}: open {opened}, {total:.2f}: ", end="")
         print(", ".join(f"{name} {value:.2f} ({value - best_terms[name]:+.2f})" for name, value in terms.items()))
+        if args.action_values:
+            action_values(model, saved, args.action_values)
     return best
 
 

@@ -67,23 +67,32 @@ def count_schedules(horizon: int, max_switches: int) -> int:
     return total
 
 
-def search(env: envs.FMUEnv, horizon: int, max_switches: int, seed: int = 0, incumbent: Result | None = None) -> Result:
-    """The best schedule with at most `max_switches` switches on the plant of `seed`. A known schedule
-    (`incumbent`, e.g. the best with fewer switches) cuts every branch that cannot beat it from the start."""
+def best_continuation(
+    env: envs.FMUEnv,
+    t: int,
+    horizon: int,
+    previous: int,
+    max_switches: int,
+    gamma: float = 1.0,
+    incumbent: tuple[float, list[int]] = (-math.inf, []),
+) -> tuple[float, list[int], int]:
+    """The best return of steps t, ..., horizon - 1 from the environment's present state (each step's reward
+    discounted by gamma per step after t), with at most `max_switches` changes of the action from `previous`: the
+    return, its actions and the steps simulated. A known (return, actions) `incumbent` cuts every branch that cannot
+    beat it; the environment is left in some state of the search."""
     r_max = env.reward_range[1]
-    best = {"return": -math.inf, "schedule": []}
-    if incumbent is not None:
-        best = {"return": incumbent.best_return, "schedule": list(incumbent.schedule)}
+    best = {"return": incumbent[0], "schedule": list(incumbent[1])}
     steps = 0
     schedule: list[int] = []
 
-    def explore(t: int, previous: int, switches: int, gained: float) -> None:
+    def explore(t: int, previous: int, switches: int, gained: float, weight: float) -> None:
         nonlocal steps
         if t == horizon:
             if gained > best["return"]:
                 best["return"], best["schedule"] = gained, list(schedule)
             return
-        if gained + (horizon - t) * r_max <= best["return"]:
+        left = horizon - t
+        if gained + weight * r_max * (left if gamma == 1 else (1 - gamma**left) / (1 - gamma)) <= best["return"]:
             return  # even a perfect remainder cannot win
         options = [previous] + ([1 - previous] if switches < max_switches else [])
         snapshot = env.save_state() if len(options) > 1 else None
@@ -93,20 +102,26 @@ def search(env: envs.FMUEnv, horizon: int, max_switches: int, seed: int = 0, inc
             _, reward, terminated, truncated, _ = env.step(action)
             steps += 1
             schedule.append(action)
-            if terminated:  # the task has none; a failure ends this branch
-                if gained + reward > best["return"]:
-                    best["return"], best["schedule"] = gained + reward, list(schedule)
+            if terminated:  # a failure, or the end of a task that observes the time, ends this branch
+                if gained + weight * reward > best["return"]:
+                    best["return"], best["schedule"] = gained + weight * reward, list(schedule)
             else:
-                explore(t + 1, action, switches + (action != previous), gained + reward)
+                explore(t + 1, action, switches + (action != previous), gained + weight * reward, weight * gamma)
             schedule.pop()
 
+    sys.setrecursionlimit(max(sys.getrecursionlimit(), 4 * horizon))
+    explore(t, previous, 0, 0.0, 1.0)
+    return best["return"], best["schedule"], steps
+
+
+def search(env: envs.FMUEnv, horizon: int, max_switches: int, seed: int = 0, incumbent: Result | None = None) -> Result:
+    """The best schedule with at most `max_switches` switches on the plant of `seed`. A known schedule
+    (`incumbent`, e.g. the best with fewer switches) cuts every branch that cannot beat it from the start."""
     env.reset(seed=seed)
-    sys.setrecursionlimit(max(1000, 4 * horizon))
     start = time.perf_counter()
-    explore(0, 0, 0, 0.0)
-    return Result(
-        seed, best["return"], best["schedule"], count_schedules(horizon, max_switches), steps, time.perf_counter() - start
-    )
+    known = (incumbent.best_return, incumbent.schedule) if incumbent is not None else (-math.inf, [])
+    best_return, schedule, steps = best_continuation(env, 0, horizon, 0, max_switches, incumbent=known)
+    return Result(seed, best_return, schedule, count_schedules(horizon, max_switches), steps, time.perf_counter() - start)
 
 
 def deepening_search(env: envs.FMUEnv, horizon: int, max_switches: int, seed: int) -> Result:

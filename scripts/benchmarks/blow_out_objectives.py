@@ -38,6 +38,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # scripts/, where the shared modules are
 from analysis_common import greedy_actions, load_saved_model, make_env, open_intervals, run_cli
+from best_schedule import best_continuation
 
 EPISODE_STEPS = 120
 BEST_SCHEDULE_CLOSES = 40  # s, BENCHMARKS.md §1
@@ -88,32 +89,6 @@ def single_blow(env, closes: int) -> tuple[float, float, float]:
     return total, min(levels), levels[-1]
 
 
-def best_rest(env, t: int, previous: int, switches: int, gamma: float) -> float:
-    """The best discounted return of seconds t, t + 1, ... of the episode from the environment's state, with at
-    most `switches` valve switches (depth first, cutting a branch that could not win with a perfect remainder)."""
-    r_max, best = env.reward_range[1], [-np.inf]
-
-    def explore(t: int, previous: int, switches: int, gained: float, weight: float) -> None:
-        if t == EPISODE_STEPS:
-            best[0] = max(best[0], gained)
-            return
-        if gained + weight * (EPISODE_STEPS - t) * r_max <= best[0]:
-            return
-        options = [previous] + ([1 - previous] if switches else [])
-        snapshot = env.save_state() if len(options) > 1 else None
-        for i, action in enumerate(options):
-            if i:
-                env.restore_state(snapshot)
-            _, reward, terminated, _, _ = env.step(action)
-            if terminated:  # the end at 120 s
-                best[0] = max(best[0], gained + weight * reward)
-            else:
-                explore(t + 1, action, switches - (action != previous), gained + weight * reward, weight * gamma)
-
-    explore(t, previous, switches, 0.0, 1.0)
-    return best[0]
-
-
 def action_values(model, saved: dict, every: int) -> None:
     """The model's learnt expected returns of closing and opening along the best schedule, beside the true ones."""
     if saved["args"].get("env_kwargs", {}).get("max_time") != EPISODE_STEPS or saved["args"].get("action_repeat", 1) != 1:
@@ -134,7 +109,8 @@ def action_values(model, saved: dict, every: int) -> None:
             for a in (0, 1):
                 env.restore_state(snapshot)
                 _, reward, terminated, _, _ = env.step(a)
-                true.append(reward + (0.0 if terminated else gamma * best_rest(env, t + 1, a, 2, gamma)))
+                rest = 0.0 if terminated else best_continuation(env, t + 1, EPISODE_STEPS, a, 2, gamma)[0]
+                true.append(reward + gamma * rest)
             env.restore_state(snapshot)
             level = info["outputs"]["water_level"]
             print(

@@ -62,31 +62,22 @@ class Args:
     """every this many seconds along the best schedule, each time-observing model's learnt and true action values (0: none)"""
 
 
-def rollout(env, steps: int, policy) -> tuple[np.ndarray, dict[str, float]]:
-    """Rewards of `steps` steps of policy(t, level) from the reset, and the first 120 s's reward terms."""
+def rollout(env, steps: int, policy) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
+    """Rewards and levels (m, after each step) of `steps` steps of policy(t, level) from the reset, and the first
+    120 s's reward terms."""
     obs, info = env.reset(seed=0)
-    level, rewards, terms = info["outputs"]["water_level"], [], {}
+    level, rewards, levels, terms = info["outputs"]["water_level"], [], [], {}
     for t in range(steps):
         _, reward, terminated, _, info = env.step(policy(t, level))
         level = info["outputs"]["water_level"]
         rewards.append(reward)
+        levels.append(level)
         if t < EPISODE_STEPS:
             for name, value in info["reward_terms"].items():
                 terms[name] = terms.get(name, 0.0) + value
         if terminated:  # an FMU failure
             break
-    return np.array(rewards), terms
-
-
-def single_blow(env, closes: int) -> tuple[float, float, float]:
-    """The 120 s return of the valve open for [0, closes) s and then closed, and the lowest and the last level (m)."""
-    env.reset(seed=0)
-    total, levels = 0.0, []
-    for t in range(EPISODE_STEPS):
-        _, reward, _, _, info = env.step(int(t < closes))
-        total += reward
-        levels.append(info["outputs"]["water_level"])
-    return total, min(levels), levels[-1]
+    return np.array(rewards), np.array(levels), terms
 
 
 def action_values(model, saved: dict, every: int) -> None:
@@ -144,7 +135,7 @@ def main(args: Args) -> dict:
         for high in np.arange(*args.highs):
             if high <= low:
                 continue
-            rewards, _ = rollout(env, args.horizon, threshold_policy(low, high))
+            rewards, _, _ = rollout(env, args.horizon, threshold_policy(low, high))
             if len(rewards) < args.horizon:
                 continue
             row = {"low": low, "high": high, "120 s": rewards[:EPISODE_STEPS].sum()}
@@ -160,14 +151,14 @@ def main(args: Args) -> dict:
         best[objective] = row
         print(f"{objective:<16}{row['low']:14.3f}{row['high']:13.3f}{row['120 s']:18.2f}")
 
-    best_rewards, best_terms = rollout(env, EPISODE_STEPS, lambda t, level: int(t < BEST_SCHEDULE_CLOSES))
+    best_rewards, _, best_terms = rollout(env, EPISODE_STEPS, lambda t, level: int(t < BEST_SCHEDULE_CLOSES))
     print(f"\nthe best schedule: open [0, {BEST_SCHEDULE_CLOSES}), {best_rewards.sum():.2f}: ", end="")
     print(", ".join(f"{name} {value:.2f}" for name, value in best_terms.items()))
     band = env.level_min * env.w_max, env.level_max * env.w_max
     print(f"\nsingle blows (the band: [{band[0]:.3f}, {band[1]:.3f}] m)")
     for closes in range(*args.close_times):
-        total, lowest, last = single_blow(env, closes)
-        print(f"open [0, {closes}): {total:.2f}, lowest level {lowest:.4f} m, at 120 s {last:.4f} m")
+        rewards, levels, _ = rollout(env, EPISODE_STEPS, lambda t, level: int(t < closes))
+        print(f"open [0, {closes}): {rewards.sum():.2f}, lowest level {levels.min():.4f} m, at 120 s {levels[-1]:.4f} m")
     env.close()
     for path in args.models:
         model, saved = load_saved_model(path)

@@ -92,6 +92,10 @@ class Args:
     """the number n of cosines cos(π i τ) embedding a level τ (thesis eq. 25)"""
     kappa: float = 1.0
     """the threshold kappa of the quantile Huber loss (quadratic for |error| <= kappa, linear beyond)"""
+    kappa_end: Optional[float] = None
+    """kappa over the run's last --kappa-end-fraction (None: --kappa to the end). Inside kappa the loss is quadratic and pulls each quantile towards the middle: at the tails that lifts what early failures left, but backup after backup the distribution ends narrower than the return's (BENCHMARKS.md §5); a small kappa at the end lets it widen back"""
+    kappa_end_fraction: float = 0.1
+    """the share of the run, at its end, that trains with --kappa-end"""
     risk_measure: Literal["neutral", "cvar", "wang", "cpw", "pow"] = "neutral"
     """the distortion risk measure β of the actions (greedy and target), applied to the fractions they use"""
     risk_eta: Optional[float] = None
@@ -181,6 +185,10 @@ def check_args(args: Args) -> None:
         errors.append(f"--ent-coef ({args.ent_coef}) must not be negative: it rewards spread-out fractions.")
     if args.kappa <= 0:
         errors.append(f"--kappa ({args.kappa}) must be positive (a small kappa approaches the plain quantile loss).")
+    if args.kappa_end is not None and not args.kappa_end > 0:
+        errors.append(f"--kappa-end ({args.kappa_end}) must be positive (None: --kappa to the end).")
+    if not 0 < args.kappa_end_fraction <= 1:
+        errors.append(f"--kappa-end-fraction ({args.kappa_end_fraction}) must lie in (0, 1].")
     if args.risk_measure == "cvar" and not 0 < args.risk_eta <= 1:
         errors.append(f"--risk-eta ({args.risk_eta}) of cvar is the fraction of worst returns: it must lie in (0, 1].")
     if args.risk_measure == "cpw" and args.risk_eta < 0.28:
@@ -777,6 +785,13 @@ def linear_schedule(start_e: float, end_e: float, duration: float, t: int) -> fl
     return end_e if t >= duration else start_e + (end_e - start_e) * t / duration
 
 
+def huber_threshold(args: Args, step: int) -> float:
+    """The quantile Huber loss's kappa at this step: --kappa, then --kappa-end over the run's last --kappa-end-fraction."""
+    if args.kappa_end is not None and step >= (1 - args.kappa_end_fraction) * args.total_timesteps:
+        return args.kappa_end
+    return args.kappa
+
+
 def n_multiples(start: int, length: int, interval: int) -> int:
     """How many multiples of `interval` lie in [start, start + length): one iteration of `length` envs."""
     return (start + length - 1) // interval - (start - 1) // interval
@@ -992,7 +1007,9 @@ def main(args: Args) -> None:
                     quantiles_at_taus = q_network(embedding, taus[:, 1:-1])[batch_idx, :, data.actions]
                 widths = taus.diff(dim=1).detach()  # the probabilities of the levels τ̂
                 demo_weights = None if args.demo_td_loss else 1 - data.demos
-                td_loss = quantile_huber_loss(quantiles, tau_hats, target_quantiles, widths, args.kappa, demo_weights)
+                td_loss = quantile_huber_loss(
+                    quantiles, tau_hats, target_quantiles, widths, huber_threshold(args, global_step), demo_weights
+                )
                 loss = td_loss
                 if args.demo_margin > 0:  # on the expected return, the fraction-weighted quantiles
                     q_values = (widths[:, :, None] * all_quantiles).sum(1)

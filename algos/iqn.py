@@ -94,6 +94,10 @@ class Args:
     """the number n of cosines cos(π i τ) embedding a level τ (thesis eq. 25)"""
     kappa: float = 1.0
     """the threshold kappa of the quantile Huber loss (quadratic for |error| <= kappa, linear beyond)"""
+    kappa_end: Optional[float] = None
+    """kappa over the run's last --kappa-end-fraction (None: --kappa to the end). Inside kappa the loss is quadratic and pulls each quantile towards the middle: at the tails that lifts what early failures left, but backup after backup the distribution ends narrower than the return's (BENCHMARKS.md §5); a small kappa at the end lets it widen back"""
+    kappa_end_fraction: float = 0.1
+    """the share of the run, at its end, that trains with --kappa-end"""
     risk_measure: Literal["neutral", "cvar", "wang", "cpw", "pow"] = "neutral"
     """the distortion risk measure β of the actions (greedy and target): the policy maximises E[F⁻¹(β(τ))]"""
     risk_eta: Optional[float] = None
@@ -177,6 +181,10 @@ def check_args(args: Args) -> None:
         errors.append("--num-tau-samples, --num-tau-prime-samples, --num-quantile-samples and --num-cosines must be >= 1.")
     if args.kappa <= 0:
         errors.append(f"--kappa ({args.kappa}) must be positive (a small kappa approaches the plain quantile loss).")
+    if args.kappa_end is not None and not args.kappa_end > 0:
+        errors.append(f"--kappa-end ({args.kappa_end}) must be positive (None: --kappa to the end).")
+    if not 0 < args.kappa_end_fraction <= 1:
+        errors.append(f"--kappa-end-fraction ({args.kappa_end_fraction}) must lie in (0, 1].")
     if args.risk_measure == "cvar" and not 0 < args.risk_eta <= 1:
         errors.append(f"--risk-eta ({args.risk_eta}) of cvar is the fraction of worst returns: it must lie in (0, 1].")
     if args.risk_measure == "cpw" and args.risk_eta < 0.28:
@@ -721,6 +729,13 @@ def linear_schedule(start_e: float, end_e: float, duration: float, t: int) -> fl
     return end_e if t >= duration else start_e + (end_e - start_e) * t / duration
 
 
+def huber_threshold(args: Args, step: int) -> float:
+    """The quantile Huber loss's kappa at this step: --kappa, then --kappa-end over the run's last --kappa-end-fraction."""
+    if args.kappa_end is not None and step >= (1 - args.kappa_end_fraction) * args.total_timesteps:
+        return args.kappa_end
+    return args.kappa
+
+
 def n_multiples(start: int, length: int, interval: int) -> int:
     """How many multiples of `interval` lie in [start, start + length): one iteration of `length` envs."""
     return (start + length - 1) // interval - (start - 1) // interval
@@ -936,7 +951,9 @@ def main(args: Args) -> None:
                 all_quantiles = q_network(data.obs, taus)
                 quantiles = all_quantiles[batch_idx, :, data.actions]
                 demo_weights = None if args.demo_td_loss else 1 - data.demos
-                td_loss = quantile_huber_loss(quantiles, taus, target_quantiles, args.kappa, demo_weights)
+                td_loss = quantile_huber_loss(
+                    quantiles, taus, target_quantiles, huber_threshold(args, global_step), demo_weights
+                )
                 loss = td_loss
                 if args.demo_margin > 0:  # on the expected return, the mean over the sampled levels
                     demo_loss = margin_loss(all_quantiles.mean(1), data.actions, data.demos, args.demo_margin)

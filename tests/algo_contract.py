@@ -5,6 +5,7 @@ tests need not: running a script, reading its TensorBoard events, the counting e
 of the collection loop, and the checks every script must pass live here once.
 """
 
+import inspect
 import os
 import re
 import shutil
@@ -226,6 +227,29 @@ def check_anneal_lr(module, tmp_path: Path, monkeypatch, **size_args) -> None:
         for name, rate in rates.items():
             expected = rate * (1 - 199 / 200) if anneal else rate
             assert checkpoint[name]["param_groups"][0]["lr"] == pytest.approx(expected, rel=1e-9), name
+
+
+def check_kappa_end(module, tmp_path: Path, monkeypatch, **size_args) -> None:
+    """--kappa-end 0.3 --kappa-end-fraction 0.25: the quantile Huber loss gets --kappa (2.0) at every update
+    before step 150 of 200 and 0.3 from there on; without --kappa-end, --kappa to the end."""
+    monkeypatch.chdir(tmp_path)
+    loss_fn = module.quantile_huber_loss
+    kappas = []
+
+    def recording_loss(*args, **kwargs):
+        kappas.append(inspect.signature(loss_fn).bind(*args, **kwargs).arguments["kappa"])
+        return loss_fn(*args, **kwargs)
+
+    monkeypatch.setattr(module, "quantile_huber_loss", recording_loss)
+    flags = dict(eval_interval=0, train_frequency=1, kappa=2.0, **size_args)
+    short_run(module, "kappa_end", kappa_end=0.3, kappa_end_fraction=0.25, **flags)
+    updates = 200 - 10 - 1  # one a step, from the step after --learning-starts (10) to the last (199)
+    assert len(kappas) == updates and kappas == [2.0] * (150 - 11) + [0.3] * (updates - (150 - 11))
+    kappas.clear()
+    short_run(module, "kappa_throughout", **flags)
+    assert kappas == [2.0] * updates
+    args = module.Args(total_timesteps=1000, kappa=1.0, kappa_end=0.1, kappa_end_fraction=0.1)
+    assert [module.huber_threshold(args, step) for step in (0, 899, 900, 999)] == [1.0, 1.0, 0.1, 0.1]
 
 
 def check_policy_averaging(module, tmp_path: Path, monkeypatch, **size_args) -> None:

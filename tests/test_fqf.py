@@ -18,6 +18,7 @@ from algo_contract import (
     check_env_kwargs,
     check_fmu_errors_stay_out_of_the_buffer,
     check_interrupt_and_resume,
+    check_kappa_end,
     check_learns,
     check_n_step_transitions,
     check_policy_averaging,
@@ -302,6 +303,10 @@ def test_anneal_lr_falls_linearly_to_zero(tmp_path, monkeypatch):
     check_anneal_lr(fqf, tmp_path, monkeypatch, num_fractions=5)
 
 
+def test_kappa_end_sets_the_huber_threshold_of_the_runs_last_part(tmp_path, monkeypatch):
+    check_kappa_end(fqf, tmp_path, monkeypatch, num_fractions=5)
+
+
 def test_policy_averaging_acts_with_a_moving_average_of_the_weights(tmp_path, monkeypatch):
     check_policy_averaging(fqf, tmp_path, monkeypatch, num_fractions=5)
 
@@ -326,6 +331,8 @@ BAD_FLAGS = [
     pytest.param(["--fraction-lr", "-1e-5"], "--fraction-lr (-1e-05) must not be negative", id="fraction_lr"),
     pytest.param(["--ent-coef", "-0.1"], "--ent-coef (-0.1) must not be negative", id="ent_coef"),
     pytest.param(["--kappa", "0"], "--kappa (0.0) must be positive", id="kappa"),
+    pytest.param(["--kappa-end", "0"], "--kappa-end (0.0) must be positive", id="kappa_end"),
+    pytest.param(["--kappa-end-fraction", "1.5"], "--kappa-end-fraction (1.5) must lie in (0, 1]", id="kappa_end_fraction"),
     pytest.param(["--risk-measure", "cvar", "--risk-eta", "0"], "--risk-eta (0.0) of cvar", id="cvar"),
     pytest.param(["--risk-measure", "cpw", "--risk-eta", "0.1"], "--risk-eta (0.1) of cpw must be >= 0.28", id="cpw"),
 ] + COMMON_BAD_FLAGS

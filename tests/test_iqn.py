@@ -18,6 +18,7 @@ from algo_contract import (
     check_env_kwargs,
     check_fmu_errors_stay_out_of_the_buffer,
     check_interrupt_and_resume,
+    check_kappa_end,
     check_learns,
     check_n_step_transitions,
     check_policy_averaging,
@@ -250,6 +251,10 @@ def test_anneal_lr_falls_linearly_to_zero(tmp_path, monkeypatch):
     check_anneal_lr(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7)
 
 
+def test_kappa_end_sets_the_huber_threshold_of_the_runs_last_part(tmp_path, monkeypatch):
+    check_kappa_end(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7)
+
+
 def test_policy_averaging_acts_with_a_moving_average_of_the_weights(tmp_path, monkeypatch):
     check_policy_averaging(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7)
 
@@ -274,6 +279,8 @@ BAD_FLAGS = [
     pytest.param(["--num-tau-samples", "0"], "--num-tau-samples, --num-tau-prime-samples", id="taus"),
     pytest.param(["--num-cosines", "0"], "--num-quantile-samples and --num-cosines must be >= 1", id="cosines"),
     pytest.param(["--kappa", "0"], "--kappa (0.0) must be positive", id="kappa"),
+    pytest.param(["--kappa-end", "0"], "--kappa-end (0.0) must be positive", id="kappa_end"),
+    pytest.param(["--kappa-end-fraction", "1.5"], "--kappa-end-fraction (1.5) must lie in (0, 1]", id="kappa_end_fraction"),
     pytest.param(["--risk-measure", "cvar", "--risk-eta", "1.5"], "--risk-eta (1.5) of cvar", id="cvar"),
     pytest.param(["--risk-measure", "cpw", "--risk-eta", "0.1"], "--risk-eta (0.1) of cpw must be >= 0.28", id="cpw"),
     pytest.param(["--env-id", "FrozenLake-v1"], "needs a 1-D Box", id="observations"),

@@ -16,6 +16,7 @@ from algo_contract import (
     check_env_kwargs,
     check_fmu_errors_stay_out_of_the_buffer,
     check_interrupt_and_resume,
+    check_kappa_end,
     check_learns,
     check_n_step_transitions,
     check_policy_averaging,
@@ -116,6 +117,10 @@ def test_anneal_lr_falls_linearly_to_zero(tmp_path, monkeypatch):
     check_anneal_lr(qrdqn, tmp_path, monkeypatch, n_quantiles=11)
 
 
+def test_kappa_end_sets_the_huber_threshold_of_the_runs_last_part(tmp_path, monkeypatch):
+    check_kappa_end(qrdqn, tmp_path, monkeypatch, n_quantiles=11)
+
+
 def test_policy_averaging_acts_with_a_moving_average_of_the_weights(tmp_path, monkeypatch):
     check_policy_averaging(qrdqn, tmp_path, monkeypatch, n_quantiles=11)
 
@@ -137,6 +142,8 @@ def test_steps_that_ended_with_an_fmu_error_stay_out_of_the_buffer(tmp_path, mon
 BAD_FLAGS = [
     pytest.param(["--n-quantiles", "0"], "at least 1 quantile", id="quantiles"),
     pytest.param(["--kappa", "0"], "--kappa (0.0) must be positive", id="kappa"),
+    pytest.param(["--kappa-end", "0"], "--kappa-end (0.0) must be positive", id="kappa_end"),
+    pytest.param(["--kappa-end-fraction", "1.5"], "--kappa-end-fraction (1.5) must lie in (0, 1]", id="kappa_end_fraction"),
 ] + COMMON_BAD_FLAGS
 
 

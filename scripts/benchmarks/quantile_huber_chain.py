@@ -8,11 +8,13 @@ a terminal state; its discounted return from the start is normal, with mean
 (``quantile_huber_loss`` of ``algos/qrdqn.py``) from ``--n-step`` targets
 ``R + gamma^k theta(s_t+k)``, R the k rewards' discounted sum: at every iteration every state
 draws ``--samples`` such targets, and Adam takes one step on all states at once, its learning
-rate falling linearly to 0 over ``--iterations``.
+rate falling linearly to 0 over ``--iterations``. Each row starts at its state's true mean with no
+spread, so that the spread at the end is what the backups built.
 
 The defaults are the pump start-up's scale on ``PumpStartUpNoisy-v0`` (BENCHMARKS.md §5): about
 100 decisions to the end, -0.7 a decision, gamma 0.998, 10-step returns, 50 quantiles, and a
-true start-state std of 4.5, so that one target's ten rewards spread about as far as kappa 1.
+true start-state std of 4.1 (the pump's 3.4-5.0), so that one target's ten rewards spread about
+as far as kappa 1 (std 1.4).
 Inside kappa the loss is quadratic and a quantile there moves like an expectile, which lies
 nearer the mean; one backup narrows the distribution a little, and the next backup starts from
 the narrowed one, so the shortfall adds up along the chain.
@@ -86,8 +88,8 @@ def learn_chain(args: Args, kappa: float) -> np.ndarray:
     loss_of = import_script(QRDQN).quantile_huber_loss
     generator = torch.Generator().manual_seed(args.seed)
     # every row starts at its state's true mean with no spread: the spread at the end is what the backups build
-    to_go = torch.flip(torch.cumsum(torch.flip(args.gamma ** torch.arange(args.length, dtype=torch.float64), [0]), 0), [0])
-    mean_to_go = -args.cost * torch.cat([to_go / args.gamma ** torch.arange(args.length), torch.zeros(1)])
+    sums = torch.cumsum(args.gamma ** torch.arange(args.length, dtype=torch.float64), 0)  # k decisions: sums[k - 1]
+    mean_to_go = torch.cat([-args.cost * sums.flip(0), torch.zeros(1, dtype=torch.float64)])  # state s: length - s left
     theta = mean_to_go[:, None].repeat(1, args.n_quantiles).requires_grad_()
     optimizer = torch.optim.Adam([theta], lr=args.learning_rate)
     schedule = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda i: 1 - i / args.iterations)

@@ -12,7 +12,7 @@ import gymnasium as gym
 import numpy as np
 
 from envs.fmu_env import FMUEnv, whole_steps
-from envs.specs import DiscreteActions, MultiDiscreteActions, Observation, ParameterValue, Uniform, ValveFlow
+from envs.specs import DiscreteActions, FMUEnvError, MultiDiscreteActions, Observation, ParameterValue, Uniform, ValveFlow
 
 #: The 19 observed FMU outputs, in the order of the thesis's Table 6.1.
 OBSERVATIONS: tuple[str, ...] = (
@@ -220,6 +220,13 @@ class PumpStartUpEnv(FMUEnv):
     (+-0.2 m³/s), a difference a small network hardly resolves, so an agent that holds the
     flow just outside the band never finishes.
 
+    ``observe_flow_target_time=True`` appends, after it, how long the flow has been at its
+    target in a row (the FMU output ``flow_target_time``) as a share of the ``t_done``
+    that ends the start-up, in [0, 1] (seconds in SI units). Why: without it the 19
+    states do not tell how far the 15 s hold has gone, so on ``PumpStartUpNoisy-v0``
+    the observation is not Markov over the last 25 decisions, and a return distribution
+    learnt by bootstrapping is not the greedy policy's there (BENCHMARKS.md §5).
+
     Action, one command every 0.2 s for the four actuators: air valve 0 closed / 1 open;
     guide vanes -1 close / 0 hold / +1 open (1 % of the full opening per step); speed
     switch 0 off / 1 on (the converter ramps the speed up in 30 s; no effect once
@@ -303,6 +310,8 @@ class PumpStartUpEnv(FMUEnv):
             the reward and by `decode_observation` (observations and ``info["outputs"]``
             stay as the FMU gives them).
         observe_flow_error: append the flow's deviation from its target to the observation.
+        observe_flow_target_time: append the time the flow has been at its target in a row,
+            over ``t_done`` (the FMU's ``flow_target_time`` and ``t_done``).
         normalize_obs, step_size: see `FMUEnv`.
     """
 
@@ -334,6 +343,7 @@ class PumpStartUpEnv(FMUEnv):
         normalize_obs: bool = True,
         step_size: float = 0.2,
         observe_flow_error: bool = False,
+        observe_flow_target_time: bool = False,
     ):
         names = dict(variable_names or {})
 
@@ -391,14 +401,15 @@ class PumpStartUpEnv(FMUEnv):
         if observe_flow_error:
             self._flow_value = int(self._obs_index[OBSERVATIONS.index("flow_rate")])
             self._flow_error_span = FLOW_ERROR_SPAN * target_flow_rate
-            space = self.observation_space
-            if normalize_obs:
-                self.observation_space = gym.spaces.Box(0.0, 1.0, (len(OBSERVATIONS) + 1,), np.float32)
-            else:
-                self.observation_space = gym.spaces.Box(
-                    np.append(space.low, -self._flow_error_span).astype(np.float32),
-                    np.append(space.high, self._flow_error_span).astype(np.float32),
-                )
+            self._append_to_observation_space(-self._flow_error_span, self._flow_error_span)
+        self.observe_flow_target_time = observe_flow_target_time
+        if observe_flow_target_time:
+            timer, self._done_hold = fmu_name("flow_target_time"), self._hold_time(fmu_name("t_done"))
+            self._variable(timer, "observe_flow_target_time: the output")
+            if timer not in self.output_names:
+                raise FMUEnvError(f"observe_flow_target_time: {timer!r} is not an output of the FMU")
+            self._timer_value = self._read_names.index(timer)
+            self._append_to_observation_space(0.0, self._done_hold)
         self.reward_range = self._per_step_reward_bounds()
         self.return_range = self._episode_return_bounds()
 
@@ -456,6 +467,27 @@ class PumpStartUpEnv(FMUEnv):
         recurring_low = self.reward_range[0] + one_time
         return recurring_low * self.episode_steps - one_time, 0.0
 
+    def _append_to_observation_space(self, low: float, high: float) -> None:
+        """One more observation after those the space has, in [low, high] ([0, 1] normalized)."""
+        space = self.observation_space
+        if self.normalize_obs:
+            self.observation_space = gym.spaces.Box(0.0, 1.0, (space.shape[0] + 1,), np.float32)
+        else:
+            self.observation_space = gym.spaces.Box(
+                np.append(space.low, low).astype(np.float32), np.append(space.high, high).astype(np.float32)
+            )
+
+    def _hold_time(self, name: str) -> float:
+        """The seconds at the target flow that end the start-up: the FMU parameter `name` as set at reset
+        (the upper bound where it is drawn), else its start value."""
+        value = self.parameters.get(name)
+        if value is None:
+            value = self._variable(name, "observe_flow_target_time: the parameter").start
+        value = getattr(value, "high", value)
+        if value is None or not float(value) > 0:
+            raise FMUEnvError(f"observe_flow_target_time: {name!r} must be a positive time, got {value!r}")
+        return float(value)
+
     def _range(self, ours: str) -> tuple[float, float]:
         """The declared range of an output the reward reads, in SI units."""
         name = self._fmu_names[ours]
@@ -475,13 +507,15 @@ class PumpStartUpEnv(FMUEnv):
 
     def _observe(self, values):
         obs = super()._observe(values)
-        if not self.observe_flow_error:
-            return obs
-        error = values[self._flow_value] * self._factors["flow_rate"] - self.target_flow_rate
-        error = min(max(error, -self._flow_error_span), self._flow_error_span)
-        if self.normalize_obs:
-            error = 0.5 + 0.5 * error / self._flow_error_span
-        return np.append(obs, np.float32(error))
+        extra = []
+        if self.observe_flow_error:
+            error = values[self._flow_value] * self._factors["flow_rate"] - self.target_flow_rate
+            error = min(max(error, -self._flow_error_span), self._flow_error_span)
+            extra.append(0.5 + 0.5 * error / self._flow_error_span if self.normalize_obs else error)
+        if self.observe_flow_target_time:
+            held = min(max(float(values[self._timer_value]), 0.0), self._done_hold)
+            extra.append(held / self._done_hold if self.normalize_obs else held)
+        return np.append(obs, np.array(extra, np.float32)) if extra else obs
 
     def task_state(self):
         return self._air_volume_exceeded

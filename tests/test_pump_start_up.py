@@ -667,3 +667,36 @@ def test_the_flow_error_observation_is_the_deviation_from_the_target(normalize_o
     np.testing.assert_allclose(*zip(*errors), atol=1e-6)
     assert errors[0][1] == (0.0 if normalize_obs else -0.009)  # no flow: 10 % or more below the target
     env.close()
+
+
+@pytest.mark.parametrize("normalize_obs", [True, False])
+def test_the_flow_target_time_observation_is_the_done_timer_over_t_done(normalize_obs):
+    """After the flow error: the FMU's timer of the flow at its target in a row, over t_done (10 s here), which
+    climbs while the flow holds and reaches 1 on the step that ends the start-up."""
+    env = gym.make(
+        "PumpStartUpNoisy-v0", observe_flow_error=True, observe_flow_target_time=True, normalize_obs=normalize_obs,
+        parameters={"t_done": 10.0},
+    )  # fmt: skip
+    check_env(env.unwrapped, skip_render_check=True)
+    assert env.observation_space.shape == (len(OBSERVATIONS) + 2,)
+    obs, _ = env.reset(seed=3)
+    expert = env.unwrapped.expert_policy()
+    expert.reset()
+    held, terminated = [], False
+    while not terminated:
+        obs, _, terminated, truncated, info = env.step(expert(obs))
+        assert obs in env.observation_space and not truncated
+        expected = min(info["outputs"]["flow_target_time"], 10.0)
+        held.append((obs[-1], expected / 10.0 if normalize_obs else expected))
+    assert info["outputs"]["episode_done"] == 1.0
+    np.testing.assert_allclose(*zip(*held), atol=1e-6)
+    assert held[0][0] == 0.0 and held[-1][0] == (1.0 if normalize_obs else 10.0)
+    assert 0 < sum(0 < h < held[-1][0] for h, _ in held)  # it climbs, not jumps
+    env.close()
+
+
+def test_observing_the_flow_target_time_of_an_fmu_without_the_timer_names_what_is_missing():
+    with pytest.raises(envs.FMUEnvError, match="observe_flow_target_time: the output 'hold_timer': model .* has no such"):
+        gym.make("PumpStartUp-v0", observe_flow_target_time=True, variable_names={"flow_target_time": "hold_timer"})
+    with pytest.raises(envs.FMUEnvError, match="'t_done' must be a positive time, got 0.0"):
+        gym.make("PumpStartUp-v0", observe_flow_target_time=True, parameters={"t_done": 0.0})

@@ -144,7 +144,7 @@ class ConverterTorque:
 #: on ``BlowOutNoisy-v0``), the headwater stands up to 0.5 m above or below its mean (waves
 #: on the upper reservoir), and in one step in five the converter can give only half its
 #: torque. Drawn every step from the environment's seeded generator, they keep the plant
-#: Markov.
+#: Markov (and its observation, once ``observe_flow_target_time`` shows the hold's timer).
 NOISY_DISTURBANCES: dict[str, ParameterValue] = {
     "valve_flow_share": ValveFlow(0.25, 0.5, 1.5),
     "headwater_wave": Uniform(-0.5, 0.5),
@@ -275,7 +275,8 @@ class PumpStartUpEnv(FMUEnv):
     the vent at every reset (`STOCHASTIC_PARAMETERS`); ``PumpStartUpNoisy-v0`` instead
     disturbs the air valve's flow, the headwater and the converter's torque afresh at every
     step (`NOISY_DISTURBANCES`, FMU inputs ``valve_flow_share``, ``headwater_wave`` and
-    ``converter_torque_share``), so that the plant stays Markov.
+    ``converter_torque_share``), so that the plant stays Markov; its observation is Markov
+    too with ``observe_flow_target_time=True``.
 
     End: ``terminated`` when the start-up is done (synchronized, ball valve open and the
     flow at the target for 15 s in a row: ``episode_done``), on a trip (level switch

@@ -144,7 +144,7 @@ class ConverterTorque:
 #: on ``BlowOutNoisy-v0``), the headwater stands up to 0.5 m above or below its mean (waves
 #: on the upper reservoir), and in one step in five the converter can give only half its
 #: torque. Drawn every step from the environment's seeded generator, they keep the plant
-#: Markov (and its observation, once ``observe_flow_target_time`` shows the hold's timer).
+#: Markov (its observation hides the hold's timer but for ``observe_flow_target_time``).
 NOISY_DISTURBANCES: dict[str, ParameterValue] = {
     "valve_flow_share": ValveFlow(0.25, 0.5, 1.5),
     "headwater_wave": Uniform(-0.5, 0.5),
@@ -222,10 +222,11 @@ class PumpStartUpEnv(FMUEnv):
 
     ``observe_flow_target_time=True`` appends, after it, how long the flow has been at its
     target in a row (the FMU output ``flow_target_time``) as a share of the ``t_done``
-    that ends the start-up, in [0, 1] (seconds in SI units). Why: without it the 19
+    that ends the start-up, in [0, 1] (in seconds with ``normalize_obs=False``). Why: without it the 19
     states do not tell how far the 15 s hold has gone, so on ``PumpStartUpNoisy-v0``
     the observation is not Markov over the last 25 decisions, and a return distribution
-    learnt by bootstrapping is not the greedy policy's there (BENCHMARKS.md §5).
+    learnt by bootstrapping is not the greedy policy's there (BENCHMARKS.md §5). The
+    timers of synchronization (1 s) and of the pressure trip (2 s) stay hidden.
 
     Action, one command every 0.2 s for the four actuators: air valve 0 closed / 1 open;
     guide vanes -1 close / 0 hold / +1 open (1 % of the full opening per step); speed
@@ -275,8 +276,8 @@ class PumpStartUpEnv(FMUEnv):
     the vent at every reset (`STOCHASTIC_PARAMETERS`); ``PumpStartUpNoisy-v0`` instead
     disturbs the air valve's flow, the headwater and the converter's torque afresh at every
     step (`NOISY_DISTURBANCES`, FMU inputs ``valve_flow_share``, ``headwater_wave`` and
-    ``converter_torque_share``), so that the plant stays Markov; its observation is Markov
-    too with ``observe_flow_target_time=True``.
+    ``converter_torque_share``), so that the plant stays Markov (its observation nearer so with
+    ``observe_flow_target_time=True``).
 
     End: ``terminated`` when the start-up is done (synchronized, ball valve open and the
     flow at the target for 15 s in a row: ``episode_done``), on a trip (level switch

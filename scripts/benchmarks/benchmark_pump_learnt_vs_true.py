@@ -1,11 +1,10 @@
 """Whose return the pump start-up's agents learn: each script and seed trained with the recipe
 (``recipes/pump_start_up.toml``) on the Markov plant ``PumpStartUpNoisy-v0``, where the return
 distribution of the greedy policy is the fixed point of the distributional backup once the
-observation is Markov too (``--extra-flags="--env-kwargs observe_flow_error True
-observe_flow_target_time True"``: the recipe's 20 observations do not show how long the flow has
-held its target), then its learnt distribution set beside the Monte-Carlo truth of its greedy
-policy by ``scripts/learnt_vs_true.py``, at the start and ``--state-after`` seconds into the
-start-up.
+observation shows how long the flow has held its target, which the recipe's 20 observations do not
+(``--extra-flags="--env-kwargs observe_flow_error True observe_flow_target_time True"``), then its
+learnt distribution set beside the Monte-Carlo truth of its greedy policy by
+``scripts/learnt_vs_true.py``, at the start and ``--state-after`` seconds into the start-up.
 
 Every run is ``benchmark_pump_start_up.py``'s (``python algos/<algo>.py --recipe <recipe>
 --env-id PumpStartUpNoisy-v0 [--extra-flags] --seed S --save-model``, judged on 100 noisy plants

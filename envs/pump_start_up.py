@@ -222,11 +222,12 @@ class PumpStartUpEnv(FMUEnv):
 
     ``observe_flow_target_time=True`` appends, after it, how long the flow has been at its
     target in a row (the FMU output ``flow_target_time``) as a share of the ``t_done``
-    that ends the start-up, in [0, 1] (in seconds with ``normalize_obs=False``). Why: without it the 19
-    states do not tell how far the 15 s hold has gone, so on ``PumpStartUpNoisy-v0``
-    the observation is not Markov over the last 25 decisions, and a return distribution
-    learnt by bootstrapping is not the greedy policy's there (BENCHMARKS.md §5). The
-    timers of synchronization (1 s) and of the pressure trip (2 s) stay hidden.
+    that ends the start-up, in [0, 1] (in seconds with ``normalize_obs=False``). Why:
+    without it the 19 states do not tell how far the 15 s hold has gone, so on
+    ``PumpStartUpNoisy-v0`` the observation is not Markov over the last 25 decisions, and
+    a return distribution learnt by bootstrapping is not the greedy policy's there
+    (BENCHMARKS.md §5). The timers of synchronization (1 s) and of the pressure trip (2 s)
+    stay hidden.
 
     Action, one command every 0.2 s for the four actuators: air valve 0 closed / 1 open;
     guide vanes -1 close / 0 hold / +1 open (1 % of the full opening per step); speed

@@ -132,6 +132,8 @@ class Args:
     """clip the norm of each update's gradient to this (0: no clipping)"""
     policy_averaging: float = 0.0
     """the greedy policy (evaluations during training, the saved models) acts with a moving average of the online network's weights, moved this far towards them after every update (e.g. 0.001: over about the last 1,000 updates; Polyak-Ruppert averaging, which steadies a policy whose greedy actions flip from one update to the next); 0: the online network itself"""
+    act_with_averaged: bool = False
+    """if toggled (with --policy-averaging), the averaged network takes the agent's greedy actions in training too, so that the replay buffer holds the evaluated policy's returns: the online network's actions flip between updates, and an n-step target carries such a flip's cost into the greedy action's distribution"""
 
 
 def check_args(args: Args) -> None:
@@ -209,6 +211,8 @@ def check_args(args: Args) -> None:
         errors.append(f"--max-grad-norm ({args.max_grad_norm}) must be >= 0 (0: no clipping).")
     if not 0 <= args.policy_averaging <= 1:
         errors.append(f"--policy-averaging ({args.policy_averaging}) must be in [0, 1] (0: the online network acts).")
+    if args.act_with_averaged and not args.policy_averaging:
+        errors.append("--act-with-averaged needs --policy-averaging > 0: without it there is no averaged network.")
     if args.torch_threads < 0:
         errors.append(f"--torch-threads ({args.torch_threads}) must be >= 0 (0: torch's default).")
     if args.demo_margin < 0 or args.demo_margin_weight < 0:
@@ -803,6 +807,7 @@ def main(args: Args) -> None:
     greedy_network = q_network
     if args.policy_averaging > 0:
         greedy_network = trained["averaged_network"] = copy.deepcopy(q_network)
+    acting_network = greedy_network if args.act_with_averaged else q_network
     rb = ReplayBuffer(
         args.buffer_size,
         obs_dim,
@@ -860,7 +865,7 @@ def main(args: Args) -> None:
         explore = np.random.random(args.num_envs) < epsilon
         if not explore.all():
             with torch.no_grad():
-                q_values = q_network.q_values(torch.as_tensor(obs, dtype=torch.float32, device=device))
+                q_values = acting_network.q_values(torch.as_tensor(obs, dtype=torch.float32, device=device))
             actions = np.where(explore, actions, q_values.argmax(1).cpu().numpy())
 
         next_obs, rewards, terminations, truncations, infos = envs.step(actions)

@@ -83,6 +83,7 @@ COMMON_BAD_FLAGS = [
     ),
     pytest.param(["--max-grad-norm", "-1"], "--max-grad-norm (-1.0) must be >= 0", id="max_grad_norm"),
     pytest.param(["--policy-averaging", "1.5"], "--policy-averaging (1.5) must be in [0, 1]", id="policy_averaging"),
+    pytest.param(["--act-with-averaged"], "--act-with-averaged needs --policy-averaging > 0", id="act_with_averaged"),
     pytest.param(["--torch-threads", "-1"], "--torch-threads (-1) must be >= 0", id="torch_threads"),
     pytest.param(["--demo-margin-fade", "0"], "--demo-margin-fade (0.0) must lie in (0, 1]", id="demo_margin_fade"),
     pytest.param(
@@ -250,6 +251,41 @@ def check_kappa_end(module, tmp_path: Path, monkeypatch, **size_args) -> None:
     assert kappas == [2.0] * updates
     args = module.Args(total_timesteps=1000, kappa=1.0, kappa_end=0.1, kappa_end_fraction=0.1)
     assert [module.huber_threshold(args, step) for step in (0, 899, 900, 999)] == [1.0, 1.0, 0.1, 0.1]
+
+
+def check_act_with_averaged(module, tmp_path: Path, monkeypatch, **size_args) -> None:
+    """--act-with-averaged (with --policy-averaging 0.25): every greedy action in training is the averaged network's
+    (the object --policy-averaging moves towards the online one); without the flag, every one is the online network's."""
+    agent_class = getattr(module, "FQF", None) or getattr(module, "QNetwork", None) or module.QuantileNetwork
+    q_values, update = agent_class.q_values, module.polyak_update
+    actors, averaging_pairs = [], []
+
+    def recording_q_values(self, obs, *rest, **kwargs):
+        if len(obs) == 1:  # one environment's observation: an action (updates read batches, and no evaluation runs)
+            actors.append(self)
+        return q_values(self, obs, *rest, **kwargs)
+
+    def recording_update(online, averaged, weight):
+        if weight == 0.25:
+            averaging_pairs.append((online, averaged))
+        update(online, averaged, weight)
+
+    monkeypatch.setattr(agent_class, "q_values", recording_q_values)
+    monkeypatch.setattr(module, "polyak_update", recording_update)
+    monkeypatch.chdir(tmp_path)
+    for act_with_averaged in (True, False):
+        actors.clear()
+        averaging_pairs.clear()
+        short_run(
+            module, f"act_with_averaged_{act_with_averaged}", eval_interval=0, start_e=0.0, end_e=0.0,
+            policy_averaging=0.25, act_with_averaged=act_with_averaged, **size_args,
+        )  # fmt: skip
+        (online, averaged), *_ = averaging_pairs
+        # greedy from learning_starts (10) on; IQN and FQF read q_values once more, for the start state's log at step 0
+        acting, averaged_calls = 200 - 10, sum(actor is averaged for actor in actors)
+        assert online is not averaged and acting <= len(actors) <= acting + 1
+        assert averaged_calls == (acting if act_with_averaged else 0)
+        assert sum(actor is online for actor in actors) == len(actors) - averaged_calls
 
 
 def check_policy_averaging(module, tmp_path: Path, monkeypatch, **size_args) -> None:

@@ -9,6 +9,7 @@ from algo_contract import (
     COMMON_BAD_FLAGS,
     ENV_IDS,
     HISTOGRAM_TAG,
+    check_act_with_averaged,
     check_anneal_lr,
     check_bad_flags,
     check_bad_resume_and_run_directory,
@@ -115,6 +116,10 @@ def test_anneal_lr_falls_linearly_to_zero(categorical, tmp_path, monkeypatch):
 
 def test_policy_averaging_acts_with_a_moving_average_of_the_weights(categorical, tmp_path, monkeypatch):
     check_policy_averaging(categorical, tmp_path, monkeypatch, n_atoms=11, v_min=-10.0, v_max=10.0)
+
+
+def test_act_with_averaged_takes_the_training_actions_with_the_averaged_network(categorical, tmp_path, monkeypatch):
+    check_act_with_averaged(categorical, tmp_path, monkeypatch, n_atoms=11, v_min=-10.0, v_max=10.0)
 
 
 def test_no_demo_td_loss_leaves_the_demonstrations_out_of_the_distributional_loss(categorical, tmp_path, monkeypatch):

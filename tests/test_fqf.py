@@ -9,6 +9,7 @@ from algo_contract import (
     COMMON_BAD_FLAGS,
     ENV_IDS,
     HISTOGRAM_TAG,
+    check_act_with_averaged,
     check_anneal_lr,
     check_bad_flags,
     check_bad_resume_and_run_directory,
@@ -309,6 +310,10 @@ def test_kappa_end_sets_the_huber_threshold_of_the_runs_last_part(tmp_path, monk
 
 def test_policy_averaging_acts_with_a_moving_average_of_the_weights(tmp_path, monkeypatch):
     check_policy_averaging(fqf, tmp_path, monkeypatch, num_fractions=5)
+
+
+def test_act_with_averaged_takes_the_training_actions_with_the_averaged_network(tmp_path, monkeypatch):
+    check_act_with_averaged(fqf, tmp_path, monkeypatch, num_fractions=5)
 
 
 def test_no_demo_td_loss_leaves_the_demonstrations_out_of_the_distributional_loss(tmp_path, monkeypatch):

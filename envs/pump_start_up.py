@@ -277,7 +277,7 @@ class PumpStartUpEnv(FMUEnv):
     the vent at every reset (`STOCHASTIC_PARAMETERS`); ``PumpStartUpNoisy-v0`` instead
     disturbs the air valve's flow, the headwater and the converter's torque afresh at every
     step (`NOISY_DISTURBANCES`, FMU inputs ``valve_flow_share``, ``headwater_wave`` and
-    ``converter_torque_share``), so that the plant stays Markov (its observation nearer so with
+    ``converter_torque_share``), so that the plant stays Markov (its observation comes closer to it with
     ``observe_flow_target_time=True``).
 
     End: ``terminated`` when the start-up is done (synchronized, ball valve open and the

@@ -122,6 +122,8 @@ class Args:
     """the share of every batch drawn from the demonstrations, e.g. 0.25 (DQfD keeps them in every batch); None: uniform over the whole buffer, where their share falls as the agent's own steps fill it"""
     n_step_stop_at_exploration: bool = False
     """if toggled, an n-step return stops before the first random (ε) action after its first step and bootstraps from the state there (Watkins's Q(λ)), so that it is the greedy policy's return, not the exploring one's"""
+    n_step_stop_off_greedy: bool = False
+    """if toggled, an n-step return stops before the first action after its first step that the evaluated greedy policy (the averaged network under --policy-averaging) would not have taken there, a random action or a flip of the online network's alike (Watkins's Q(λ) against the evaluated policy); one forward pass more a step"""
     demo_return_bound: float = 0.0
     """the weight of a loss that keeps the expected return of each expert transition at least the discounted return its episode went on to get (self-imitation learning's lower bound, Oh et al. 2018): what the expert showed a state to be worth, the agent's values cannot sink below; 0: off"""
     demo_n_step: Optional[int] = None
@@ -815,7 +817,7 @@ def main(args: Args) -> None:
         args.num_envs,
         args.n_step,
         args.gamma,
-        args.n_step_stop_at_exploration,
+        args.n_step_stop_at_exploration or args.n_step_stop_off_greedy,
         args.demo_n_step,
     )
     eval_env = make_env(args.env_id, args.env_kwargs, args.action_repeat)()
@@ -863,17 +865,22 @@ def main(args: Args) -> None:
         epsilon = 1.0 if global_step < learning_starts else epsilon
         actions = envs.action_space.sample()
         explore = np.random.random(args.num_envs) < epsilon
+        obs_tensor = torch.as_tensor(obs, dtype=torch.float32, device=device)
         if not explore.all():
             with torch.no_grad():
-                q_values = acting_network.q_values(torch.as_tensor(obs, dtype=torch.float32, device=device))
+                q_values = acting_network.q_values(obs_tensor)
             actions = np.where(explore, actions, q_values.argmax(1).cpu().numpy())
+        off_greedy = explore
+        if args.n_step_stop_off_greedy:  # the actions the n-step returns stop before
+            with torch.no_grad():
+                off_greedy = actions != greedy_network.q_values(obs_tensor).argmax(1).cpu().numpy()
 
         next_obs, rewards, terminations, truncations, infos = envs.step(actions)
         for i, action in enumerate(actions.tolist()):
             book.episode_actions[i].append(action)
         # Bootstrapping stops only at a true terminal state, not at a time-limit truncation.
         fmu_errors = infos.get("_fmu_error", no_fmu_errors)
-        rb.add(obs, actions, next_obs, rewards, terminations, truncations, fmu_errors, explore)
+        rb.add(obs, actions, next_obs, rewards, terminations, truncations, fmu_errors, off_greedy)
 
         for name, values in infos.get("reward_terms", {}).items():
             if not name.startswith("_"):  # "_name" masks the envs that reported the term

@@ -288,6 +288,53 @@ def check_act_with_averaged(module, tmp_path: Path, monkeypatch, **size_args) ->
         assert sum(actor is online for actor in actors) == len(actors) - averaged_calls
 
 
+def check_n_step_stop_off_greedy(module, tmp_path: Path, monkeypatch, **size_args) -> None:
+    """--n-step-stop-off-greedy (with --policy-averaging 0.25 and ε 0.5): each step goes into the buffer marked as the
+    one its n-step returns stop before exactly where its action is not the averaged network's greedy choice in that
+    state at that step, so a random action that happens to be the greedy one does not stop them (the buffer's
+    cutting itself: test_replay_buffer.py)."""
+    agent_class = getattr(module, "FQF", None) or getattr(module, "QNetwork", None) or module.QuantileNetwork
+    q_values, add, update = agent_class.q_values, module.ReplayBuffer.add, module.polyak_update
+    events, averaged_networks = [], set()
+
+    def recording_q_values(self, obs, *rest, **kwargs):
+        values = q_values(self, obs, *rest, **kwargs)
+        if len(obs) == 1:
+            events.append(("choice", self, obs.numpy().copy(), values.argmax(1).item()))
+        return values
+
+    def recording_add(self, obs, actions, next_obs, rewards, terminations, truncations, fmu_errors, explored=None, **kw):
+        events.append(("step", obs.copy(), int(actions[0]), bool(explored[0])))
+        add(self, obs, actions, next_obs, rewards, terminations, truncations, fmu_errors, explored, **kw)
+
+    def recording_update(online, averaged, weight):
+        if weight == 0.25:
+            averaged_networks.add(averaged)
+        update(online, averaged, weight)
+
+    monkeypatch.setattr(agent_class, "q_values", recording_q_values)
+    monkeypatch.setattr(module.ReplayBuffer, "add", recording_add)
+    monkeypatch.setattr(module, "polyak_update", recording_update)
+    monkeypatch.chdir(tmp_path)
+    short_run(
+        module, "off_greedy", eval_interval=0, start_e=0.5, end_e=0.5, n_step=3, policy_averaging=0.25,
+        n_step_stop_off_greedy=True, **size_args,
+    )  # fmt: skip
+    (averaged,) = averaged_networks
+    marks, last_choice = [], None
+    for event in events:
+        if event[0] == "choice" and event[1] is averaged:
+            last_choice = event[2:]
+        elif event[0] == "step":
+            _, obs, action, stops = event
+            choice_obs, greedy_action = last_choice
+            assert np.array_equal(choice_obs, obs)  # the choice was read in this step's state
+            marks.append((action != greedy_action, stops))
+    assert len(marks) == 200
+    assert all(off_greedy == stops for off_greedy, stops in marks)
+    assert 0 < sum(stops for _, stops in marks) < len(marks)
+
+
 def check_policy_averaging(module, tmp_path: Path, monkeypatch, **size_args) -> None:
     """--policy-averaging 0.25: from a copy of the initial network, after every update the averaged weights move a
     quarter of the way towards the online ones (recomputed here in float64 from the online weights after each

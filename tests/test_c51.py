@@ -20,6 +20,7 @@ from algo_contract import (
     check_fmu_errors_stay_out_of_the_buffer,
     check_interrupt_and_resume,
     check_learns,
+    check_n_step_stop_off_greedy,
     check_n_step_transitions,
     check_policy_averaging,
     check_return_distribution,
@@ -120,6 +121,10 @@ def test_policy_averaging_acts_with_a_moving_average_of_the_weights(categorical,
 
 def test_act_with_averaged_takes_the_training_actions_with_the_averaged_network(categorical, tmp_path, monkeypatch):
     check_act_with_averaged(categorical, tmp_path, monkeypatch, n_atoms=11, v_min=-10.0, v_max=10.0)
+
+
+def test_n_step_stop_off_greedy_marks_the_actions_the_averaged_network_would_not_take(categorical, tmp_path, monkeypatch):
+    check_n_step_stop_off_greedy(categorical, tmp_path, monkeypatch, n_atoms=11, v_min=-10.0, v_max=10.0)
 
 
 def test_no_demo_td_loss_leaves_the_demonstrations_out_of_the_distributional_loss(categorical, tmp_path, monkeypatch):

@@ -21,6 +21,7 @@ from algo_contract import (
     check_interrupt_and_resume,
     check_kappa_end,
     check_learns,
+    check_n_step_stop_off_greedy,
     check_n_step_transitions,
     check_policy_averaging,
     check_return_distribution,
@@ -314,6 +315,10 @@ def test_policy_averaging_acts_with_a_moving_average_of_the_weights(tmp_path, mo
 
 def test_act_with_averaged_takes_the_training_actions_with_the_averaged_network(tmp_path, monkeypatch):
     check_act_with_averaged(fqf, tmp_path, monkeypatch, num_fractions=5)
+
+
+def test_n_step_stop_off_greedy_marks_the_actions_the_averaged_network_would_not_take(tmp_path, monkeypatch):
+    check_n_step_stop_off_greedy(fqf, tmp_path, monkeypatch, num_fractions=5)
 
 
 def test_no_demo_td_loss_leaves_the_demonstrations_out_of_the_distributional_loss(tmp_path, monkeypatch):

@@ -19,6 +19,7 @@ from algo_contract import (
     check_interrupt_and_resume,
     check_kappa_end,
     check_learns,
+    check_n_step_stop_off_greedy,
     check_n_step_transitions,
     check_policy_averaging,
     check_return_distribution,
@@ -128,6 +129,10 @@ def test_policy_averaging_acts_with_a_moving_average_of_the_weights(tmp_path, mo
 
 def test_act_with_averaged_takes_the_training_actions_with_the_averaged_network(tmp_path, monkeypatch):
     check_act_with_averaged(qrdqn, tmp_path, monkeypatch, n_quantiles=11)
+
+
+def test_n_step_stop_off_greedy_marks_the_actions_the_averaged_network_would_not_take(tmp_path, monkeypatch):
+    check_n_step_stop_off_greedy(qrdqn, tmp_path, monkeypatch, n_quantiles=11)
 
 
 def test_no_demo_td_loss_leaves_the_demonstrations_out_of_the_distributional_loss(tmp_path, monkeypatch):

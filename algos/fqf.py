@@ -895,6 +895,8 @@ def main(args: Args) -> None:
     if args.policy_averaging > 0:
         greedy_agent = trained["averaged_agent"] = copy.deepcopy(agent)
     acting_agent = greedy_agent if args.act_with_averaged else agent
+    # where the acting agent is the evaluated one, its values of a step tell --n-step-stop-off-greedy its choice too
+    acting_values_are_greedy = acting_agent is greedy_agent
     rb = ReplayBuffer(
         args.buffer_size,
         obs_dim,
@@ -958,8 +960,10 @@ def main(args: Args) -> None:
             actions = np.where(explore, actions, q_values.argmax(1).cpu().numpy())
         off_greedy = explore
         if args.n_step_stop_off_greedy:  # the actions the n-step returns stop before
-            with torch.no_grad():
-                off_greedy = actions != greedy_agent.q_values(obs_tensor).argmax(1).cpu().numpy()
+            if explore.all() or not acting_values_are_greedy:
+                with torch.no_grad():
+                    q_values = greedy_agent.q_values(obs_tensor)
+            off_greedy = actions != q_values.argmax(1).cpu().numpy()
 
         next_obs, rewards, terminations, truncations, infos = envs.step(actions)
         for i, action in enumerate(actions.tolist()):

@@ -781,6 +781,8 @@ def main(args: Args) -> None:
     if args.policy_averaging > 0:
         greedy_network = trained["averaged_network"] = copy.deepcopy(q_network)
     acting_network = greedy_network if args.act_with_averaged else q_network
+    # where the acting network is the evaluated one, its values of a step tell --n-step-stop-off-greedy its choice too
+    acting_values_are_greedy = acting_network is greedy_network
     rb = ReplayBuffer(
         args.buffer_size,
         obs_dim,
@@ -843,8 +845,10 @@ def main(args: Args) -> None:
             actions = np.where(explore, actions, q_values.argmax(1).cpu().numpy())
         off_greedy = explore
         if args.n_step_stop_off_greedy:  # the actions the n-step returns stop before
-            with torch.no_grad():
-                off_greedy = actions != greedy_network.q_values(obs_tensor).argmax(1).cpu().numpy()
+            if explore.all() or not acting_values_are_greedy:
+                with torch.no_grad():
+                    q_values = greedy_network.q_values(obs_tensor)
+            off_greedy = actions != q_values.argmax(1).cpu().numpy()
 
         next_obs, rewards, terminations, truncations, infos = envs.step(actions)
         for i, action in enumerate(actions.tolist()):

@@ -316,23 +316,30 @@ def check_n_step_stop_off_greedy(module, tmp_path: Path, monkeypatch, **size_arg
     monkeypatch.setattr(module.ReplayBuffer, "add", recording_add)
     monkeypatch.setattr(module, "polyak_update", recording_update)
     monkeypatch.chdir(tmp_path)
-    short_run(
-        module, "off_greedy", eval_interval=0, start_e=0.5, end_e=0.5, n_step=3, policy_averaging=0.25,
-        n_step_stop_off_greedy=True, **size_args,
-    )  # fmt: skip
-    (averaged,) = averaged_networks
-    marks, last_choice = [], None
-    for event in events:
-        if event[0] == "choice" and event[1] is averaged:
-            last_choice = event[2:]
-        elif event[0] == "step":
-            _, obs, action, stops = event
-            choice_obs, greedy_action = last_choice
-            assert np.array_equal(choice_obs, obs)  # the choice was read in this step's state
-            marks.append((action != greedy_action, stops))
-    assert len(marks) == 200
-    assert all(off_greedy == stops for off_greedy, stops in marks)
-    assert 0 < sum(stops for _, stops in marks) < len(marks)
+    # acting with the averaged network, its acting values are the choice (IQN's drawn levels aside)
+    for act_with_averaged in (False, True):
+        events.clear()
+        averaged_networks.clear()
+        short_run(
+            module, f"off_greedy_{act_with_averaged}", eval_interval=0, start_e=0.5, end_e=0.5, n_step=3,
+            policy_averaging=0.25, act_with_averaged=act_with_averaged, n_step_stop_off_greedy=True, **size_args,
+        )  # fmt: skip
+        (averaged,) = averaged_networks
+        marks, last_choice, averaged_reads = [], None, 0
+        for event in events:
+            if event[0] == "choice" and event[1] is averaged:
+                last_choice, averaged_reads = event[2:], averaged_reads + 1
+            elif event[0] == "step":
+                _, obs, action, stops = event
+                choice_obs, greedy_action = last_choice
+                assert np.array_equal(choice_obs, obs)  # the choice was read in this step's state
+                marks.append((action != greedy_action, stops))
+        assert len(marks) == 200
+        assert all(off_greedy == stops for off_greedy, stops in marks)
+        assert 0 < sum(stops for _, stops in marks) < len(marks)
+        if getattr(module.Args, "action_levels", "midpoints") == "midpoints":
+            # one read a step (IQN and FQF read the start state once more for its log at step 0)
+            assert 200 <= averaged_reads <= 201
 
 
 def check_policy_averaging(module, tmp_path: Path, monkeypatch, **size_args) -> None:

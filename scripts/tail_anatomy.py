@@ -15,8 +15,8 @@ follows every 0.2 s step, also inside a decision held for several steps. Per epi
 
 Then the worst ``--tail`` share of the episodes by return beside the rest, column by column
 (the means over the episodes where a phase happened),
-and, per guide vane opening, the time the flow spent at its target there and how often its
-hold restarted (restarts per minute at the target): whether the bad tail is trips, time-outs,
+and, per guide vane opening, the time the flow spent at its target there, how often its hold
+restarted (restarts per minute at the target) and where the flow stood: whether the bad tail is trips, time-outs,
 flips of the valves or a late flow, and at which openings the flow cannot be held.
 
 ``--hold-opening A`` asks what holding the guide vanes at A (m) would do: from the step the
@@ -26,7 +26,9 @@ policy's. A policy's decision moves the vanes ``--action-repeat`` steps at once,
 them only on that coarser grid.
 
 Writes ``tail_anatomy.csv`` (one row per episode) and ``tail_openings.csv`` (per opening: seconds
-at the target, restarts, restarts per minute) beside the model or in ``--out-dir``.
+at the target, restarts, restarts per minute, and the flow's mean deviation from its target and
+its standard deviation, in % of the target, after the steps that began there) beside the model or
+in ``--out-dir``.
 
     python scripts/tail_anatomy.py --model benchmarks/risk/pump_iqn_cut/models/neutral__seed1.pt
     python scripts/tail_anatomy.py --model benchmarks/risk/pump_iqn_cut/models/neutral__seed1.pt --hold-opening 0.011
@@ -96,7 +98,8 @@ def first_time(times: dict, name: str, t: float, reached: bool) -> None:
 
 def run_episode(env: gym.Env, repeat: int, act, seed: int, hold: tuple[float, float] | None, at_target: dict) -> Episode:
     """One episode, step by step; ``at_target`` gathers, per guide vane opening (rounded to
-    µm), the seconds at the target flow and the hold's restarts there."""
+    µm), the flow after each step that began at the target flow there (its deviation from
+    the target, % of it) and the hold's restarts there."""
     pump: PumpStartUpEnv = env.unwrapped
     obs, info = env.reset(seed=seed)
     if TIMER not in info["outputs"]:
@@ -122,12 +125,12 @@ def run_episode(env: gym.Env, repeat: int, act, seed: int, hold: tuple[float, fl
             first_time(times, "synced", t, out["synced"] >= 0.5)
             first_time(times, "ball_valve_open", t, out["ball_valve_position"] >= 0.999)
             first_time(times, "first_at_target", t - new_timer, new_timer > 0)  # the timer counts from inside the step
-            if timer > 0:  # the flow was at its target: count the seconds and the restarts at this opening
-                cell = at_target.setdefault(round(out["guide_vane_opening"], 6), [0.0, 0])
-                cell[0] += pump.step_size
+            if timer > 0:  # the step began at the target flow: where the flow went, and whether it left
+                cell = at_target.setdefault(round(out["guide_vane_opening"], 6), {"flow": [], "restarts": 0})
+                cell["flow"].append(100 * (out["flow_rate"] / pump.target_flow_rate - 1))
                 if new_timer < timer:
                     restarts += 1
-                    cell[1] += 1
+                    cell["restarts"] += 1
             timer = new_timer
             for name in switches:
                 switches[name] += out[name] >= 0.5
@@ -197,11 +200,33 @@ def main(args: Args) -> list[Episode]:
         episodes.append(run_episode(env, repeat, act, args.seed + i, hold, at_target))
     env.close()
     print("\n".join(compare(episodes, args.tail)))
-    openings = [(1000 * a, seconds, restarts, 60 * restarts / seconds) for a, (seconds, restarts) in sorted(at_target.items())]
-    print("guide vane opening (mm): seconds at the target flow, restarts of the hold, restarts per minute")
+    openings = []
+    for opening, cell in sorted(at_target.items()):
+        seconds = len(cell["flow"]) * pump.step_size
+        flow = np.asarray(cell["flow"])
+        rate = 60 * cell["restarts"] / seconds
+        openings.append(
+            (
+                round(1000 * opening, 3),
+                round(seconds, 1),
+                cell["restarts"],
+                round(rate, 3),
+                round(flow.mean(), 3),
+                round(flow.std(), 3),
+            )
+        )
+    print("guide vane opening: seconds at the target flow, restarts of the hold (per minute), the flow's deviation (mean, sd)")
     for row in openings:
-        print("  {:6.2f}: {:8.1f} s, {:4d}, {:6.2f}".format(*row))
-    write_csv(folder / "tail_openings.csv", ["opening_mm", "seconds_at_target", "restarts", "restarts_per_minute"], openings)
+        print("  {:6.2f} mm: {:8.1f} s, {:4d} ({:6.2f}), {:+.2f} % ({:.2f} %)".format(*row))
+    columns = [
+        "opening_mm",
+        "seconds_at_target",
+        "restarts",
+        "restarts_per_minute",
+        "flow_deviation_pct",
+        "flow_deviation_sd_pct",
+    ]
+    write_csv(folder / "tail_openings.csv", columns, openings)
     rows = [list(asdict(e).values()) for e in episodes]
     write_csv(folder / "tail_anatomy.csv", list(Episode.__dataclass_fields__), rows)
     print(f"wrote tail_anatomy.csv and tail_openings.csv in {folder}")

@@ -8,7 +8,7 @@ follows every 0.2 s step, also inside a decision held for several steps. Per epi
 
 - how it ended (``done``, ``trip``, ``timeout``), its return, time and air
 - when the runner was blown out (level switch max), the unit synchronized, the ball valve was
-  fully open, the flow first reached its target (2 % band) and the final hold began (the time
+  fully open, the flow first reached its target (2 % band) and the last hold began (the time
   less the hold's timer, FMU output ``flow_target_time``); NaN where it never happened
 - ``hold_restarts``: how often the hold's timer went back (the flow left the band after
   having been in it), and the ball valve, air valve and guide vane operations
@@ -105,7 +105,7 @@ def run_episode(env: gym.Env, repeat: int, act, seed: int, hold: tuple[float, fl
     if TIMER not in info["outputs"]:
         raise SystemExit(f"error: this analysis reads the FMU output {TIMER!r}, the hold's timer; the FMU has none")
     out = pump.task_outputs(info["outputs"])
-    times, total, timer, restarts = {}, 0.0, 0.0, 0
+    times, total, timer, restarts, hold_start = {}, 0.0, 0.0, 0, math.nan
     switches = {"ball_valve_switch": 0, "air_valve_switch": 0, "guide_vane_action": 0}
     ended = False
     while not ended:
@@ -128,9 +128,11 @@ def run_episode(env: gym.Env, repeat: int, act, seed: int, hold: tuple[float, fl
             if timer > 0:  # the step began at the target flow: where the flow went, and whether it left
                 cell = at_target.setdefault(round(out["guide_vane_opening"], 6), {"flow": [], "restarts": 0})
                 cell["flow"].append(100 * (out["flow_rate"] / pump.target_flow_rate - 1))
-                if new_timer < timer:
+                if new_timer < timer and out["episode_done"] < 0.5:  # (once done, the flow may go: no restart)
                     restarts += 1
                     cell["restarts"] += 1
+            if new_timer > 0:
+                hold_start = t - new_timer
             timer = new_timer
             for name in switches:
                 switches[name] += out[name] >= 0.5
@@ -152,7 +154,7 @@ def run_episode(env: gym.Env, repeat: int, act, seed: int, hold: tuple[float, fl
         time=t,
         air_g=1000 * out["air_mass_total"],
         **{name: times.get(name, math.nan) for name in ("blown_out", "synced", "ball_valve_open", "first_at_target")},
-        final_hold_start=t - timer if timer > 0 else math.nan,
+        final_hold_start=hold_start,
         hold_restarts=restarts,
         ball_valve_switches=switches["ball_valve_switch"],
         air_valve_switches=switches["air_valve_switch"],

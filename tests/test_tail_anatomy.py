@@ -53,6 +53,15 @@ def test_a_shipped_model_steps_its_held_decisions_as_evaluate_policy_and_restart
     assert "worst 1" in capsys.readouterr().out
 
 
+def test_a_flow_that_leaves_the_band_in_the_step_the_start_up_is_done_is_no_restart(tmp_path):
+    # on this plant the timer reaches 15 s and falls back to 0 within the last 0.2 s step
+    model = str(REPO / "benchmarks" / "risk" / "pump_iqn_cut" / "models" / "neutral__seed1.pt")
+    (episode,) = tail_anatomy.main(tail_anatomy.Args(model=model, episodes=1, seed=100_446, out_dir=str(tmp_path)))
+    assert episode.end == "done" and episode.time == pytest.approx(67.2)
+    assert episode.final_hold_start == pytest.approx(episode.time - HOLD, abs=0.2 + 1e-9)
+    assert episode.hold_restarts == 2
+
+
 def test_hold_opening_holds_the_vanes_there_from_the_first_arrival_at_the_target(tmp_path):
     episodes = tail_anatomy.main(
         tail_anatomy.Args(

@@ -3,8 +3,8 @@ the start-up did, and how often the flow's hold at its target started again.
 
 Runs a model saved by ``--save-model`` of any of the five ``algos/`` scripts greedily (or, with
 ``--expert``, the manual expert sequence) on a pump start-up id, episode i from the reset with
-seed ``--seed`` + i (by default the 500 plants `scripts/benchmarks/benchmark_risk.py` judges on), and
-follows every 0.2 s step, also inside a decision held for several steps. Per episode:
+seed ``--seed`` + i (by default the 500 plants `scripts/benchmarks/benchmark_risk.py` judges
+on), and follows every 0.2 s step, also inside a decision held for several steps. Per episode:
 
 - how it ended (``done``, ``trip``, ``timeout``), its return, time and air
 - when the runner was blown out (level switch max), the unit synchronized, the ball valve was
@@ -13,11 +13,11 @@ follows every 0.2 s step, also inside a decision held for several steps. Per epi
 - ``hold_restarts``: how often the hold's timer went back (the flow left the band after
   having been in it), and the ball valve, air valve and guide vane operations
 
-Then the worst ``--tail`` share of the episodes by return beside the rest, column by column
-(the means over the episodes where a phase happened),
-and, per guide vane opening, the time the flow spent at its target there, how often its hold
-restarted (restarts per minute at the target) and where the flow stood: whether the bad tail is trips, time-outs,
-flips of the valves or a late flow, and at which openings the flow cannot be held.
+Then the worst ``--tail`` share of the episodes by return beside the rest, column by column (the
+means over the episodes where a phase happened), and, per guide vane opening, the time the flow
+spent at its target there, how often its hold restarted (restarts per minute at the target) and
+where the flow stood: whether the bad tail is trips, time-outs, flips of the valves or a late
+flow, and at which openings the flow cannot be held.
 
 ``--hold-opening A`` asks what holding the guide vanes at A (m) would do: from the step the
 flow first reaches its target, the vanes move toward A one step of the FMU's ``v_gv`` rate at a

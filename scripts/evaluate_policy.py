@@ -38,7 +38,9 @@ from envs.specs import closest_matches
 
 
 @dataclass
-class Args:
+class PolicyArgs:
+    """Which policy runs where: what `policy_and_env` reads (``scripts/tail_anatomy.py`` takes them too)."""
+
     model: str | None = None
     """a model file written by --save-model of one of the algos/ scripts"""
     expert: bool = False
@@ -47,6 +49,10 @@ class Args:
     """the script that trained the model (default: algos/{exp_name}.py by the exp_name saved with it)"""
     env_id: str | None = None
     """the environment (default: the model's; PumpStartUp-v0 for --expert)"""
+
+
+@dataclass
+class Args(PolicyArgs):
     episodes: int = 10
     """the number of episodes"""
     seed: int = 10_000
@@ -133,7 +139,7 @@ def describe(summary: dict, blow_out: bool) -> str:
     return line
 
 
-def policy_and_env(args: Args):
+def policy_and_env(args: PolicyArgs):
     """The policy (observation -> action), its environment, and how to name it."""
     if args.expert == (args.model is not None):
         raise SystemExit("error: give either --model PATH or --expert")

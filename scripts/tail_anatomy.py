@@ -46,21 +46,13 @@ import numpy as np
 from analysis_common import fmu_parameter_default, out_dir, run_cli, write_csv
 from envs import ActionRepeat
 from envs.pump_start_up import PumpStartUpEnv, decode_action, encode_action
-from evaluate_policy import policy_and_env
+from evaluate_policy import PolicyArgs, policy_and_env
 
 TIMER = "flow_target_time"  # the FMU output that counts the seconds the flow has been at its target in a row
 
 
 @dataclass
-class Args:
-    model: str | None = None
-    """a model file written by --save-model of one of the algos/ scripts"""
-    expert: bool = False
-    """follow the manual expert sequence instead of a model"""
-    algo_script: str | None = None
-    """the script that trained the model (default: algos/{exp_name}.py by the exp_name saved with it)"""
-    env_id: str | None = None
-    """a pump start-up id (default: the model's; PumpStartUp-v0 for --expert)"""
+class Args(PolicyArgs):  # --model or --expert, --algo-script, --env-id (a pump start-up id)
     episodes: int = 500
     """the number of episodes"""
     seed: int = 100_000

@@ -74,6 +74,15 @@ class Result:
     end: str
 
 
+def pump_end(out: dict, info: dict) -> str:
+    """How a pump start-up episode ended, read from its last task outputs: done, trip, timeout or ended."""
+    if out["episode_done"] >= 0.5:
+        return "done"
+    if out["level_switch_min"] >= 0.5 or out["max_pressure"] >= 0.5:
+        return "trip"
+    return "timeout" if info.get("timeout") else "ended"
+
+
 def run_episode(env: gym.Env, act, seed: int) -> Result:
     """One episode of `act` (observation -> action) from the reset with `seed`."""
     inner = env.unwrapped
@@ -92,7 +101,7 @@ def run_episode(env: gym.Env, act, seed: int) -> Result:
         done = out["episode_done"] >= 0.5
         trip = out["level_switch_min"] >= 0.5 or out["max_pressure"] >= 0.5
         air = out["air_mass_total"]
-        end = "done" if done else "TRIP" if trip else "timeout" if info.get("timeout") else "ended"
+        end = pump_end(out, info)
     else:
         done, trip, air = (not error and not pump), False, math.nan
         end = f"FMU error: {info['fmu_error']}" if error else "terminated" if terminated else "truncated"

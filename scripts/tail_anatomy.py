@@ -46,7 +46,7 @@ import numpy as np
 from analysis_common import fmu_parameter_default, out_dir, run_cli, write_csv
 from envs import ActionRepeat
 from envs.pump_start_up import PumpStartUpEnv, decode_action, encode_action
-from evaluate_policy import PolicyArgs, policy_and_env
+from evaluate_policy import PolicyArgs, policy_and_env, pump_end
 
 TIMER = "flow_target_time"  # the FMU output that counts the seconds the flow has been at its target in a row
 
@@ -131,17 +131,9 @@ def run_episode(env: gym.Env, repeat: int, act, seed: int, hold: tuple[float, fl
             ended = terminated or truncated
             if ended:
                 break
-    if "fmu_error" in info:
-        end = "FMU error"
-    elif out["episode_done"] >= 0.5:
-        end = "done"
-    elif out["level_switch_min"] >= 0.5 or out["max_pressure"] >= 0.5:
-        end = "trip"
-    else:
-        end = "timeout" if info.get("timeout") else "ended"
     return Episode(
         seed=seed,
-        end=end,
+        end="FMU error" if "fmu_error" in info else pump_end(out, info),
         episode_return=total,
         time=t,
         air_g=1000 * out["air_mass_total"],

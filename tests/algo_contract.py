@@ -21,6 +21,7 @@ import torch
 import tyro
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+from envs import make_env
 from envs.blow_out import BlowOutEnv
 
 ALGOS_DIR = Path(__file__).resolve().parents[1] / "algos"
@@ -38,9 +39,8 @@ CLEANRL_TAGS = {
 DIAGNOSTIC_TAGS = {"losses/td_loss", "losses/td_error", "losses/target_gap", "charts/demo_share", "start_q/0"}
 #: on the pump start-up, the smoke run trains with the demonstration levers on
 PUMP_DEMO_FLAGS = [
-    "--demo-episodes", "1", "--demo-margin", "1.0", "--demo-margin-weight", "0.5", "--demo-margin-fade", "0.5",
-    "--demo-batch-share", "0.5", "--demo-n-step", "1", "--demo-return-bound", "1.0",
-    "--n-step", "3", "--n-step-stop-at-exploration", "--max-grad-norm", "10",
+    "--demo-episodes", "1", "--demo-margin", "1.0", "--demo-margin-fade", "0.5",
+    "--demo-batch-share", "0.5", "--demo-n-step", "1", "--n-step", "3", "--n-step-cut", "exploration",
 ]  # fmt: skip
 HISTOGRAM_TAG = "distributions/start_state_return"
 ENV_IDS = ["CartPole-v1", "BlowOut-v0", "PumpStartUp-v0"]
@@ -61,13 +61,8 @@ COMMON_BAD_FLAGS = [
     pytest.param(["--learning-rate", "0"], "--learning-rate (0.0) must be positive", id="learning_rate"),
     pytest.param(["--end-e", "-0.1"], "--end-e (-0.1) must lie in [0, 1]", id="epsilon"),
     pytest.param(["--eval-episodes", "0"], "--eval-episodes (0) must be >= 1", id="eval_episodes"),
-    pytest.param(["--tau", "1.5"], "--tau (1.5) must lie in (0, 1]", id="tau"),
-    pytest.param(
-        ["--num-envs", "0"], "--num-envs, --train-frequency, --gradient-steps, --target-network-frequency", id="num_envs"
-    ),
-    pytest.param(
-        ["--demo-margin", "-1"], "--demo-margin (-1.0) and --demo-margin-weight (1.0) must be >= 0", id="demo_margin"
-    ),
+    pytest.param(["--num-envs", "0"], "--num-envs, --train-frequency and --target-network-frequency", id="num_envs"),
+    pytest.param(["--demo-margin", "-1"], "--demo-margin (-1.0) must be >= 0", id="demo_margin"),
     pytest.param(["--action-repeat", "0"], "--action-repeat (0)", id="action_repeat"),
     pytest.param(
         ["--demo-episodes", "2"],
@@ -76,26 +71,8 @@ COMMON_BAD_FLAGS = [
     ),
     pytest.param(["--demo-batch-share", "0.25"], "needs --demo-episodes (0)", id="demo_batch_share"),
     pytest.param(["--demo-n-step", "0"], "--demo-n-step (0) must be >= 1", id="demo_n_step"),
-    pytest.param(
-        ["--demo-return-bound", "1"],
-        "--demo-return-bound (1.0) must be >= 0, and needs --demo-episodes (0)",
-        id="demo_return_bound",
-    ),
-    pytest.param(["--max-grad-norm", "-1"], "--max-grad-norm (-1.0) must be >= 0", id="max_grad_norm"),
     pytest.param(["--policy-averaging", "1.5"], "--policy-averaging (1.5) must be in [0, 1]", id="policy_averaging"),
-    pytest.param(["--act-with-averaged"], "--act-with-averaged needs --policy-averaging > 0", id="act_with_averaged"),
-    pytest.param(["--torch-threads", "-1"], "--torch-threads (-1) must be >= 0", id="torch_threads"),
     pytest.param(["--demo-margin-fade", "0"], "--demo-margin-fade (0.0) must lie in (0, 1]", id="demo_margin_fade"),
-    pytest.param(
-        ["--demo-margin-weight", "-0.1"],
-        "--demo-margin (0.0) and --demo-margin-weight (-0.1) must be >= 0",
-        id="demo_margin_weight",
-    ),
-    pytest.param(
-        ["--checkpoint-interval", "-1"],
-        "--checkpoint-interval (-1) and --progress-interval (10.0) must be >= 0",
-        id="checkpoint_interval",
-    ),
 ]
 #: a run of a few thousand steps that passes every logging interval at least twice
 SMOKE_FLAGS = [
@@ -109,8 +86,6 @@ SMOKE_FLAGS = [
     "3000",
     "--target-network-frequency",
     "500",
-    "--distribution-log-interval",
-    "1000",
     "--eval-interval",
     "1000",
     "--save-model",
@@ -180,7 +155,6 @@ def check_collection(module, tmp_path: Path, monkeypatch, **size_args) -> None:
             batch_size=8,
             buffer_size=64,
             target_network_frequency=10,
-            distribution_log_interval=20,
             eval_interval=0,
             cuda=False,
             gamma=0.9,
@@ -208,31 +182,16 @@ def short_run(module, exp_name: str, **flags) -> Path:
     its end (flags override any of it); its run folder."""
     settings = dict(
         env_id="CounterEnv-v0", total_timesteps=200, learning_starts=10, batch_size=8, buffer_size=200,
-        checkpoint_interval=200, cuda=False,
+        eval_interval=200, eval_episodes=1, cuda=False,
     )  # fmt: skip
     module.main(module.Args(exp_name=exp_name, **{**settings, **flags}))
     (run_dir,) = Path("runs").glob(f"*__{exp_name}__*")
     return run_dir.resolve()
 
 
-def check_anneal_lr(module, tmp_path: Path, monkeypatch, **size_args) -> None:
-    """--anneal-lr: each update's learning rate falls linearly to 0 at the last step (the last one, at step 199 of
-    200, is 1/200 of --learning-rate), for every optimizer of the script; without it the rate stays."""
-    monkeypatch.chdir(tmp_path)
-    for anneal in (True, False):
-        run_dir = short_run(module, f"anneal_{anneal}", eval_interval=0, anneal_lr=anneal, **size_args)
-        checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=False)
-        rates = {"optimizer": checkpoint["args"]["learning_rate"]}
-        if "fraction_optimizer" in checkpoint:
-            rates["fraction_optimizer"] = checkpoint["args"]["fraction_lr"]
-        for name, rate in rates.items():
-            expected = rate * (1 - 199 / 200) if anneal else rate
-            assert checkpoint[name]["param_groups"][0]["lr"] == pytest.approx(expected, rel=1e-9), name
-
-
 def check_kappa_end(module, tmp_path: Path, monkeypatch, **size_args) -> None:
-    """--kappa-end 0.3 --kappa-end-fraction 0.25: the quantile Huber loss gets --kappa (2.0) at every update
-    before step 150 of 200 and 0.3 from there on; without --kappa-end, --kappa to the end."""
+    """--kappa-end 0.3: the quantile Huber loss gets kappa 1 at every update before the run's last tenth (step 180 of
+    200) and 0.3 from there on; without --kappa-end, 1 to the end."""
     monkeypatch.chdir(tmp_path)
     loss_fn = module.quantile_huber_loss
     kappas = []
@@ -242,54 +201,19 @@ def check_kappa_end(module, tmp_path: Path, monkeypatch, **size_args) -> None:
         return loss_fn(*args, **kwargs)
 
     monkeypatch.setattr(module, "quantile_huber_loss", recording_loss)
-    flags = dict(eval_interval=0, train_frequency=1, kappa=2.0, **size_args)
-    short_run(module, "kappa_end", kappa_end=0.3, kappa_end_fraction=0.25, **flags)
+    flags = dict(eval_interval=0, train_frequency=1, **size_args)
+    short_run(module, "kappa_end", kappa_end=0.3, **flags)
     updates = 200 - 10 - 1  # one a step, from the step after --learning-starts (10) to the last (199)
-    assert len(kappas) == updates and kappas == [2.0] * (150 - 11) + [0.3] * (updates - (150 - 11))
+    assert len(kappas) == updates and kappas == [1.0] * (180 - 11) + [0.3] * (updates - (180 - 11))
     kappas.clear()
     short_run(module, "kappa_throughout", **flags)
-    assert kappas == [2.0] * updates
-    args = module.Args(total_timesteps=1000, kappa=1.0, kappa_end=0.1, kappa_end_fraction=0.1)
+    assert kappas == [1.0] * updates
+    args = module.Args(total_timesteps=1000, kappa_end=0.1)
     assert [module.huber_threshold(args, step) for step in (0, 899, 900, 999)] == [1.0, 1.0, 0.1, 0.1]
 
 
-def check_act_with_averaged(module, tmp_path: Path, monkeypatch, **size_args) -> None:
-    """--act-with-averaged (with --policy-averaging 0.25): every greedy action in training is the averaged network's
-    (the object --policy-averaging moves towards the online one); without the flag, every one is the online network's."""
-    agent_class = getattr(module, "FQF", None) or getattr(module, "QNetwork", None) or module.QuantileNetwork
-    q_values, update = agent_class.q_values, module.polyak_update
-    actors, averaging_pairs = [], []
-
-    def recording_q_values(self, obs, *rest, **kwargs):
-        if len(obs) == 1:  # one environment's observation: an action (updates read batches, and no evaluation runs)
-            actors.append(self)
-        return q_values(self, obs, *rest, **kwargs)
-
-    def recording_update(online, averaged, weight):
-        if weight == 0.25:
-            averaging_pairs.append((online, averaged))
-        update(online, averaged, weight)
-
-    monkeypatch.setattr(agent_class, "q_values", recording_q_values)
-    monkeypatch.setattr(module, "polyak_update", recording_update)
-    monkeypatch.chdir(tmp_path)
-    for act_with_averaged in (True, False):
-        actors.clear()
-        averaging_pairs.clear()
-        short_run(
-            module, f"act_with_averaged_{act_with_averaged}", eval_interval=0, start_e=0.0, end_e=0.0,
-            policy_averaging=0.25, act_with_averaged=act_with_averaged, **size_args,
-        )  # fmt: skip
-        (online, averaged), *_ = averaging_pairs
-        # greedy from learning_starts (10) on; IQN and FQF read q_values once more, for the start state's log at step 0
-        acting, averaged_calls = 200 - 10, sum(actor is averaged for actor in actors)
-        assert online is not averaged and acting <= len(actors) <= acting + 1
-        assert averaged_calls == (acting if act_with_averaged else 0)
-        assert sum(actor is online for actor in actors) == len(actors) - averaged_calls
-
-
-def check_n_step_stop_off_greedy(module, tmp_path: Path, monkeypatch, **size_args) -> None:
-    """--n-step-stop-off-greedy (with --policy-averaging 0.25 and ε 0.5): each step goes into the buffer marked as the
+def check_n_step_cut_off_greedy(module, tmp_path: Path, monkeypatch, **size_args) -> None:
+    """--n-step-cut off-greedy (with --policy-averaging 0.25 and ε 0.5): each step goes into the buffer marked as the
     one its n-step returns stop before exactly where its action is not the averaged network's greedy choice in that
     state at that step, so a random action that happens to be the greedy one does not stop them (the buffer's
     cutting itself: test_replay_buffer.py)."""
@@ -303,9 +227,9 @@ def check_n_step_stop_off_greedy(module, tmp_path: Path, monkeypatch, **size_arg
             events.append(("choice", self, obs.numpy().copy(), values.argmax(1).item()))
         return values
 
-    def recording_add(self, obs, actions, next_obs, rewards, terminations, truncations, fmu_errors, explored=None, **kw):
-        events.append(("step", obs.copy(), int(actions[0]), bool(explored[0])))
-        add(self, obs, actions, next_obs, rewards, terminations, truncations, fmu_errors, explored, **kw)
+    def recording_add(self, obs, actions, next_obs, rewards, terminations, truncations, fmu_errors, cut=None, **kw):
+        events.append(("step", obs.copy(), int(actions[0]), bool(cut[0])))
+        add(self, obs, actions, next_obs, rewards, terminations, truncations, fmu_errors, cut, **kw)
 
     def recording_update(online, averaged, weight):
         if weight == 0.25:
@@ -316,30 +240,25 @@ def check_n_step_stop_off_greedy(module, tmp_path: Path, monkeypatch, **size_arg
     monkeypatch.setattr(module.ReplayBuffer, "add", recording_add)
     monkeypatch.setattr(module, "polyak_update", recording_update)
     monkeypatch.chdir(tmp_path)
-    # acting with the averaged network, its acting values are the choice (IQN's drawn levels aside)
-    for act_with_averaged in (False, True):
-        events.clear()
-        averaged_networks.clear()
-        short_run(
-            module, f"off_greedy_{act_with_averaged}", eval_interval=0, start_e=0.5, end_e=0.5, n_step=3,
-            policy_averaging=0.25, act_with_averaged=act_with_averaged, n_step_stop_off_greedy=True, **size_args,
-        )  # fmt: skip
-        (averaged,) = averaged_networks
-        marks, last_choice, averaged_reads = [], None, 0
-        for event in events:
-            if event[0] == "choice" and event[1] is averaged:
-                last_choice, averaged_reads = event[2:], averaged_reads + 1
-            elif event[0] == "step":
-                _, obs, action, stops = event
-                choice_obs, greedy_action = last_choice
-                assert np.array_equal(choice_obs, obs)  # the choice was read in this step's state
-                marks.append((action != greedy_action, stops))
-        assert len(marks) == 200
-        assert all(off_greedy == stops for off_greedy, stops in marks)
-        assert 0 < sum(stops for _, stops in marks) < len(marks)
-        if getattr(module.Args, "action_levels", "midpoints") == "midpoints":
-            # one read a step (IQN and FQF read the start state once more for its log at step 0)
-            assert 200 <= averaged_reads <= 201
+    short_run(
+        module, "off_greedy", eval_interval=0, start_e=0.5, end_e=0.5, n_step=3, policy_averaging=0.25,
+        n_step_cut="off-greedy", **size_args,
+    )  # fmt: skip
+    (averaged,) = averaged_networks
+    marks, last_choice, averaged_reads = [], None, 0
+    for event in events:
+        if event[0] == "choice" and event[1] is averaged:
+            last_choice, averaged_reads = event[2:], averaged_reads + 1
+        elif event[0] == "step":
+            _, obs, action, stops = event
+            choice_obs, greedy_action = last_choice
+            assert np.array_equal(choice_obs, obs)  # the choice was read in this step's state
+            marks.append((action != greedy_action, stops))
+    assert len(marks) == 200
+    assert all(off_greedy == stops for off_greedy, stops in marks)
+    assert 0 < sum(stops for _, stops in marks) < len(marks)
+    # one read a step (IQN and FQF read the start state once more for its log at step 0)
+    assert 200 <= averaged_reads <= 201
 
 
 def check_policy_averaging(module, tmp_path: Path, monkeypatch, **size_args) -> None:
@@ -379,7 +298,7 @@ def check_policy_averaging(module, tmp_path: Path, monkeypatch, **size_args) -> 
     for average, param in zip(expected, averaged.parameters()):
         assert torch.allclose(param.double(), average, rtol=0, atol=1e-6)
 
-    assert evaluated[-2] is averaged  # the last evaluation during training; the final one loads the saved model
+    assert evaluated[-2] is averaged and evaluated[-1] is averaged  # the last evaluation during training, and the final one
     saved, _ = module.load_model(str(averaged_dir / "averaging_0.25.pt"))
     averaged_state = averaged.state_dict()
     assert all(torch.equal(weights, averaged_state[name]) for name, weights in saved.state_dict().items())
@@ -387,27 +306,6 @@ def check_policy_averaging(module, tmp_path: Path, monkeypatch, **size_args) -> 
     assert "averaged_network" not in plain and "averaged_agent" not in plain
     for name, weights in plain["q_network"].items():
         assert torch.equal(weights, with_averaging["q_network"][name]), name
-
-
-def check_demo_td_loss(module, tmp_path: Path, monkeypatch, **size_args) -> None:
-    """--no-demo-td-loss: with every batch drawn from the demonstrations and no margin, the distributional loss
-    counts every transition zero, and the network ends as it began (FQF's fraction network, which its own loss
-    trains, aside); with the demonstrations in the loss the same updates move it."""
-    monkeypatch.chdir(tmp_path)
-
-    def final_weights(exp_name: str, **flags) -> dict:
-        run_dir = short_run(
-            module, exp_name, env_id="PumpStartUp-v0", total_timesteps=40, buffer_size=2000, demo_episodes=1,
-            demo_batch_share=1.0, eval_interval=0, eval_episodes=1, save_model=True, **size_args, **flags,
-        )  # fmt: skip
-        model, _ = module.load_model(str(run_dir / f"{exp_name}.pt"))
-        return {name: w for name, w in model.state_dict().items() if not name.startswith("fraction_network")}
-
-    untrained = final_weights("untrained", learning_starts=39)  # training would start after the last step
-    excluded = final_weights("excluded", learning_starts=10, demo_td_loss=False)
-    included = final_weights("included", learning_starts=10)
-    assert all(torch.equal(untrained[name], excluded[name]) for name in untrained)
-    assert not all(torch.equal(untrained[name], included[name]) for name in untrained)
 
 
 def record_transitions(module, monkeypatch) -> list[tuple]:
@@ -438,7 +336,6 @@ def check_n_step_transitions(module, tmp_path: Path, monkeypatch, **size_args) -
             batch_size=8,
             buffer_size=64,
             target_network_frequency=10,
-            distribution_log_interval=20,
             eval_interval=0,
             cuda=False,
             gamma=0.9,
@@ -491,7 +388,6 @@ def check_fmu_errors_stay_out_of_the_buffer(module, tmp_path: Path, monkeypatch,
             batch_size=8,
             buffer_size=64,
             target_network_frequency=10,
-            distribution_log_interval=20,
             eval_interval=0,
             cuda=False,
             **size_args,
@@ -521,7 +417,7 @@ def check_bad_flag_from_the_command_line(script: str, tmp_path: Path) -> None:
     assert not (tmp_path / "runs").exists()
 
 
-#: a blow-out run long enough to be stopped after training has started, reporting its step five times a second
+#: a blow-out run long enough to be stopped after training has started, reporting its step at every evaluation
 INTERRUPT_FLAGS = [
     "--env-id",
     "BlowOut-v0",
@@ -540,15 +436,13 @@ INTERRUPT_FLAGS = [
     "--eval-episodes",
     "1",
     "--save-model",
-    "--progress-interval",
-    "0.2",
     "--policy-averaging",  # the averaged network resumes too: the saved model is it
     "0.01",
 ]
 
 
 def stop_with_signal(script: str, cwd: Path, signum: int, after_step: int, *flags: str) -> tuple[int, str]:
-    """Start ``algos/{script}.py`` in ``cwd``, send it ``signum`` once its progress line passes ``after_step``;
+    """Start ``algos/{script}.py`` in ``cwd``, send it ``signum`` once a line it prints passes ``after_step``;
     its exit status and everything it printed."""
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
     process = subprocess.Popen(
@@ -562,7 +456,7 @@ def stop_with_signal(script: str, cwd: Path, signum: int, after_step: int, *flag
     printed = []
     for line in process.stdout:
         printed.append(line)
-        step = re.match(r"step (\d+)/", line)
+        step = re.match(r"(?:global_)?step[ =](\d+)", line)
         if step and int(step.group(1)) >= after_step:
             process.send_signal(signum)
             break
@@ -608,16 +502,15 @@ def check_interrupt_and_resume(script: str, module, tmp_path: Path) -> None:
         assert torch.equal(weights, resumed["model_state_dict"][name]), name
 
 
-def check_terminate_without_buffer(script: str, module, tmp_path: Path) -> None:
-    """SIGTERM (a scheduler's stop): exit status 143 with the model and a checkpoint without the replay buffer
-    (--no-checkpoint-buffer), from which the run resumes, refills its buffer and finishes."""
-    flags = [*INTERRUPT_FLAGS, "--checkpoint-interval", "1000", "--no-checkpoint-buffer"]
-    status, printed = stop_with_signal(script, tmp_path, signal.SIGTERM, 1200, *flags)
+def check_terminate(script: str, module, tmp_path: Path) -> None:
+    """SIGTERM (a scheduler's stop): exit status 143 with the model and a whole checkpoint (no temporary file left),
+    from which the run resumes and finishes."""
+    status, printed = stop_with_signal(script, tmp_path, signal.SIGTERM, 1200, *INTERRUPT_FLAGS)
     assert status == 143, printed[-3000:]
     assert "stopped by SIGTERM at step" in printed
     (run_dir,) = (tmp_path / "runs").iterdir()
     checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=False)
-    assert checkpoint["step"] >= 1200 and checkpoint["replay_buffer"] is None
+    assert checkpoint["step"] >= 1200 and checkpoint["replay_buffer"]["size"] > 500
     assert not (run_dir / "checkpoint.pt.tmp").exists()
     module.load_model(str(run_dir / f"{script}.pt"))
     result = run_script(script, tmp_path, "--resume", f"runs/{run_dir.name}/checkpoint.pt")
@@ -660,7 +553,7 @@ def check_end_to_end(script: str, tmp_path: Path, env_id: str, num_envs: int, *f
     if pump:  # the environment says which start-ups were done
         assert [e.step for e in events.Scalars("eval/success_rate")] == [e.step for e in events.Scalars("eval/greedy_return")]
         assert {e.value for e in events.Scalars("charts/demo_share")} == {0.5}
-        assert {"losses/margin_loss", "losses/return_bound_loss"} <= scalars
+        assert "losses/margin_loss" in scalars
     else:
         assert "eval/success_rate" not in scalars and "losses/margin_loss" not in scalars
         assert {e.value for e in events.Scalars("charts/demo_share")} == {0.0}
@@ -721,7 +614,9 @@ def check_env_kwargs(script: str, module, tmp_path: Path) -> None:
     _, saved = module.load_model(str(run_dir / f"{script}.pt"))
     assert saved["args"]["env_kwargs"] == {"max_episode_steps": 7}
     eval_returns = [e.value for e in events.Scalars("eval/episodic_return")]
-    assert module.evaluate(str(run_dir / f"{script}.pt"), 1, seed=1) == pytest.approx(eval_returns)
+    model, saved = module.load_model(str(run_dir / f"{script}.pt"))
+    env = make_env(saved["args"]["env_id"], saved["args"]["env_kwargs"], saved["args"]["action_repeat"])()
+    assert module.greedy_returns(model, env, 1, seed=1)[0] == pytest.approx(eval_returns)
 
 
 def check_learns(script: str, tmp_path: Path, *flags: str, measure: str, threshold: float):

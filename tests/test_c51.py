@@ -9,22 +9,19 @@ from algo_contract import (
     COMMON_BAD_FLAGS,
     ENV_IDS,
     HISTOGRAM_TAG,
-    check_act_with_averaged,
-    check_anneal_lr,
     check_bad_flags,
     check_bad_resume_and_run_directory,
     check_collection,
-    check_demo_td_loss,
     check_end_to_end,
     check_env_kwargs,
     check_fmu_errors_stay_out_of_the_buffer,
     check_interrupt_and_resume,
     check_learns,
-    check_n_step_stop_off_greedy,
+    check_n_step_cut_off_greedy,
     check_n_step_transitions,
     check_policy_averaging,
     check_return_distribution,
-    check_terminate_without_buffer,
+    check_terminate,
     run_script,
 )
 from conftest import load_script
@@ -111,24 +108,12 @@ def test_collection_stores_true_next_states_and_sums_reward_terms(categorical, t
     check_collection(categorical, tmp_path, monkeypatch, n_atoms=11, v_min=-10.0, v_max=10.0)
 
 
-def test_anneal_lr_falls_linearly_to_zero(categorical, tmp_path, monkeypatch):
-    check_anneal_lr(categorical, tmp_path, monkeypatch, n_atoms=11, v_min=-10.0, v_max=10.0)
-
-
 def test_policy_averaging_acts_with_a_moving_average_of_the_weights(categorical, tmp_path, monkeypatch):
     check_policy_averaging(categorical, tmp_path, monkeypatch, n_atoms=11, v_min=-10.0, v_max=10.0)
 
 
-def test_act_with_averaged_takes_the_training_actions_with_the_averaged_network(categorical, tmp_path, monkeypatch):
-    check_act_with_averaged(categorical, tmp_path, monkeypatch, n_atoms=11, v_min=-10.0, v_max=10.0)
-
-
-def test_n_step_stop_off_greedy_marks_the_actions_the_averaged_network_would_not_take(categorical, tmp_path, monkeypatch):
-    check_n_step_stop_off_greedy(categorical, tmp_path, monkeypatch, n_atoms=11, v_min=-10.0, v_max=10.0)
-
-
-def test_no_demo_td_loss_leaves_the_demonstrations_out_of_the_distributional_loss(categorical, tmp_path, monkeypatch):
-    check_demo_td_loss(categorical, tmp_path, monkeypatch, n_atoms=11, v_min=-10.0, v_max=10.0)
+def test_n_step_cut_off_greedy_marks_the_actions_the_averaged_network_would_not_take(categorical, tmp_path, monkeypatch):
+    check_n_step_cut_off_greedy(categorical, tmp_path, monkeypatch, n_atoms=11, v_min=-10.0, v_max=10.0)
 
 
 def test_n_step_transitions_sum_the_discounted_rewards_and_stop_at_the_episode_end(categorical, tmp_path, monkeypatch):
@@ -187,8 +172,8 @@ def test_ctrl_c_saves_everything_and_the_resumed_run_equals_the_run_left_alone(c
     check_interrupt_and_resume(categorical.__name__, categorical, tmp_path)
 
 
-def test_sigterm_saves_a_checkpoint_without_the_buffer_that_resumes(categorical, tmp_path):
-    check_terminate_without_buffer(categorical.__name__, categorical, tmp_path)
+def test_sigterm_saves_a_checkpoint_that_resumes(categorical, tmp_path):
+    check_terminate(categorical.__name__, categorical, tmp_path)
 
 
 def test_bad_checkpoint_and_unwritable_run_directory_stop_before_training(categorical, tmp_path, monkeypatch):

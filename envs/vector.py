@@ -1,0 +1,80 @@
+"""The environments a training script steps: one, wrapped as every algos/ script wraps it, or several in a
+vector environment, made with a clear message for an id, a keyword or a space that does not fit."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+from envs.wrappers import ActionRepeat
+
+
+class EpisodeRecorder(gym.Wrapper):
+    """Keeps what the episode so far is made of, so that a resumed training run can rebuild it exactly: how it
+    began (the reset's seed, or the state of the environment's generator before an unseeded reset) and every action
+    since. Sums the environment's ``info["reward_terms"]`` over the episode too, given in
+    ``info["episode_reward_terms"]`` at its end."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.episode, self.reward_terms = {"start": None, "actions": []}, {}
+
+    def reset(self, *, seed=None, options=None):
+        start = {"seed": seed} if seed is not None else {"generator": self.unwrapped.np_random.bit_generator.state}
+        self.episode, self.reward_terms = {"start": start, "actions": []}, {}
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.episode["actions"].append(action)
+        for name, value in info.get("reward_terms", {}).items():
+            self.reward_terms[name] = self.reward_terms.get(name, 0.0) + value
+        if (terminated or truncated) and self.reward_terms:
+            info = {**info, "episode_reward_terms": dict(self.reward_terms)}
+        return obs, reward, terminated, truncated, info
+
+    def replay(self, episode: dict) -> np.ndarray:
+        """Begin the episode as `episode` (an earlier `self.episode`) began and take its actions again; the
+        observation it ends on."""
+        if "seed" in episode["start"]:
+            obs, _ = self.reset(seed=episode["start"]["seed"])
+        else:
+            self.unwrapped.np_random.bit_generator.state = episode["start"]["generator"]
+            obs, _ = self.reset(options={})
+        for action in episode["actions"]:
+            obs, *_ = self.step(action)
+        return obs
+
+
+def make_env(env_id: str, env_kwargs: dict, action_repeat: int = 1):
+    """A thunk that makes the environment, holds each action for `action_repeat` steps, records each episode's return
+    and length in ``info["episode"]`` and keeps what its episode is made of (`EpisodeRecorder`)."""
+
+    def thunk():
+        env = gym.make(env_id, **env_kwargs)
+        if action_repeat > 1:
+            env = ActionRepeat(env, action_repeat)
+        return EpisodeRecorder(gym.wrappers.RecordEpisodeStatistics(env))
+
+    return thunk
+
+
+def make_vector_env(env_id: str, env_kwargs: dict, action_repeat: int, num_envs: int, needs_expert: bool = False):
+    """`num_envs` copies of the environment (a `SyncVectorEnv`), with Discrete actions, flat Box observations and, if
+    `needs_expert`, an `expert_policy()`. Autoreset disabled: the observation a step returns is always the one that step
+    produced (the last one of an episode included), and the training loop resets finished environments itself."""
+    try:
+        thunks = [make_env(env_id, env_kwargs, action_repeat) for _ in range(num_envs)]
+        envs = gym.vector.SyncVectorEnv(thunks, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+    except (gym.error.Error, TypeError) as error:  # unknown id, or a keyword the environment does not take
+        raise SystemExit(f"error: cannot make --env-id {env_id} with --env-kwargs {env_kwargs}: {error}")
+    if not isinstance(envs.single_action_space, gym.spaces.Discrete):
+        raise SystemExit(
+            f"error: {env_id} has action space {envs.single_action_space}; this script needs a Discrete one: pick another --env-id."
+        )
+    observation_space = envs.single_observation_space
+    if not isinstance(observation_space, gym.spaces.Box) or len(observation_space.shape) != 1:
+        raise SystemExit(f"error: {env_id} has observation space {observation_space}; this script needs a 1-D Box.")
+    if needs_expert and not hasattr(envs.envs[0].unwrapped, "expert_policy"):
+        raise SystemExit(f"error: --demo-episodes needs an environment with an expert policy; {env_id} has none.")
+    return envs

@@ -256,12 +256,14 @@ class ReplayBuffer:
     def state_dict(self) -> dict:
         """The stored transitions, the write position and the steps still pending, for a checkpoint."""
         arrays = {name: getattr(self, name)[: self.size] for name in Batch._fields}
-        return {**arrays, "pos": self.pos, "size": self.size, "demo_size": self.demo_size, "pending": self.pending}
+        pending = [list(steps) for steps in self.pending]
+        return {**arrays, "pos": self.pos, "size": self.size, "demo_size": self.demo_size, "pending": pending}
 
     def load_state_dict(self, state: dict) -> None:
         for name in Batch._fields:
             getattr(self, name)[: state["size"]] = state[name]
-        self.pos, self.size, self.demo_size, self.pending = state["pos"], state["size"], state["demo_size"], state["pending"]
+        self.pos, self.size, self.demo_size = state["pos"], state["size"], state["demo_size"]
+        self.pending = [deque(steps) for steps in state["pending"]]
 
 
 def add_demonstrations(rb: ReplayBuffer, env: gym.Env, episodes: int, seed: int) -> None:

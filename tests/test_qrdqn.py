@@ -7,23 +7,20 @@ from algo_contract import (
     COMMON_BAD_FLAGS,
     ENV_IDS,
     HISTOGRAM_TAG,
-    check_act_with_averaged,
-    check_anneal_lr,
     check_bad_flags,
     check_bad_resume_and_run_directory,
     check_collection,
-    check_demo_td_loss,
     check_end_to_end,
     check_env_kwargs,
     check_fmu_errors_stay_out_of_the_buffer,
     check_interrupt_and_resume,
     check_kappa_end,
     check_learns,
-    check_n_step_stop_off_greedy,
+    check_n_step_cut_off_greedy,
     check_n_step_transitions,
     check_policy_averaging,
     check_return_distribution,
-    check_terminate_without_buffer,
+    check_terminate,
     run_script,
 )
 from conftest import load_script
@@ -70,19 +67,6 @@ def test_loss_computed_in_slices_equals_the_whole_batch_formula():
     torch.testing.assert_close(torch.autograd.grad(qrdqn.quantile_huber_loss(pred, target, 0.5), pred)[0], expected_grad)
 
 
-def test_a_transition_of_weight_zero_counts_zero_in_the_mean_over_the_batch():
-    """weights (what --no-demo-td-loss passes, 1 - demos): the loss of the weighted batch is that of its rows of
-    weight 1 times their share of the batch, slices included; all-one weights change nothing."""
-    generator = torch.Generator().manual_seed(3)
-    pred = torch.randn(600, 64, generator=generator, dtype=torch.float64)
-    target = torch.randn(600, 48, generator=generator, dtype=torch.float64) * 3
-    own = torch.arange(600) % 3 != 0  # every third row a demonstration
-    weighted = qrdqn.quantile_huber_loss(pred, target, 1.0, own.double())
-    torch.testing.assert_close(weighted, qrdqn.quantile_huber_loss(pred[own], target[own], 1.0) * 400 / 600)
-    all_ones = qrdqn.quantile_huber_loss(pred, target, 1.0, torch.ones(600, dtype=torch.float64))
-    torch.testing.assert_close(all_ones, qrdqn.quantile_huber_loss(pred, target, 1.0))
-
-
 def test_minimising_the_loss_recovers_the_quantiles_of_a_sample_set():
     """N = 4 predictions at τ̂ = 1/8, 3/8, 5/8, 7/8 against N' = 5 fixed samples: the minimiser is the
     τ̂-quantile of the samples, the ceil(τ̂ N')-th smallest (unique here, τ̂ N' is never an integer)."""
@@ -115,10 +99,6 @@ def test_collection_stores_true_next_states_and_sums_reward_terms(tmp_path, monk
     check_collection(qrdqn, tmp_path, monkeypatch, n_quantiles=11)
 
 
-def test_anneal_lr_falls_linearly_to_zero(tmp_path, monkeypatch):
-    check_anneal_lr(qrdqn, tmp_path, monkeypatch, n_quantiles=11)
-
-
 def test_kappa_end_sets_the_huber_threshold_of_the_runs_last_part(tmp_path, monkeypatch):
     check_kappa_end(qrdqn, tmp_path, monkeypatch, n_quantiles=11)
 
@@ -127,16 +107,8 @@ def test_policy_averaging_acts_with_a_moving_average_of_the_weights(tmp_path, mo
     check_policy_averaging(qrdqn, tmp_path, monkeypatch, n_quantiles=11)
 
 
-def test_act_with_averaged_takes_the_training_actions_with_the_averaged_network(tmp_path, monkeypatch):
-    check_act_with_averaged(qrdqn, tmp_path, monkeypatch, n_quantiles=11)
-
-
-def test_n_step_stop_off_greedy_marks_the_actions_the_averaged_network_would_not_take(tmp_path, monkeypatch):
-    check_n_step_stop_off_greedy(qrdqn, tmp_path, monkeypatch, n_quantiles=11)
-
-
-def test_no_demo_td_loss_leaves_the_demonstrations_out_of_the_distributional_loss(tmp_path, monkeypatch):
-    check_demo_td_loss(qrdqn, tmp_path, monkeypatch, n_quantiles=11)
+def test_n_step_cut_off_greedy_marks_the_actions_the_averaged_network_would_not_take(tmp_path, monkeypatch):
+    check_n_step_cut_off_greedy(qrdqn, tmp_path, monkeypatch, n_quantiles=11)
 
 
 def test_n_step_transitions_sum_the_discounted_rewards_and_stop_at_the_episode_end(tmp_path, monkeypatch):
@@ -151,9 +123,7 @@ def test_steps_that_ended_with_an_fmu_error_stay_out_of_the_buffer(tmp_path, mon
 
 BAD_FLAGS = [
     pytest.param(["--n-quantiles", "0"], "at least 1 quantile", id="quantiles"),
-    pytest.param(["--kappa", "0"], "--kappa (0.0) must be positive", id="kappa"),
     pytest.param(["--kappa-end", "0"], "--kappa-end (0.0) must be positive", id="kappa_end"),
-    pytest.param(["--kappa-end-fraction", "1.5"], "--kappa-end-fraction (1.5) must lie in (0, 1]", id="kappa_end_fraction"),
 ] + COMMON_BAD_FLAGS
 
 
@@ -163,9 +133,9 @@ def test_bad_flags_stop_before_training(tmp_path, monkeypatch, flags, message):
 
 
 def test_bad_flag_exits_nonzero_from_the_command_line(tmp_path):
-    result = run_script("qrdqn", tmp_path, "--env-id", "CartPole-v1", "--kappa", "-1")
+    result = run_script("qrdqn", tmp_path, "--env-id", "CartPole-v1", "--kappa-end", "-1")
     assert result.returncode != 0
-    assert "--kappa (-1.0) must be positive" in result.stderr
+    assert "--kappa-end (-1.0) must be positive" in result.stderr
     assert not (tmp_path / "runs").exists()
 
 
@@ -197,8 +167,8 @@ def test_ctrl_c_saves_everything_and_the_resumed_run_equals_the_run_left_alone(t
     check_interrupt_and_resume("qrdqn", qrdqn, tmp_path)
 
 
-def test_sigterm_saves_a_checkpoint_without_the_buffer_that_resumes(tmp_path):
-    check_terminate_without_buffer("qrdqn", qrdqn, tmp_path)
+def test_sigterm_saves_a_checkpoint_that_resumes(tmp_path):
+    check_terminate("qrdqn", qrdqn, tmp_path)
 
 
 def test_bad_checkpoint_and_unwritable_run_directory_stop_before_training(tmp_path, monkeypatch):

@@ -148,13 +148,10 @@ class Batch(NamedTuple):
 
 
 class ReplayBuffer:
-    """n-step transitions in preallocated numpy arrays, overwriting the oldest; uniform sampling with replacement.
-
-    A transition is (s_t, a_t, s_t+k, sum_{i<k} γ^i r_t+i, γ^k), k = n_step, or fewer where the episode ends first
-    (the discount is 0 at a terminal state: the target is r + discount Z(s')), where `cut_returns` sees a cut action
-    after s_t (--n-step-cut), or past `demo_n_step` for a demonstration. A step that ended with an FMU error is no
-    transition: the steps before it bootstrap from the last state the FMU computed. Demonstrations stay for good.
-    """
+    """n-step transitions (s_t, a_t, s_t+k, sum_{i<k} γ^i r_t+i, γ^k) in preallocated arrays, the oldest overwritten
+    (demonstrations stay for good), sampled uniformly: k = n_step, or fewer where the episode ends (discount 0 at a
+    terminal state), before a cut action (`cut_returns`) or past `demo_n_step`; a step that ended with an FMU error
+    is none, the steps before it bootstrap from the last state the FMU computed."""
 
     def __init__(self, capacity, obs_dim, device, num_envs, n_step, gamma, cut_returns=False, demo_n_step=None):
         self.obs, self.next_obs = np.zeros((capacity, obs_dim), np.float32), np.zeros((capacity, obs_dim), np.float32)
@@ -238,9 +235,7 @@ def add_demonstrations(rb: ReplayBuffer, env: gym.Env, episodes: int, seed: int)
     if rb.size >= rb.capacity:
         raise SystemExit(f"error: the demonstrations ({rb.size} transitions) fill the whole buffer: enlarge --buffer-size.")
     rb.demo_size = rb.size
-    print(
-        f"{episodes} expert episodes ({rb.size} transitions) in the replay buffer, mean return {np.mean(episodic_returns):.2f}"
-    )
+    print(f"{episodes} expert episodes in the buffer ({rb.size} transitions), mean return {np.mean(episodic_returns):.2f}")
 
 
 def margin_loss(q_values: torch.Tensor, actions: torch.Tensor, demos: torch.Tensor, margin: float) -> torch.Tensor:
@@ -288,8 +283,7 @@ def main(args: Args) -> None:
     stop, steps_done = StopSignal(), start_step
     # global_step counts transitions; each iteration adds one per environment
     for global_step in range(start_step, args.total_timesteps, args.num_envs):
-        # ALGO LOGIC: ε-greedy on the expected returns, a coin per environment; the untrained network
-        # has nothing to exploit, so actions are uniformly random until learning starts (as in SB3)
+        # ALGO LOGIC: ε-greedy, a coin per environment; uniformly random until learning starts (as in SB3)
         epsilon = linear_schedule(args.start_e, args.end_e, args.exploration_fraction * args.total_timesteps, global_step)
         epsilon = 1.0 if global_step < args.learning_starts else epsilon
         actions = envs.action_space.sample()
@@ -394,15 +388,13 @@ def common_arg_errors(args) -> list[str]:
 
 
 def set_up_torch(args) -> torch.device:
-    """Seed every generator, take one thread and pick the device. These networks are small: one thread is about as
-    fast alone and keeps its speed beside other runs, where more threads on shared cores wait (BENCHMARKS.md §3)."""
+    """Seed every generator, take one thread (as fast for these small networks, and beside other runs), pick the device."""
     random.seed(args.seed)
     np.random.seed(args.seed)
     torch.manual_seed(args.seed)
     torch.backends.cudnn.deterministic = True
     torch.set_num_threads(1)
-    # Adam's moments for weights that get no gradient (the outputs of actions not taken) decay into denormal
-    # floats, on which a CPU computes many times slower: an update of the pump's 24 actions took 2 ms longer
+    # Adam's moments of the untaken actions' outputs decay into denormal floats, many times slower on a CPU
     torch.set_flush_denormal(True)
     return torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
 
@@ -425,8 +417,7 @@ def polyak_update(online: nn.Module, averaged: nn.Module, weight: float) -> None
 
 
 def log_losses(writer, step: int, loss, td_loss, demo_loss, q_taken, target_q, target_network_q, demos) -> None:
-    """Why a run learns or not: the losses, the taken actions' expected returns, their TD error, how far the online
-    network ran from the target network there, and the demonstrations' share of the batch."""
+    """Why a run learns or not: losses, expected returns, their TD error and distance from the target network's."""
     writer.add_scalar("losses/loss", loss.item(), step)
     writer.add_scalar("losses/td_loss", td_loss.item(), step)
     if demo_loss is not None:
@@ -450,8 +441,7 @@ def start_bookkeeping(obs: np.ndarray, device: torch.device) -> SimpleNamespace:
 
 
 def record_step(writer, book: SimpleNamespace, infos: dict, dones: np.ndarray, step: int) -> None:
-    """One step of every environment in TensorBoard and the terminal: FMU failures, and each finished episode's
-    return, length and reward terms."""
+    """One step of every environment: FMU failures, and each finished episode's return, length and reward terms."""
     if "fmu_error" in infos:
         for message in infos["fmu_error"][infos["_fmu_error"]]:
             book.fmu_failures += 1
@@ -479,8 +469,7 @@ def print_progress(book: SimpleNamespace, start_step: int, steps_done: int, tota
 
 
 class StopSignal:
-    """SIGINT (Ctrl-C) and SIGTERM (a scheduler's stop) ask the training loop to stop after the current step, so that
-    the model and a checkpoint are saved; a second one stops at once."""
+    """SIGINT (Ctrl-C) or SIGTERM stops the loop after its step, the model and a checkpoint saved; a second, at once."""
 
     def __init__(self):
         self.signum = None
@@ -498,8 +487,7 @@ class StopSignal:
 
 
 def make_run_dir(args, checkpoint: Optional[dict]) -> str:
-    """The run's directory, runs/{env_id}__{exp_name}__{seed}__{time} (a resumed run goes on in its own), made and tried
-    before anything slow: one that cannot be written stops the run at once, not at its first save."""
+    """runs/{env_id}__{exp_name}__{seed}__{time} (a resumed run's own), made and tried before anything slow runs."""
     run_dir = f"runs/{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
     # absolute: TensorBoard's writer thread writes there even if the working directory changes
     run_dir = os.path.abspath(run_dir if checkpoint is None else os.path.dirname(args.resume) or ".")
@@ -512,8 +500,7 @@ def make_run_dir(args, checkpoint: Optional[dict]) -> str:
 
 
 def open_writer(run_dir: str, args, checkpoint: Optional[dict]) -> SummaryWriter:
-    """The TensorBoard writer, opened once the run is about to train (a bad input before leaves none behind); a
-    resumed run hides whatever the interrupted one logged after its checkpoint."""
+    """TensorBoard's writer, opened just before training; a resumed run hides what was logged after its checkpoint."""
     writer = SummaryWriter(run_dir, purge_step=None if checkpoint is None else checkpoint["step"])
     if checkpoint is None:
         table = "\n".join([f"|{key}|{value}|" for key, value in vars(args).items()])
@@ -522,15 +509,10 @@ def open_writer(run_dir: str, args, checkpoint: Optional[dict]) -> SummaryWriter
 
 
 def save_checkpoint(path: str, args, step: int, obs, book: SimpleNamespace, trained: dict, rb, envs) -> None:
-    """Everything the run needs to go on from `step` exactly as if it had not stopped. Written to a temporary file,
-    then renamed: a run killed while writing leaves the last checkpoint whole."""
-    rng = {
-        "python": random.getstate(),
-        "numpy": np.random.get_state(),
-        "torch": torch.get_rng_state(),
-        "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
-        "action_space": envs.action_space.np_random.bit_generator.state,
-    }
+    """All the run needs to go on from `step` as if it had not stopped, written whole or not at all (renamed into place)."""
+    rng = {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state()}
+    rng["cuda"] = torch.cuda.get_rng_state_all() if torch.cuda.is_available() else []
+    rng["action_space"] = envs.action_space.np_random.bit_generator.state
     parts = {name: part.state_dict() for name, part in trained.items()}
     state = {"script": os.path.basename(__file__), "args": dict(vars(args)), "step": step, "rng": rng, "obs": obs}
     episodes = [env.episode for env in envs.envs]  # what each environment's episode so far is made of
@@ -583,8 +565,7 @@ def load_model(path: str, device: str = "cpu") -> tuple[QNetwork, dict]:
 
 
 def greedy_returns(model, env: gym.Env, episodes: int, seed: int, device: str = "cpu") -> tuple[list[float], list[bool]]:
-    """Returns of `episodes` greedy (ε = 0) episodes of `model` on `env`, reset with seeds seed, seed + 1, ..., and
-    whether each succeeded, where the environment says so (`info["is_success"]` at the end, as in SB3; else [])."""
+    """Returns of greedy episodes (seeds seed, seed + 1, ...), and their `info["is_success"]` where the env says it."""
     episodic_returns, successes = [], []
     for episode in range(episodes):
         (obs, _), done, episodic_return = env.reset(seed=seed + episode), False, 0.0
@@ -600,8 +581,7 @@ def greedy_returns(model, env: gym.Env, episodes: int, seed: int, device: str = 
 
 
 def evaluate_during_training(network, eval_env, args, writer, book: SimpleNamespace, step: int, save, device) -> None:
-    """Greedy episodes on an environment of their own (the training episodes run on undisturbed), logged; with
-    --save-model the best evaluated network so far is best.pt (greedy returns dip mid-run)."""
+    """Greedy episodes on an env of their own, logged; with --save-model the best so far is best.pt (returns dip mid-run)."""
     returns, successes = greedy_returns(network, eval_env, args.eval_episodes, args.seed, str(device))
     writer.add_scalar("eval/greedy_return", np.mean(returns), step)
     if successes:
@@ -614,8 +594,7 @@ def evaluate_during_training(network, eval_env, args, writer, book: SimpleNamesp
 
 
 def finish_run(args, run_dir: str, stop: StopSignal, steps: int, writer, book, save, network, eval_env, device) -> None:
-    """A run stopped by a signal saves its model and exits with 128 + the signal, saying how to resume; one that ran
-    to its end with --save-model saves, evaluates and logs its final model, best.pt where it beats every evaluation."""
+    """Stopped by a signal: save the model, say how to resume, exit 128 + signal; else with --save-model save and judge it."""
     model_path, checkpoint_path = f"{run_dir}/{args.exp_name}.pt", f"{run_dir}/checkpoint.pt"
     if stop.signum is not None:
         save(model_path)

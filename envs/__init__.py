@@ -21,7 +21,7 @@ from envs.fmu_env import FMUEnv
 from envs.pump_start_up import NOISY_DISTURBANCES as _PUMP_START_UP_NOISY
 from envs.pump_start_up import STOCHASTIC_PARAMETERS as _PUMP_START_UP_STOCHASTIC
 from envs.specs import BoxActions, DiscreteActions, FMUEnvError, MultiDiscreteActions, Observation, Uniform
-from envs.vector import make_env, make_vector_env
+from envs.vector import make_env, make_vector_env, return_bounds
 from envs.wrappers import ActionRepeat
 
 __all__ = [
@@ -35,6 +35,7 @@ __all__ = [
     "Uniform",
     "make_env",
     "make_vector_env",
+    "return_bounds",
 ]
 
 gym.register("BlowOut-v0", entry_point="envs.blow_out:BlowOutEnv", max_episode_steps=120)

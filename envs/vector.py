@@ -3,6 +3,8 @@ vector environment, made with a clear message for an id, a keyword or a space th
 
 from __future__ import annotations
 
+import warnings
+
 import gymnasium as gym
 import numpy as np
 
@@ -78,3 +80,30 @@ def make_vector_env(env_id: str, env_kwargs: dict, action_repeat: int, num_envs:
     if needs_expert and not hasattr(envs.envs[0].unwrapped, "expert_policy"):
         raise SystemExit(f"error: --demo-episodes needs an environment with an expert policy; {env_id} has none.")
     return envs
+
+
+def return_bounds(env: gym.Env, gamma: float, action_repeat: int = 1) -> tuple[float, float]:
+    """[low, high] holding every discounted return of the environment, as a categorical agent's support: its declared
+    `return_range` if it has one (the tightest bound), else its per-step `reward_range` times sum_t gamma^t (a decision
+    spans `action_repeat` steps), with rewards taken to lie in [-1, 1], and a warning, where it declares none."""
+    return_range = getattr(env.unwrapped, "return_range", None)
+    if return_range is not None and np.all(np.isfinite(return_range)):
+        return float(min(0.0, return_range[0])), float(max(0.0, return_range[1]))
+    horizon = (env.spec and env.spec.max_episode_steps) or getattr(env.unwrapped, "max_episode_steps", None)
+    env_id = env.spec.id if env.spec else type(env.unwrapped).__name__
+    if horizon is None and gamma == 1:
+        raise SystemExit(
+            f"error: {env_id} has no time limit and gamma is 1, so returns are unbounded: set --v-min and --v-max."
+        )
+    # a training agent bootstraps through time-limit truncations, so its returns run past the horizon
+    discounted_horizon = horizon if gamma == 1 else action_repeat / (1 - gamma)
+    reward_range = getattr(env.unwrapped, "reward_range", None)
+    declared = reward_range is not None and bool(np.all(np.isfinite(reward_range)))
+    r_low, r_high = reward_range if declared else (-1.0, 1.0)
+    low, high = min(0.0, r_low) * discounted_horizon, max(0.0, r_high) * discounted_horizon
+    if not declared:
+        warnings.warn(
+            f"{env_id} declares no finite reward_range, so per-step rewards are assumed to lie in [-1, 1] and the "
+            f"support is [{low:.1f}, {high:.1f}]; set --v-min/--v-max if returns can leave it."
+        )
+    return low, high

@@ -25,6 +25,7 @@ from algo_contract import (
     run_script,
 )
 from conftest import load_script
+from envs import return_bounds
 
 c51 = load_script("algos/c51.py")
 os_c51 = load_script("algos/os_c51.py")
@@ -89,16 +90,16 @@ def test_target_is_the_projected_shifted_next_distribution():
     assert ((target[terminations == 1] > 0).sum(1) <= 2).all()
 
 
-def test_default_support_covers_the_discounted_returns(categorical):
+def test_the_default_support_covers_the_discounted_returns():
     """The agent bootstraps through time limits, so its returns sum rewards over 1 / (1 - gamma) steps."""
     env = gym.make("CartPole-v1")  # no reward_range: assumes rewards in [-1, 1] and warns
     with pytest.warns(UserWarning, match="--v-min/--v-max"):
-        v_min, v_max = categorical.default_support(env, gamma=0.99)
+        v_min, v_max = return_bounds(env, gamma=0.99)
     assert (v_min, v_max) == pytest.approx((-100.0, 100.0))
     env.unwrapped.reward_range = (-2.0, 0.5)  # what the project's environments declare
-    assert categorical.default_support(env, gamma=0.9995) == pytest.approx((-4000.0, 1000.0))
+    assert return_bounds(env, gamma=0.9995) == pytest.approx((-4000.0, 1000.0))
     env.unwrapped.return_range = (-30.0, -1.0)  # a declared bound on the returns is tighter, and wins
-    assert categorical.default_support(env, gamma=0.9995) == pytest.approx((-30.0, 0.0))
+    assert return_bounds(env, gamma=0.9995) == pytest.approx((-30.0, 0.0))
 
 
 # --- the collection loop: Gymnasium 1.x vector envs -------------------------------------------

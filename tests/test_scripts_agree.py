@@ -12,7 +12,7 @@ ALGOS_DIR = Path(__file__).resolve().parents[1] / "algos"
 SCRIPTS = sorted(path.stem for path in ALGOS_DIR.glob("*.py"))
 MACHINERY = "# --- the run machinery"
 #: the same within a family
-FAMILIES = {("c51", "os_c51"): ["default_support", "project"], ("iqn", "fqf"): ["distort", "midpoints", "parse_risk"]}
+FAMILIES = {("c51", "os_c51"): ["project"], ("iqn", "fqf"): ["distort", "midpoints", "parse_risk"]}
 #: the buffer and the demonstrations, above the machinery
 SHARED = ["Batch", "ReplayBuffer", "add_demonstrations", "margin_loss"]
 #: the machinery's definitions that build each script's own network

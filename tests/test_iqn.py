@@ -9,23 +9,19 @@ from algo_contract import (
     COMMON_BAD_FLAGS,
     ENV_IDS,
     HISTOGRAM_TAG,
-    check_act_with_averaged,
-    check_anneal_lr,
     check_bad_flags,
     check_bad_resume_and_run_directory,
     check_collection,
-    check_demo_td_loss,
     check_end_to_end,
     check_env_kwargs,
     check_fmu_errors_stay_out_of_the_buffer,
     check_interrupt_and_resume,
-    check_kappa_end,
     check_learns,
-    check_n_step_stop_off_greedy,
+    check_n_step_cut_off_greedy,
     check_n_step_transitions,
     check_policy_averaging,
     check_return_distribution,
-    check_terminate_without_buffer,
+    check_terminate,
     run_script,
 )
 from conftest import load_script
@@ -74,9 +70,18 @@ def test_risk_seeking_measures_raise_it(measure, eta):
     assert (-torch.log1p(-iqn.distort(LEVELS, measure, eta))).mean().item() > 1.1
 
 
+@pytest.mark.parametrize(
+    "risk, parsed",
+    [("neutral", ("neutral", None)), ("cvar", ("cvar", 0.25)), ("wang", ("wang", -0.75)), ("cpw", ("cpw", 0.71)),
+     ("pow", ("pow", -2.0)), ("cvar:0.1", ("cvar", 0.1)), ("wang:0.75", ("wang", 0.75)), ("pow:2", ("pow", 2.0))],
+)  # fmt: skip
+def test_risk_names_a_measure_and_its_eta_or_the_measures_default(risk, parsed):
+    assert iqn.parse_risk(risk) == parsed
+
+
 def test_q_values_use_the_distorted_midpoints():
     torch.manual_seed(0)
-    model = iqn.QuantileNetwork(3, 2, 8, 16, 10, "cvar", 0.5)
+    model = iqn.QuantileNetwork(3, 2, 16, 10, "cvar", 0.5)
     obs = torch.randn(4, 3)
     with torch.no_grad():
         expected = model(obs, 0.5 * iqn.midpoints(10).expand(4, -1)).mean(1)
@@ -109,20 +114,6 @@ def test_quantile_huber_loss_matches_its_definition(kappa):
     assert loss == pytest.approx(reference_loss(pred, taus, target, kappa).item())
 
 
-def test_a_transition_of_weight_zero_counts_zero_in_the_mean_over_the_batch():
-    """weights (what --no-demo-td-loss passes, 1 - demos): the loss of the weighted batch is that of its rows of
-    weight 1 times their share of the batch; all-one weights change nothing."""
-    generator = torch.Generator().manual_seed(3)
-    pred = torch.randn(6, 4, generator=generator, dtype=torch.float64)
-    taus = torch.rand(6, 4, generator=generator, dtype=torch.float64)
-    target = torch.randn(6, 5, generator=generator, dtype=torch.float64) * 2
-    own = torch.tensor([True, False, True, True, False, True])
-    weighted = iqn.quantile_huber_loss(pred, taus, target, 1.0, own.double())
-    torch.testing.assert_close(weighted, iqn.quantile_huber_loss(pred[own], taus[own], target[own], 1.0) * 4 / 6)
-    all_ones = iqn.quantile_huber_loss(pred, taus, target, 1.0, torch.ones(6, dtype=torch.float64))
-    torch.testing.assert_close(all_ones, iqn.quantile_huber_loss(pred, taus, target, 1.0))
-
-
 SAMPLES = torch.tensor([4.0, -3.0, 10.0, 0.0, 1.0, 2.5, -1.0, 7.0])
 
 
@@ -150,7 +141,7 @@ def test_minimising_the_loss_recovers_the_quantiles_at_the_sampled_levels():
 def test_the_network_trained_on_fresh_levels_learns_the_quantile_function():
     """IQN's own update against a fixed sample set: new τ each step, then F⁻¹ at unseen levels."""
     torch.manual_seed(0)
-    model = iqn.QuantileNetwork(2, 1, 16, 32, 32, "neutral", None)
+    model = iqn.QuantileNetwork(2, 1, 32, 32, "neutral", None)
     optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
     obs = torch.ones(64, 2)
     for _ in range(1500):
@@ -176,10 +167,10 @@ COUNTER_ARGS = dict(
     batch_size=8,
     buffer_size=64,
     num_tau_samples=5,
-    num_tau_prime_samples=6,
     num_quantile_samples=7,
     target_network_frequency=10,
-    distribution_log_interval=20,
+    eval_interval=20,
+    eval_episodes=1,
     start_e=0.5,
     cuda=False,
 )
@@ -193,19 +184,19 @@ def test_the_loss_weights_with_the_embedded_levels_and_only_actions_are_distorte
         embedded.append(taus)
         return forward(self, obs, taus)
 
-    def recording_loss(quantiles, taus, target_quantiles, kappa, weights=None):
+    def recording_loss(quantiles, taus, target_quantiles, kappa=1.0):
         losses.append((taus, target_quantiles.shape[1]))
-        return loss_fn(quantiles, taus, target_quantiles, kappa, weights)
+        return loss_fn(quantiles, taus, target_quantiles, kappa)
 
     monkeypatch.setattr(iqn.QuantileNetwork, "forward", recording_forward)
     monkeypatch.setattr(iqn, "quantile_huber_loss", recording_loss)
     monkeypatch.chdir(tmp_path)
-    iqn.main(iqn.Args(**COUNTER_ARGS, train_frequency=2, risk_measure="cvar", risk_eta=0.2))
+    iqn.main(iqn.Args(**COUNTER_ARGS, train_frequency=2, risk="cvar:0.2"))
 
     assert len(losses) == 24  # an update every 2 of the steps 12..58 after learning starts
     for taus, n_target in losses:
         assert any(levels is taus for levels in embedded)  # the very tensor the network embedded
-        assert taus.shape == (8, 5) and n_target == 6  # N levels per transition, N' target levels
+        assert taus.shape == (8, 5) and n_target == 5  # N levels per transition, and N' = N target levels
         assert len(taus.unique()) == taus.numel()  # drawn for each transition, not a fixed grid
     loss_levels = torch.cat([taus.flatten() for taus, _ in losses])
     assert loss_levels.max() > 0.5  # undistorted: CVaR(0.2) would keep them below 0.2
@@ -219,7 +210,7 @@ def test_the_loss_weights_with_the_embedded_levels_and_only_actions_are_distorte
 
 
 def test_collection_stores_true_next_states_and_sums_reward_terms(tmp_path, monkeypatch):
-    check_collection(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7)
+    check_collection(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_quantile_samples=7)
 
 
 @pytest.mark.parametrize("action_levels", ["sampled", "midpoints"])
@@ -238,7 +229,7 @@ def test_training_chooses_actions_on_the_levels_it_is_told(tmp_path, monkeypatch
     iqn.main(
         iqn.Args(
             env_id="CounterEnv-v0", total_timesteps=60, learning_starts=10, batch_size=8, buffer_size=64,
-            target_network_frequency=10, distribution_log_interval=1000, eval_interval=0, cuda=False,
+            target_network_frequency=10, eval_interval=0, cuda=False,
             start_e=0.0, end_e=0.0, num_quantile_samples=7, action_levels=action_levels,
         )
     )  # fmt: skip
@@ -246,55 +237,39 @@ def test_training_chooses_actions_on_the_levels_it_is_told(tmp_path, monkeypatch
     if action_levels == "midpoints":
         assert all(taus is None for taus in levels_given)
     else:
-        assert all(taus is not None and taus.shape[1] == 7 for taus in levels_given[1:])  # the first: the histogram's
-
-
-def test_anneal_lr_falls_linearly_to_zero(tmp_path, monkeypatch):
-    check_anneal_lr(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7)
-
-
-def test_kappa_end_sets_the_huber_threshold_of_the_runs_last_part(tmp_path, monkeypatch):
-    check_kappa_end(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7)
+        assert all(taus is not None and taus.shape[1] == 7 for taus in levels_given)
 
 
 def test_policy_averaging_acts_with_a_moving_average_of_the_weights(tmp_path, monkeypatch):
-    check_policy_averaging(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7)
+    check_policy_averaging(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_quantile_samples=7)
 
 
-def test_act_with_averaged_takes_the_training_actions_with_the_averaged_network(tmp_path, monkeypatch):
-    check_act_with_averaged(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7)
-
-
-def test_n_step_stop_off_greedy_marks_the_actions_the_averaged_network_would_not_take(tmp_path, monkeypatch):
-    check_n_step_stop_off_greedy(
-        iqn, tmp_path, monkeypatch, num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7
-    )
-
-
-def test_no_demo_td_loss_leaves_the_demonstrations_out_of_the_distributional_loss(tmp_path, monkeypatch):
-    check_demo_td_loss(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7)
+def test_n_step_cut_off_greedy_marks_the_actions_the_averaged_network_would_not_take(tmp_path, monkeypatch):
+    check_n_step_cut_off_greedy(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_quantile_samples=7)
 
 
 def test_n_step_transitions_sum_the_discounted_rewards_and_stop_at_the_episode_end(tmp_path, monkeypatch):
-    check_n_step_transitions(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7)
+    check_n_step_transitions(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_quantile_samples=7)
 
 
 def test_steps_that_ended_with_an_fmu_error_stay_out_of_the_buffer(tmp_path, monkeypatch):
-    check_fmu_errors_stay_out_of_the_buffer(
-        iqn, tmp_path, monkeypatch, num_tau_samples=5, num_tau_prime_samples=6, num_quantile_samples=7
-    )
+    check_fmu_errors_stay_out_of_the_buffer(iqn, tmp_path, monkeypatch, num_tau_samples=5, num_quantile_samples=7)
 
 
 # --- flag checks -------------------------------------------------------------------------------
 
 BAD_FLAGS = [
-    pytest.param(["--num-tau-samples", "0"], "--num-tau-samples, --num-tau-prime-samples", id="taus"),
-    pytest.param(["--num-cosines", "0"], "--num-quantile-samples and --num-cosines must be >= 1", id="cosines"),
-    pytest.param(["--kappa", "0"], "--kappa (0.0) must be positive", id="kappa"),
-    pytest.param(["--kappa-end", "0"], "--kappa-end (0.0) must be positive", id="kappa_end"),
-    pytest.param(["--kappa-end-fraction", "1.5"], "--kappa-end-fraction (1.5) must lie in (0, 1]", id="kappa_end_fraction"),
-    pytest.param(["--risk-measure", "cvar", "--risk-eta", "1.5"], "--risk-eta (1.5) of cvar", id="cvar"),
-    pytest.param(["--risk-measure", "cpw", "--risk-eta", "0.1"], "--risk-eta (0.1) of cpw must be >= 0.28", id="cpw"),
+    pytest.param(["--num-tau-samples", "0"], "--num-tau-samples and --num-quantile-samples must be >= 1", id="taus"),
+    pytest.param(["--num-quantile-samples", "0"], "--num-tau-samples and --num-quantile-samples", id="quantile_samples"),
+    pytest.param(
+        ["--risk", "cvar:1.5"],
+        "--risk 'cvar:1.5': cvar's η is the fraction of worst returns: it must lie in (0, 1]",
+        id="cvar",
+    ),
+    pytest.param(["--risk", "cpw:0.1"], "--risk 'cpw:0.1': cpw's η must be >= 0.28", id="cpw"),
+    pytest.param(["--risk", "cvr"], "--risk 'cvr': the measure is neutral, cvar, wang, cpw or pow", id="measure"),
+    pytest.param(["--risk", "neutral:0.5"], "--risk 'neutral:0.5': the measure is neutral, cvar", id="neutral_eta"),
+    pytest.param(["--risk", "wang:-x"], "--risk 'wang:-x': the η after the colon must be a number", id="eta"),
     pytest.param(["--env-id", "FrozenLake-v1"], "needs a 1-D Box", id="observations"),
 ] + COMMON_BAD_FLAGS
 
@@ -305,17 +280,17 @@ def test_bad_flags_stop_before_training(tmp_path, monkeypatch, flags, message):
 
 
 def test_bad_flag_exits_nonzero_from_the_command_line(tmp_path):
-    result = run_script("iqn", tmp_path, "--env-id", "CartPole-v1", "--risk-measure", "cvar", "--risk-eta", "0")
+    result = run_script("iqn", tmp_path, "--env-id", "CartPole-v1", "--risk", "cvar:0")
     assert result.returncode != 0
-    assert "--risk-eta (0.0) of cvar is the fraction of worst returns" in result.stderr
+    assert "--risk 'cvar:0': cvar's η is the fraction of worst returns" in result.stderr
     assert not (tmp_path / "runs").exists()
 
 
 # --- end to end: TensorBoard tags, saved model, evaluation ------------------------------------
 
-SMOKE_EXTRA = ["--num-tau-samples", "16", "--num-tau-prime-samples", "16", "--num-quantile-samples", "16"]
+SMOKE_EXTRA = ["--num-tau-samples", "16", "--num-quantile-samples", "16"]
 E2E_CASES = [pytest.param(env_id, 1, [], id=env_id) for env_id in ENV_IDS] + [
-    pytest.param("CartPole-v1", 3, ["--risk-measure", "wang"], id="CartPole-v1-3envs-wang")
+    pytest.param("CartPole-v1", 3, ["--risk", "wang"], id="CartPole-v1-3envs-wang")
 ]
 
 
@@ -326,11 +301,11 @@ def test_end_to_end(tmp_path, env_id, num_envs, extra):
     model, saved = iqn.load_model(str(run_dir / "iqn.pt"))
     args = saved["args"]
     assert args["env_id"] == env_id
-    assert args["risk_eta"] == (-0.75 if extra else None)  # the measure's default, as it was used
+    assert args["risk"] == ("wang:-0.75" if extra else "neutral")  # the measure's default η, as it was used
     values, weights, q_values = check_return_distribution(model, saved, 16)  # N midpoint levels by default
     obs = torch.randn(5, saved["obs_dim"])
     with torch.no_grad():
-        levels = iqn.distort(iqn.midpoints(16), args["risk_measure"], args["risk_eta"])
+        levels = iqn.distort(iqn.midpoints(16), *iqn.parse_risk(args["risk"]))
         torch.testing.assert_close(model.q_values(obs), model(obs, levels.expand(5, -1)).mean(1))
     if not extra:
         torch.testing.assert_close(q_values, (values * weights).sum(-1))
@@ -347,8 +322,8 @@ def test_ctrl_c_saves_everything_and_the_resumed_run_equals_the_run_left_alone(t
     check_interrupt_and_resume("iqn", iqn, tmp_path)
 
 
-def test_sigterm_saves_a_checkpoint_without_the_buffer_that_resumes(tmp_path):
-    check_terminate_without_buffer("iqn", iqn, tmp_path)
+def test_sigterm_saves_a_checkpoint_that_resumes(tmp_path):
+    check_terminate("iqn", iqn, tmp_path)
 
 
 def test_bad_checkpoint_and_unwritable_run_directory_stop_before_training(tmp_path, monkeypatch):
@@ -359,11 +334,12 @@ def test_bad_checkpoint_and_unwritable_run_directory_stop_before_training(tmp_pa
 
 
 def test_learns_cartpole(tmp_path):
-    """40k steps (about a minute on one core), 10 greedy episodes every 4k steps: their best mean must reach 200.
+    """40k steps (under two minutes on one core), 10 greedy episodes every 4k steps: their best mean must reach 200.
 
-    A random policy lasts 22 steps, the maximum is 500; this run peaks at 455. Greedy returns of DQN-style
-    agents on CartPole swing from one checkpoint to the next (this run's dip: 122), so a single
-    final snapshot is too noisy to assert on.
+    An update every 2 steps, as many as the 128 every 256 steps this test once took. A random policy lasts 22 steps,
+    the maximum is 500; this run reaches 277 at step 4k and 500 at 32k and 36k. Greedy returns of DQN-style agents
+    on CartPole swing from one checkpoint to the next (this run's dip: 98), so a single final snapshot is too noisy
+    to assert on.
     """
     check_learns(
         "iqn",
@@ -379,9 +355,7 @@ def test_learns_cartpole(tmp_path):
         "--buffer-size",
         "40000",
         "--train-frequency",
-        "256",
-        "--gradient-steps",
-        "128",
+        "2",
         "--target-network-frequency",
         "256",
         "--gamma",
@@ -395,8 +369,6 @@ def test_learns_cartpole(tmp_path):
         "--exploration-fraction",
         "0.16",
         "--num-tau-samples",
-        "8",
-        "--num-tau-prime-samples",
         "8",
         "--num-quantile-samples",
         "8",

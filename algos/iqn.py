@@ -4,7 +4,7 @@ The network maps a state s and a level τ ∈ [0, 1] to F⁻¹(τ | s, a) for ev
 cosine embedding of τ (thesis eq. 25), then an MLP head. Each update draws N levels τ for the prediction and N τ' for
 the target r + γ F⁻¹_target(τ' | s', a*); the quantile Huber loss (eq. 24) weights prediction i with the τ_i it was
 evaluated at. Actions, greedy and a* alike, maximise a distorted mean over K levels β(τ̃) (eq. 23): the risk measure
-β shapes the policy, never the loss. Then the replay buffer, the training loop and the run machinery, as in c51.py.
+β shapes the policy, never the loss.
 """
 
 import copy
@@ -55,14 +55,10 @@ class Args:
     total_timesteps: int = 60_000  # total timesteps of the experiments (Table 7.1: 305,000)
     learning_rate: float = 1e-3  # the learning rate of the optimizer (Table 7.1: 4e-4)
     num_envs: int = 1  # the number of parallel environments feeding the replay buffer
-    num_tau_samples: int = (
-        32  # N: the levels τ of each transition's predicted quantiles, and N' = N τ' of its target's (Table 7.1: 64)
-    )
+    num_tau_samples: int = 32  # N: the levels τ of a prediction's quantiles and N' = N τ' of its target's (Table 7.1: 64)
     num_quantile_samples: int = 32  # K: the levels τ̃ whose distorted mean chooses an action, greedy or a* (Table 7.1: 100)
-    action_levels: Literal["sampled", "midpoints"] = (
-        "sampled"  # training's K levels: drawn afresh (Algorithm 4), or greedy's midpoints
-    )
-    risk: str = "neutral"  # the actions' distortion β: neutral, cvar, wang, cpw or pow, with η as `cvar:0.1` (default η 0.25, -0.75, 0.71, -2)
+    action_levels: Literal["sampled", "midpoints"] = "sampled"  # training's K levels: drawn (Algorithm 4) or the midpoints
+    risk: str = "neutral"  # the actions' distortion β: neutral, cvar, wang, cpw, pow, η as in cvar:0.1 (RISK_ETA's by default)
     buffer_size: int = 122_880  # the replay memory buffer size
     gamma: float = 0.99  # the discount factor gamma (Table 7.1: 0.9995)
     target_network_frequency: int = 1_000  # the timesteps it takes to update the target network (Table 7.1: 10,000)
@@ -74,9 +70,7 @@ class Args:
     train_frequency: int = 4  # the frequency of training (Table 7.1: 8)
     action_repeat: int = 1  # hold each action for this many env steps; the other flags count decisions
     n_step: int = 1  # the rewards in each target: r_t + γ r_t+1 + ... + γ^(n-1) r_t+n-1 + γ^n Z(s_t+n)
-    n_step_cut: Literal["none", "exploration", "off-greedy"] = (
-        "none"  # stop n-step returns before random actions or non-greedy ones
-    )
+    n_step_cut: Literal["none", "exploration", "off-greedy"] = "none"  # stop n-step returns before random/non-greedy actions
     demo_episodes: int = 0  # episodes of the env's expert (`expert_policy()`) in the replay buffer for good, as in DQfD
     demo_batch_share: Optional[float] = None  # the demonstrations' share of every batch (None: uniform over the buffer)
     demo_n_step: Optional[int] = None  # the demonstrations' returns bootstrap after this many steps (None: --n-step)
@@ -138,7 +132,7 @@ def midpoints(n: int, device=None) -> torch.Tensor:
     return (torch.arange(n, dtype=torch.float32, device=device) + 0.5) / n
 
 
-NUM_COSINES = 64  # the cosines cos(π i τ), i = 1..64, that embed a level τ (thesis eq. 25)
+NUM_COSINES = 64  # cos(π i τ), i = 1..64, embed a level τ (thesis eq. 25; i = 0's constant is the bias)
 
 
 class QuantileNetwork(nn.Module):
@@ -149,7 +143,6 @@ class QuantileNetwork(nn.Module):
         self.state_embedding = nn.Sequential(nn.Linear(obs_dim, 64), nn.ReLU(), nn.Linear(64, 64), nn.ReLU())
         self.tau_embedding = nn.Sequential(nn.Linear(NUM_COSINES, 64), nn.ReLU())
         self.head = nn.Sequential(nn.Linear(64, 64), nn.ReLU(), nn.Linear(64, n_actions))
-        # cos(π i τ) for i = 1..n: the i = 0 term of eq. 25 is a constant, which the bias already is
         self.register_buffer("frequencies", torch.pi * torch.arange(1, NUM_COSINES + 1), persistent=False)
         self.num_tau_samples, self.num_quantile_samples = num_tau_samples, num_quantile_samples
         self.risk_measure, self.risk_eta = risk_measure, risk_eta
@@ -160,8 +153,7 @@ class QuantileNetwork(nn.Module):
         return self.head(self.state_embedding(obs)[:, None] * self.tau_embedding(cosines))
 
     def q_values(self, obs: torch.Tensor, taus: Optional[torch.Tensor] = None) -> torch.Tensor:
-        """Distorted expected returns [batch, n_actions], the mean of F⁻¹(β(τ̃)) over the levels taus [batch, K].
-        Training draws them (Algorithm 4); by default the K midpoints, a deterministic estimate of eq. 23."""
+        """Distorted expected returns [batch, n_actions]: F⁻¹(β(τ̃)) averaged over taus [batch, K], by default K midpoints."""
         if taus is None:
             taus = midpoints(self.num_quantile_samples, obs.device).expand(len(obs), -1)
         return self(obs, distort(taus, self.risk_measure, self.risk_eta)).mean(1)
@@ -174,9 +166,8 @@ class QuantileNetwork(nn.Module):
 
 
 def quantile_huber_loss(quantiles, taus, target_quantiles, kappa: float = 1.0) -> torch.Tensor:
-    """Quantile Huber loss (thesis eq. 24) of quantiles [batch, N] at the levels taus [batch, N] against target samples
-    [batch, N']. With δ[b, i, j] = target_j - pred_i, ρ = |τ_i - 1{δ < 0}| L_κ(δ) / κ is summed over i and averaged
-    over j and the batch; training's κ is 1."""
+    """Quantile Huber loss (thesis eq. 24) of quantiles [batch, N] at taus [batch, N] against targets [batch, N']: with
+    δ[b, i, j] = target_j - pred_i, |τ_i - 1{δ < 0}| L_κ(δ) / κ summed over i, averaged over j and the batch."""
     n, n_target = quantiles.shape[1], target_quantiles.shape[1]
     # [batch, N, N'] views, no copies: huber_loss forms δ in the same pass
     pred = quantiles[:, :, None].expand(-1, -1, n_target)
@@ -186,8 +177,7 @@ def quantile_huber_loss(quantiles, taus, target_quantiles, kappa: float = 1.0) -
 
 
 def log_start_distribution(writer: SummaryWriter, network: QuantileNetwork, start_obs: torch.Tensor, step: int) -> None:
-    """Each action's distorted expected return at the start state, and the favoured one's quantiles at 1000 midpoint
-    levels: 1000 equally likely returns of the implicit distribution."""
+    """Each action's distorted expected return at the start, and the favoured one's quantiles at 1000 midpoints."""
     with torch.no_grad():
         values, _ = network.return_distribution(start_obs, n=1000)
         start_q = network.q_values(start_obs)[0]
@@ -206,13 +196,10 @@ class Batch(NamedTuple):
 
 
 class ReplayBuffer:
-    """n-step transitions in preallocated numpy arrays, overwriting the oldest; uniform sampling with replacement.
-
-    A transition is (s_t, a_t, s_t+k, sum_{i<k} γ^i r_t+i, γ^k), k = n_step, or fewer where the episode ends first
-    (the discount is 0 at a terminal state: the target is r + discount Z(s')), where `cut_returns` sees a cut action
-    after s_t (--n-step-cut), or past `demo_n_step` for a demonstration. A step that ended with an FMU error is no
-    transition: the steps before it bootstrap from the last state the FMU computed. Demonstrations stay for good.
-    """
+    """n-step transitions (s_t, a_t, s_t+k, sum_{i<k} γ^i r_t+i, γ^k) in preallocated arrays, the oldest overwritten
+    (demonstrations stay for good), sampled uniformly: k = n_step, or fewer where the episode ends (discount 0 at a
+    terminal state), before a cut action (`cut_returns`) or past `demo_n_step`; a step that ended with an FMU error
+    is none, the steps before it bootstrap from the last state the FMU computed."""
 
     def __init__(self, capacity, obs_dim, device, num_envs, n_step, gamma, cut_returns=False, demo_n_step=None):
         self.obs, self.next_obs = np.zeros((capacity, obs_dim), np.float32), np.zeros((capacity, obs_dim), np.float32)
@@ -296,9 +283,7 @@ def add_demonstrations(rb: ReplayBuffer, env: gym.Env, episodes: int, seed: int)
     if rb.size >= rb.capacity:
         raise SystemExit(f"error: the demonstrations ({rb.size} transitions) fill the whole buffer: enlarge --buffer-size.")
     rb.demo_size = rb.size
-    print(
-        f"{episodes} expert episodes ({rb.size} transitions) in the replay buffer, mean return {np.mean(episodic_returns):.2f}"
-    )
+    print(f"{episodes} expert episodes in the buffer ({rb.size} transitions), mean return {np.mean(episodic_returns):.2f}")
 
 
 def margin_loss(q_values: torch.Tensor, actions: torch.Tensor, demos: torch.Tensor, margin: float) -> torch.Tensor:
@@ -349,8 +334,7 @@ def main(args: Args) -> None:
     stop, steps_done = StopSignal(), start_step
     # global_step counts transitions; each iteration adds one per environment
     for global_step in range(start_step, args.total_timesteps, args.num_envs):
-        # ALGO LOGIC: ε-greedy on the distorted expected returns over K levels, a coin per environment; the untrained
-        # network has nothing to exploit, so actions are uniformly random until learning starts (as in SB3)
+        # ALGO LOGIC: ε-greedy, a coin per environment; uniformly random until learning starts (as in SB3)
         epsilon = linear_schedule(args.start_e, args.end_e, args.exploration_fraction * args.total_timesteps, global_step)
         epsilon = 1.0 if global_step < args.learning_starts else epsilon
         actions = envs.action_space.sample()
@@ -388,9 +372,8 @@ def main(args: Args) -> None:
                     levels = torch.rand(args.batch_size, K, device=device) if args.action_levels == "sampled" else None
                     next_actions = target_network.q_values(data.next_obs, levels).argmax(1)
                     next_quantiles = target_network(data.next_obs, torch.rand(args.batch_size, N, device=device))
-                    target_quantiles = (
-                        data.rewards[:, None] + data.discounts[:, None] * next_quantiles[batch_idx, :, next_actions]
-                    )
+                    next_quantiles = next_quantiles[batch_idx, :, next_actions]
+                    target_quantiles = data.rewards[:, None] + data.discounts[:, None] * next_quantiles
                 # the loss weights each prediction with the very level it was embedded at
                 taus = torch.rand(args.batch_size, N, device=device)
                 all_quantiles = q_network(data.obs, taus)
@@ -462,15 +445,13 @@ def common_arg_errors(args) -> list[str]:
 
 
 def set_up_torch(args) -> torch.device:
-    """Seed every generator, take one thread and pick the device. These networks are small: one thread is about as
-    fast alone and keeps its speed beside other runs, where more threads on shared cores wait (BENCHMARKS.md §3)."""
+    """Seed every generator, take one thread (as fast for these small networks, and beside other runs), pick the device."""
     random.seed(args.seed)
     np.random.seed(args.seed)
     torch.manual_seed(args.seed)
     torch.backends.cudnn.deterministic = True
     torch.set_num_threads(1)
-    # Adam's moments for weights that get no gradient (the outputs of actions not taken) decay into denormal
-    # floats, on which a CPU computes many times slower: an update of the pump's 24 actions took 2 ms longer
+    # Adam's moments of the untaken actions' outputs decay into denormal floats, many times slower on a CPU
     torch.set_flush_denormal(True)
     return torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
 
@@ -493,8 +474,7 @@ def polyak_update(online: nn.Module, averaged: nn.Module, weight: float) -> None
 
 
 def log_losses(writer, step: int, loss, td_loss, demo_loss, q_taken, target_q, target_network_q, demos) -> None:
-    """Why a run learns or not: the losses, the taken actions' expected returns, their TD error, how far the online
-    network ran from the target network there, and the demonstrations' share of the batch."""
+    """Why a run learns or not: losses, expected returns, their TD error and distance from the target network's."""
     writer.add_scalar("losses/loss", loss.item(), step)
     writer.add_scalar("losses/td_loss", td_loss.item(), step)
     if demo_loss is not None:
@@ -518,8 +498,7 @@ def start_bookkeeping(obs: np.ndarray, device: torch.device) -> SimpleNamespace:
 
 
 def record_step(writer, book: SimpleNamespace, infos: dict, dones: np.ndarray, step: int) -> None:
-    """One step of every environment in TensorBoard and the terminal: FMU failures, and each finished episode's
-    return, length and reward terms."""
+    """One step of every environment: FMU failures, and each finished episode's return, length and reward terms."""
     if "fmu_error" in infos:
         for message in infos["fmu_error"][infos["_fmu_error"]]:
             book.fmu_failures += 1
@@ -547,8 +526,7 @@ def print_progress(book: SimpleNamespace, start_step: int, steps_done: int, tota
 
 
 class StopSignal:
-    """SIGINT (Ctrl-C) and SIGTERM (a scheduler's stop) ask the training loop to stop after the current step, so that
-    the model and a checkpoint are saved; a second one stops at once."""
+    """SIGINT (Ctrl-C) or SIGTERM stops the loop after its step, the model and a checkpoint saved; a second, at once."""
 
     def __init__(self):
         self.signum = None
@@ -566,8 +544,7 @@ class StopSignal:
 
 
 def make_run_dir(args, checkpoint: Optional[dict]) -> str:
-    """The run's directory, runs/{env_id}__{exp_name}__{seed}__{time} (a resumed run goes on in its own), made and tried
-    before anything slow: one that cannot be written stops the run at once, not at its first save."""
+    """runs/{env_id}__{exp_name}__{seed}__{time} (a resumed run's own), made and tried before anything slow runs."""
     run_dir = f"runs/{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
     # absolute: TensorBoard's writer thread writes there even if the working directory changes
     run_dir = os.path.abspath(run_dir if checkpoint is None else os.path.dirname(args.resume) or ".")
@@ -580,8 +557,7 @@ def make_run_dir(args, checkpoint: Optional[dict]) -> str:
 
 
 def open_writer(run_dir: str, args, checkpoint: Optional[dict]) -> SummaryWriter:
-    """The TensorBoard writer, opened once the run is about to train (a bad input before leaves none behind); a
-    resumed run hides whatever the interrupted one logged after its checkpoint."""
+    """TensorBoard's writer, opened just before training; a resumed run hides what was logged after its checkpoint."""
     writer = SummaryWriter(run_dir, purge_step=None if checkpoint is None else checkpoint["step"])
     if checkpoint is None:
         table = "\n".join([f"|{key}|{value}|" for key, value in vars(args).items()])
@@ -590,15 +566,10 @@ def open_writer(run_dir: str, args, checkpoint: Optional[dict]) -> SummaryWriter
 
 
 def save_checkpoint(path: str, args, step: int, obs, book: SimpleNamespace, trained: dict, rb, envs) -> None:
-    """Everything the run needs to go on from `step` exactly as if it had not stopped. Written to a temporary file,
-    then renamed: a run killed while writing leaves the last checkpoint whole."""
-    rng = {
-        "python": random.getstate(),
-        "numpy": np.random.get_state(),
-        "torch": torch.get_rng_state(),
-        "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
-        "action_space": envs.action_space.np_random.bit_generator.state,
-    }
+    """All the run needs to go on from `step` as if it had not stopped, written whole or not at all (renamed into place)."""
+    rng = {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state()}
+    rng["cuda"] = torch.cuda.get_rng_state_all() if torch.cuda.is_available() else []
+    rng["action_space"] = envs.action_space.np_random.bit_generator.state
     parts = {name: part.state_dict() for name, part in trained.items()}
     state = {"script": os.path.basename(__file__), "args": dict(vars(args)), "step": step, "rng": rng, "obs": obs}
     episodes = [env.episode for env in envs.envs]  # what each environment's episode so far is made of
@@ -652,8 +623,7 @@ def load_model(path: str, device: str = "cpu") -> tuple[QuantileNetwork, dict]:
 
 
 def greedy_returns(model, env: gym.Env, episodes: int, seed: int, device: str = "cpu") -> tuple[list[float], list[bool]]:
-    """Returns of `episodes` greedy (ε = 0) episodes of `model` on `env`, reset with seeds seed, seed + 1, ..., and
-    whether each succeeded, where the environment says so (`info["is_success"]` at the end, as in SB3; else [])."""
+    """Returns of greedy episodes (seeds seed, seed + 1, ...), and their `info["is_success"]` where the env says it."""
     episodic_returns, successes = [], []
     for episode in range(episodes):
         (obs, _), done, episodic_return = env.reset(seed=seed + episode), False, 0.0
@@ -669,8 +639,7 @@ def greedy_returns(model, env: gym.Env, episodes: int, seed: int, device: str = 
 
 
 def evaluate_during_training(network, eval_env, args, writer, book: SimpleNamespace, step: int, save, device) -> None:
-    """Greedy episodes on an environment of their own (the training episodes run on undisturbed), logged; with
-    --save-model the best evaluated network so far is best.pt (greedy returns dip mid-run)."""
+    """Greedy episodes on an env of their own, logged; with --save-model the best so far is best.pt (returns dip mid-run)."""
     returns, successes = greedy_returns(network, eval_env, args.eval_episodes, args.seed, str(device))
     writer.add_scalar("eval/greedy_return", np.mean(returns), step)
     if successes:
@@ -683,8 +652,7 @@ def evaluate_during_training(network, eval_env, args, writer, book: SimpleNamesp
 
 
 def finish_run(args, run_dir: str, stop: StopSignal, steps: int, writer, book, save, network, eval_env, device) -> None:
-    """A run stopped by a signal saves its model and exits with 128 + the signal, saying how to resume; one that ran
-    to its end with --save-model saves, evaluates and logs its final model, best.pt where it beats every evaluation."""
+    """Stopped by a signal: save the model, say how to resume, exit 128 + signal; else with --save-model save and judge it."""
     model_path, checkpoint_path = f"{run_dir}/{args.exp_name}.pt", f"{run_dir}/checkpoint.pt"
     if stop.signum is not None:
         save(model_path)

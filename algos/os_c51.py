@@ -67,9 +67,7 @@ class Args:
     train_frequency: int = 4  # the frequency of training (Table 7.1: 8)
     action_repeat: int = 1  # hold each action for this many env steps; the other flags count decisions
     n_step: int = 1  # the rewards in each target: r_t + γ r_t+1 + ... + γ^(n-1) r_t+n-1 + γ^n Z(s_t+n)
-    n_step_cut: Literal["none", "exploration", "off-greedy"] = (
-        "none"  # stop n-step returns before random actions or non-greedy ones
-    )
+    n_step_cut: Literal["none", "exploration", "off-greedy"] = "none"  # stop n-step returns before random/non-greedy actions
     demo_episodes: int = 0  # episodes of the env's expert (`expert_policy()`) in the replay buffer for good, as in DQfD
     demo_batch_share: Optional[float] = None  # the demonstrations' share of every batch (None: uniform over the buffer)
     demo_n_step: Optional[int] = None  # the demonstrations' returns bootstrap after this many steps (None: --n-step)

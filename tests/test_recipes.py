@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from analysis_common import import_script
 from conftest import load_script
 from envs.recipes import recipe_flags, recipe_words
 
@@ -39,11 +40,54 @@ def test_the_command_line_overrides_the_recipe(script):
 
 def test_each_script_gets_its_own_table(tmp_path):
     recipe = tmp_path / "recipe.toml"
-    recipe.write_text("gamma = 0.9\nanneal_lr = true\n[qrdqn]\nn_quantiles = 7\ngamma = 0.8\n[iqn]\nnum_cosines = 8\n")
-    assert recipe_flags(recipe, "qrdqn") == {"gamma": 0.8, "anneal_lr": True, "n_quantiles": 7}
-    assert recipe_flags(recipe, "iqn") == {"gamma": 0.9, "anneal_lr": True, "num_cosines": 8}
+    recipe.write_text("gamma = 0.9\ncuda = false\n[qrdqn]\nn_quantiles = 7\ngamma = 0.8\n[iqn]\nnum_tau_samples = 8\n")
+    assert recipe_flags(recipe, "qrdqn") == {"gamma": 0.8, "cuda": False, "n_quantiles": 7}
+    assert recipe_flags(recipe, "iqn") == {"gamma": 0.9, "cuda": False, "num_tau_samples": 8}
     qrdqn = load_script("algos/qrdqn.py")
-    assert recipe_words(recipe, "qrdqn", qrdqn.Args) == ["--gamma", "0.8", "--anneal-lr", "--n-quantiles", "7"]
+    assert recipe_words(recipe, "qrdqn", qrdqn.Args) == ["--gamma", "0.8", "--no-cuda", "--n-quantiles", "7"]
+
+
+def copy_of_c51(folder: Path, name: str, table: str = "c51"):
+    """algos/c51.py saved as `name`.py in `folder`, as a user copies it to tweak it (its RECIPE_TABLE set to
+    `table`), imported as a module of its own."""
+    source = (ROOT / "algos" / "c51.py").read_text()
+    assert source.count('RECIPE_TABLE = "c51"') == 1
+    path = folder / f"{name}.py"
+    path.write_text(source.replace('RECIPE_TABLE = "c51"', f"RECIPE_TABLE = {table!r}"))
+    return import_script(path, name=f"_test_recipes_{name}_{table}")
+
+
+def test_a_copy_of_c51_saved_under_another_name_reads_the_c51_table(tmp_path, capsys):
+    copy = copy_of_c51(tmp_path, "c51_dueling")
+    args = copy.parse_args(["--recipe", str(PUMP_RECIPE)])
+    copy.check_args(args)
+    assert args.exp_name == "c51_dueling"  # the copy's own name, and the original's table
+    assert (args.v_min, args.v_max, args.demo_batch_share, args.demo_n_step) == (-400.0, 0.0, 0.25, 1)
+    for name, value in recipe_flags(PUMP_RECIPE, "c51").items():
+        assert getattr(args, name) == value, name
+    assert "note:" not in capsys.readouterr().out
+
+
+def test_a_script_whose_table_the_recipe_lacks_gets_the_shared_flags_and_a_note_that_says_so(tmp_path, capsys):
+    copy = copy_of_c51(tmp_path, "c51_dueling", table="c51_dueling")
+    args = copy.parse_args(["--recipe", str(PUMP_RECIPE)])
+    (note,) = capsys.readouterr().out.splitlines()
+    assert note.startswith(f"note: --recipe {PUMP_RECIPE} has no [c51_dueling] table, so only its shared flags apply")
+    assert args.gamma == 0.998 and args.env_id == "PumpStartUpStochastic-v0" and args.n_step_cut == "exploration"
+    assert (args.v_min, args.demo_batch_share, args.demo_n_step) == (None, None, None)  # none of [c51]'s, nor another's
+    assert args.demo_margin == 0.0  # [os_c51], [iqn] and [fqf] hold a margin
+
+
+def test_a_recipe_table_of_a_copy_is_no_shared_flag_of_the_others(tmp_path, capsys):
+    recipe = tmp_path / "recipe.toml"
+    recipe.write_text("gamma = 0.9\nenv_kwargs = {w3 = 0.5}\n[c51]\nv_min = -1.0\n[c51_dueling]\nv_min = -2.0\n")
+    assert recipe_flags(recipe, "c51") == {"gamma": 0.9, "env_kwargs": {"w3": 0.5}, "v_min": -1.0}
+    assert recipe_flags(recipe, "c51_dueling") == {"gamma": 0.9, "env_kwargs": {"w3": 0.5}, "v_min": -2.0}
+    assert recipe_flags(recipe, "qrdqn") == {"gamma": 0.9, "env_kwargs": {"w3": 0.5}}  # an inline table is a flag
+    c51 = load_script("algos/c51.py")
+    assert c51.parse_args(["--recipe", str(recipe)]).v_min == -1.0
+    assert copy_of_c51(tmp_path, "c51_dueling", table="c51_dueling").parse_args(["--recipe", str(recipe)]).v_min == -2.0
+    assert "note:" not in capsys.readouterr().out
 
 
 def test_a_flag_no_script_has_is_named_with_the_closest_one(tmp_path):
@@ -85,12 +129,12 @@ def test_a_value_of_the_wrong_type_is_refused_by_the_parser(tmp_path, capsys):
 
 def test_the_benchmark_trains_every_run_from_the_recipe_file():
     benchmark = load_script("scripts/benchmarks/benchmark_pump_start_up.py")
-    args = benchmark.Args(algos=["iqn"], seeds=[3], ablate="one-step", extra_flags="--max-grad-norm 10")
+    args = benchmark.Args(algos=["iqn"], seeds=[3], ablate="one-step", extra_flags="--end-e 0.02")
     flags = benchmark.flags_of("iqn", 3, args)
-    assert flags == ["--recipe", str(PUMP_RECIPE), "--n-step", "1", "--max-grad-norm", "10", "--seed", "3", "--save-model"]
+    assert flags == ["--recipe", str(PUMP_RECIPE), "--n-step", "1", "--end-e", "0.02", "--seed", "3", "--save-model"]
     iqn = load_script("algos/iqn.py")
     parsed = iqn.parse_args(flags)
-    assert (parsed.n_step, parsed.max_grad_norm, parsed.seed, parsed.gamma) == (1, 10.0, 3, 0.998)  # the recipe's γ
+    assert (parsed.n_step, parsed.end_e, parsed.seed, parsed.gamma) == (1, 0.02, 3, 0.998)  # the recipe's γ
     for script in SCRIPTS:  # every ablation is flags every script accepts
         module = load_script(f"algos/{script}.py")
         for ablation in benchmark.ABLATIONS:

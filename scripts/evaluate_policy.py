@@ -9,12 +9,15 @@ pick seeds that training never used (the scripts train from ``--seed`` 1 to 6 an
 evaluate during training on seeds 1 to 15; their expert demonstrations use 1,000,001 on).
 
 One line per episode and a summary. On the pump start-up: done (``episode_done``), trip
-(level switch min or max pressure), time to done, air blown in. On the blow-out: an
-episode counts as done unless an FMU error cut it short, and the summary adds the steps
-with the level in the band. ``--json PATH`` writes ``episodes``, ``done``, ``trips``,
-``time_mean``, ``time_p95`` (s, over the finished episodes; null if none), ``air_max``
-(kg), ``return_mean``, ``return_p05`` and the per-episode lists ``returns``, ``times``,
-``done_flags``, ``trip_flags`` (and ``air``, and on the blow-out ``steps_in_band``).
+(level switch min or max pressure), time to done, air blown in. Elsewhere an episode is done
+when it reaches a terminal state of its own without an FMU error; one cut off at the time
+limit (a Gymnasium truncation, such as the blow-out's 120 steps: the task has no end of its
+own) is not done but ``truncated``, and the summary counts those apart. On the blow-out the
+summary adds the steps with the level in the band. ``--json PATH`` writes ``episodes``,
+``done``, ``trips``, ``truncated``, ``time_mean``, ``time_p95`` (s, over the done episodes;
+null if none), ``air_max`` (kg), ``return_mean``, ``return_p05`` and the per-episode lists
+``returns``, ``times``, ``done_flags``, ``trip_flags``, ``truncated_flags`` (and ``air``, and on
+the blow-out ``steps_in_band``).
 
     python scripts/evaluate_policy.py --expert --env-id PumpStartUp-v0
     python scripts/evaluate_policy.py --model models/pump_start_up_qrdqn.pt --env-id PumpStartUpStochastic-v0 --episodes 100
@@ -69,6 +72,7 @@ class Result:
     time: float  # s of simulation at the end
     done: bool
     trip: bool
+    truncated: bool  # cut off at the time limit (a Gymnasium truncation, not an FMU error), neither done nor a trip
     air: float  # kg blown in (pump start-up), nan elsewhere
     steps_in_band: int  # blow-out: steps with the level in the band, else 0
     end: str
@@ -102,10 +106,11 @@ def run_episode(env: gym.Env, act, seed: int) -> Result:
         trip = out["level_switch_min"] >= 0.5 or out["max_pressure"] >= 0.5
         air = out["air_mass_total"]
         end = pump_end(out, info)
-    else:
-        done, trip, air = (not error and not pump), False, math.nan
-        end = f"FMU error: {info['fmu_error']}" if error else "terminated" if terminated else "truncated"
-    return Result(total, time, bool(done), bool(trip), float(air), in_band, end)
+    else:  # the blow-out has no end of its own: its episodes run to the time limit, truncated, not done
+        done, trip, air = (terminated and not error and not pump), False, math.nan
+        end = f"FMU error: {info['fmu_error']}" if error else "terminated" if terminated else "truncated at the time limit"
+    cut_off = bool(truncated and not error and not done and not trip)
+    return Result(total, time, bool(done), bool(trip), cut_off, float(air), in_band, end)
 
 
 def summarize(results: list[Result], blow_out: bool) -> dict:
@@ -116,6 +121,7 @@ def summarize(results: list[Result], blow_out: bool) -> dict:
         "episodes": len(results),
         "done": sum(r.done for r in results),
         "trips": sum(r.trip for r in results),
+        "truncated": sum(r.truncated for r in results),
         "time_mean": float(np.mean(done_times)) if done_times else None,
         "time_p95": float(np.percentile(done_times, 95)) if done_times else None,
         "air_max": max(air) if air else None,
@@ -125,6 +131,7 @@ def summarize(results: list[Result], blow_out: bool) -> dict:
         "times": [r.time for r in results],
         "done_flags": [r.done for r in results],
         "trip_flags": [r.trip for r in results],
+        "truncated_flags": [r.truncated for r in results],
         "air": [None if math.isnan(r.air) else r.air for r in results],
     }
     if blow_out:
@@ -139,7 +146,7 @@ def describe(summary: dict, blow_out: bool) -> str:
     line = (
         f"{summary['episodes']} episodes: done {summary['done']}, trips {summary['trips']}, "
         f"time to done mean {seconds(summary['time_mean'])} (p95 {seconds(summary['time_p95'])}), "
-        f"return mean {summary['return_mean']:.2f} (p05 {summary['return_p05']:.2f})"
+        f"truncated at the time limit {summary['truncated']}, return mean {summary['return_mean']:.2f} (p05 {summary['return_p05']:.2f})"
     )
     if summary["air_max"] is not None:
         line += f", air max {1000 * summary['air_max']:.1f} g"

@@ -30,7 +30,9 @@ def test_risk_benchmark_trains_evaluates_and_reuses_its_models(tmp_path, capsys)
     header, *lines = (tmp_path / "risk_returns.csv").read_text().splitlines()
     assert header == "risk,seed,episode,return,done,trip,time" and len(lines) == 40
     returns = np.array([float(line.split(",")[3]) for line in lines[:20]])
-    assert all(line.split(",")[4:6] == ["True", "False"] for line in lines)  # a blow-out ends without a trip
+    # a blow-out runs to its time limit: truncated, neither done nor a trip
+    assert all(line.split(",")[4:6] == ["False", "False"] for line in lines)
+    assert all(row["truncated"] == row["episodes"] and row["done"] == 0 for row in rows)
     assert rows[0]["cvar_0.05"] == pytest.approx(returns.min())  # the worst 5 % of 20 episodes is one
     assert (tmp_path / "risk.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "| cvar:0.1 | all |" in capsys.readouterr().out
@@ -71,6 +73,7 @@ def test_on_the_pump_start_up_the_table_counts_the_trips_as_evaluate_policy_does
     )
     assert row["trips"] == judged["trips"] and row["mean"] == pytest.approx(np.mean(judged["returns"]))
     assert row["done"] == judged["done"] and row["time_mean"] == pytest.approx(judged["time_mean"])
+    assert row["truncated"] == judged["truncated"]
     worst = int(np.argmin(judged["returns"]))  # the worst 5 % of 3 episodes is one
     assert row["tail_trips"] == judged["trip_flags"][worst] and row["tail_not_done"] == (not judged["done_flags"][worst])
     assert row["tail_time_mean"] == pytest.approx(judged["times"][worst])
@@ -84,7 +87,7 @@ def test_fqf_trains_with_the_measure_and_its_table_has_no_neutral_to_compare_wit
     assert row["mean_cost_pct"] == "" and row["cvar_gain"] == ""
     assert (tmp_path / "wang_-0.75__seed1/runs").is_dir() and (tmp_path / "wang_-0.75__seed1.pt").is_file()
     saved = torch.load(tmp_path / "wang_-0.75__seed1.pt", weights_only=False)
-    assert saved["args"]["risk_measure"] == "wang" and saved["args"]["risk_eta"] == -0.75
+    assert saved["args"]["risk"] == "wang:-0.75"  # what the script's --risk took, saved with the model
 
 
 def test_a_risk_measure_must_be_known(tmp_path):

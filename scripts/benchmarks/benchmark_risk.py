@@ -5,9 +5,9 @@ on a plant with Markov noise, each greedy policy then judged by many Monte-Carlo
     python scripts/benchmarks/benchmark_risk.py --algo fqf --env-id PumpStartUpNoisy-v0 --total-timesteps 200000 \
         --extra-flags="--recipe recipes/pump_start_up.toml" --out-dir benchmarks/risk/pump_fqf
 
-For each risk measure (``--risks``, ``measure`` or ``measure:eta``; the script's
-``--risk-measure`` and ``--risk-eta``) and seed, ``algos/<algo>.py`` trains with its default
-settings and ``--extra-flags``, saving its model; the measure is saved with the model, so
+For each risk measure (``--risks``, ``measure`` or ``measure:eta``, passed as the script's
+``--risk``) and seed, ``algos/<algo>.py`` trains with its default settings and ``--extra-flags``,
+saving its model; the measure is saved with the model, so
 the greedy policy that is evaluated (and ``scripts/evaluate_policy.py``) acts on the same
 distorted expectation as in training. Each final model then runs ``--episodes`` greedy
 episodes from seeds kept apart from training's, judged by ``scripts/evaluate_policy.py`` in the
@@ -15,9 +15,11 @@ same job as its training (so that both cores stay busy). The table gives, per ru
 over the seeds of a measure, the mean return, its standard deviation, the 5 % quantile, the
 5 % lower-tail mean CVaR_0.05 (the mean of the worst 5 % of the episodes), the episodes that
 ended in a trip (the pump start-up's level switch or maximum pressure; the blow-out has no
-trips), the episodes done and the mean time to done (on the blow-out every episode that ran to
-its end counts as done), and what the worst 5 % are: ``tail_trips``, ``tail_not_done`` (trips
-and time-outs) and ``tail_time_mean`` (their mean simulated time: slow start-ups). Beside the
+trips), the episodes done and the mean time to done, the episodes cut off at the time limit
+(``truncated``, as ``scripts/evaluate_policy.py`` counts them: every blow-out episode, since that
+task has no end of its own and so none is done there), and what the worst 5 % are:
+``tail_trips``, ``tail_not_done`` (trips and time-outs) and ``tail_time_mean`` (their mean
+simulated time: slow start-ups). Beside the
 neutral run of the same seed (where ``neutral`` is among ``--risks``), ``mean_cost_pct`` is how
 much lower the mean return is, in per cent of the neutral's, and ``cvar_gain`` how much higher
 CVaR_0.05 is. A model already in ``--models-dir`` is evaluated without training again
@@ -56,6 +58,7 @@ COLUMNS = [
     "trips",
     "done",
     "time_mean",
+    "truncated",
     "mean_cost_pct",
     "cvar_gain",
     "tail_trips",
@@ -68,11 +71,11 @@ COLUMNS = [
 @dataclass
 class Args:
     algo: Literal["iqn", "fqf"] = "iqn"
-    """the script that trains: algos/iqn.py or algos/fqf.py (both take --risk-measure and --risk-eta)"""
+    """the script that trains: algos/iqn.py or algos/fqf.py (both take --risk measure:eta)"""
     env_id: str = "BlowOutNoisy-v0"
     """the environment, trained on and evaluated on"""
     risks: tuple[str, ...] = ("neutral", "cvar:0.1", "cvar:0.25", "wang:-0.75")
-    """the risk measures, each the script's --risk-measure with an optional :--risk-eta"""
+    """the risk measures, each as the script's --risk takes it: a measure, with an optional :eta"""
     seeds: tuple[int, ...] = (1, 2, 3)
     """one run per seed and risk measure"""
     total_timesteps: int = 60000
@@ -95,6 +98,7 @@ class Args:
 
 
 def parse_risk(risk: str) -> tuple[str, float | None]:
+    """The measure and η of a --risks entry, checked before any run (the script checks η's range)."""
     measure, _, eta = risk.partition(":")
     if measure not in ("neutral", "cvar", "wang", "cpw", "pow"):
         raise SystemExit(f"error: --risks {risk!r}: the measure must be one of neutral, cvar, wang, cpw, pow")
@@ -107,7 +111,7 @@ def parse_risk(risk: str) -> tuple[str, float | None]:
 def train(risk: str, seed: int, args: Args, folder: Path) -> Path:
     """The saved model of one run, ``{models-dir}/{risk}__seed{seed}.pt``: trained here (in
     ``{out-dir}/{risk}__seed{seed}/``) unless it is already there."""
-    measure, eta = parse_risk(risk)
+    parse_risk(risk)
     name = f"{risk.replace(':', '_')}__seed{seed}"
     model_path = Path(args.models_dir or folder) / f"{name}.pt"
     if model_path.is_file() and not args.retrain:
@@ -123,13 +127,11 @@ def train(risk: str, seed: int, args: Args, folder: Path) -> Path:
         str(seed),
         "--total-timesteps",
         str(args.total_timesteps),
-        "--risk-measure",
-        measure,
+        "--risk",
+        risk,
         "--save-model",
+        *shlex.split(args.extra_flags),
     ]
-    if eta is not None:
-        command += ["--risk-eta", str(eta)]
-    command += shlex.split(args.extra_flags)
     print(f"{risk} seed {seed}: {shlex.join(command[1:])}\n", end="", flush=True)  # one write: runs start in parallel
     code, _ = run_logged(command, run_dir, run_dir / "log.txt")
     models = sorted(run_dir.glob(f"runs/*/{args.algo}.pt"))
@@ -170,6 +172,7 @@ def statistics(summaries: list[dict]) -> dict:
     returns = np.concatenate([summary["returns"] for summary in summaries])
     done = np.concatenate([summary["done_flags"] for summary in summaries]).astype(bool)
     tripped = np.concatenate([summary["trip_flags"] for summary in summaries]).astype(bool)
+    truncated = np.concatenate([summary["truncated_flags"] for summary in summaries]).astype(bool)
     times = np.concatenate([summary["times"] for summary in summaries]).astype(float)
     worst = worst_episodes(returns)
     return {
@@ -178,6 +181,7 @@ def statistics(summaries: list[dict]) -> dict:
         "trips": int(tripped.sum()),
         "done": int(done.sum()),
         "time_mean": float(times[done].mean()) if done.any() else math.nan,
+        "truncated": int(truncated.sum()),
         "tail_trips": int(tripped[worst].sum()),
         "tail_not_done": int((~done[worst]).sum()),
         "tail_time_mean": float(times[worst].mean()),
@@ -239,14 +243,16 @@ def main(args: Args) -> list[dict]:
         f"from seed {args.eval_seed}"
     )
     print(
-        "| risk measure | seed | mean | std | q05 | CVaR 0.05 | min | trips | done | time to done (s) "
-        "| mean cost (%) | CVaR gain |\n|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "| risk measure | seed | mean | std | q05 | CVaR 0.05 | min | trips | done | time to done (s) | truncated "
+        "| mean cost (%) | CVaR gain |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     )
     for row in rows:
         compared = "| - | - |" if row["cvar_gain"] == "" else f"| {row['mean_cost_pct']:.2f} | {row['cvar_gain']:+.2f} |"
+        time_mean = "-" if math.isnan(row["time_mean"]) else f"{row['time_mean']:.1f}"
         print(
             f"| {row['risk']} | {row['seed']} | {row['mean']:.2f} | {row['std']:.2f} | {row['q05']:.2f} | "
-            f"{row['cvar_0.05']:.2f} | {row['min']:.2f} | {row['trips']} | {row['done']} | {row['time_mean']:.1f} " + compared
+            f"{row['cvar_0.05']:.2f} | {row['min']:.2f} | {row['trips']} | {row['done']} | {time_mean} "
+            f"| {row['truncated']} " + compared
         )
     print(f"wrote {folder / 'risk.csv'} and {folder / 'risk.png'} in {time.time() - start:.0f} s")
     return rows

@@ -90,11 +90,7 @@ SPACES = {
     "c51": {**COMMON_SPACE, "n-atoms": {"choices": [51, 101, 201]}},
     "os_c51": {**COMMON_SPACE, "n-atoms": {"choices": [51, 101, 201]}},
     "qrdqn": {**COMMON_SPACE, "n-quantiles": {"choices": [25, 50, 100]}},
-    "iqn": {
-        **COMMON_SPACE,
-        "num-tau-samples": {"choices": [8, 16, 32, 64]},
-        "num-tau-prime-samples": {"choices": [8, 16, 32, 64]},
-    },
+    "iqn": {**COMMON_SPACE, "num-tau-samples": {"choices": [8, 16, 32, 64]}},  # N' = N: the target's samples too
     "fqf": {**COMMON_SPACE, "num-fractions": {"choices": [8, 16, 32, 64]}},
 }
 #: the line each script prints after a greedy evaluation
@@ -152,6 +148,9 @@ class TrialFailed(Exception):
 def load_space(args: Args, flag_names: set[str]) -> dict[str, dict]:
     """The flags to sample, each checked against the script's flags and the format above."""
     if args.space is None:
+        stale = sorted(set(SPACES[args.algo]) - flag_names)
+        if stale:  # a flag the script no longer has would fail every trial
+            raise SystemExit(f"error: the built-in space of {args.algo} (SPACES) names {', '.join('--' + f for f in stale)}, which {args.algo}.py has no more")  # fmt: skip
         return SPACES[args.algo]
     path = Path(args.space)
     if not path.is_file():

@@ -521,7 +521,10 @@ def test_every_default_that_is_not_table_7_1_says_the_tables_value_in_its_help()
     for algo in reproduce.ALGORITHMS:
         path = REPO / "algos" / f"{algo}.py"
         script = common.import_script(str(path))
-        helps = dict(re.findall(r'\n    (\w+): [^\n]+ = [^\n]+\n    """(.*?)"""', path.read_text(), re.S))
+        source = path.read_text()
+        helps = dict(re.findall(r'\n    (\w+): [^\n]+ = [^\n]+\n    """(.*?)"""', source, re.S))  # a docstring below
+        helps.update(re.findall(r"\n    (\w+): [^\n]*? = [^\n]*?  # ([^\n]*)", source))  # or a comment beside,
+        helps.update(re.findall(r"\n    (\w+): [^\n]+ = \(\n        [^\n]*?  # ([^\n]*)\n    \)", source))  # wrapped
         flags = reproduce.settings(algo, reproduce.THESIS_TIMESTEPS, fqf_table_settings=True)
         parsed = tyro.cli(script.Args, args=[p for k, v in flags.items() for p in (f"--{k}", str(v))])
         defaults = script.Args()
@@ -605,6 +608,26 @@ def test_model_files_that_are_not_ours(trained, tmp_path):
     assert model.q_values(torch.zeros(1, 3)).shape == (1, 2)
     with pytest.raises(SystemExit, match="does not fit .*c51.py.*--algo-script"):
         common.load_saved_model(trained["qrdqn"], REPO / "algos" / "c51.py")
+
+
+def test_a_model_saved_before_the_risk_flag_loads_with_its_measure(tmp_path):
+    """IQN and FQF models saved before issue 47 hold risk_measure and risk_eta; today's scripts read --risk
+    ("cvar:0.25"): the analysis scripts load them as if saved so, with the same measure."""
+    for algo in ("iqn", "fqf"):
+        saved = torch.load(REPO / "models" / f"pump_start_up_{algo}.pt", weights_only=True)
+        obs = torch.rand(4, saved["obs_dim"], generator=torch.Generator().manual_seed(0))
+        args = {key: value for key, value in saved["args"].items() if key not in ("risk", "risk_measure", "risk_eta")}
+        torch.save({**saved, "args": {**args, "risk": "cvar:0.25"}}, tmp_path / f"{algo}_today.pt")
+        torch.save({**saved, "args": {**args, "risk_measure": "cvar", "risk_eta": 0.25}}, tmp_path / f"{algo}.pt")
+        model, loaded = common.load_saved_model(tmp_path / f"{algo}.pt")
+        assert loaded["args"]["risk"] == "cvar:0.25" and loaded["args"]["risk_measure"] == "cvar", algo
+        today, _ = common.load_saved_model(tmp_path / f"{algo}_today.pt")
+        torch.manual_seed(0)
+        q_values = model.q_values(obs)
+        torch.manual_seed(0)
+        assert torch.equal(q_values, today.q_values(obs)), algo  # the same distorted expectation
+        torch.save({**saved, "args": {**args, "risk_measure": "neutral", "risk_eta": None}}, tmp_path / f"{algo}.pt")
+        assert common.load_saved_model(tmp_path / f"{algo}.pt")[1]["args"]["risk"] == "neutral", algo
 
 
 def test_unknown_or_unfitting_environments(trained, tmp_path):

@@ -286,6 +286,19 @@ def test_bad_spaces_stop_before_any_trial(tmp_path, space, message):
     assert not (tmp_path / "sweeps").exists()
 
 
+@pytest.mark.parametrize("algo", ["c51", "os_c51", "qrdqn", "iqn", "fqf"])
+def test_each_built_in_space_samples_only_flags_its_script_has(algo, monkeypatch):
+    sweep_module = load_script("scripts/sweep.py")
+    names = sweep_module.flag_names(algo)
+    assert sweep_module.load_space(sweep_module.Args(algo=algo), names) == sweep_module.SPACES[algo]
+    assert set(sweep_module.SPACES[algo]) <= names
+    monkeypatch.setitem(sweep_module.SPACES, algo, {**sweep_module.SPACES[algo], "no-such-flag": {"choices": [1, 2]}})
+    with pytest.raises(
+        SystemExit, match=f"the built-in space of {algo} .SPACES. names --no-such-flag, which {algo}.py has no more"
+    ):
+        sweep_module.load_space(sweep_module.Args(algo=algo), names)
+
+
 def test_bad_fixed_flags_stop_before_any_trial(tmp_path):
     result = sweep(tmp_path, "--algo", "c51", "--fixed-flags=--no-such-flag 3")
     assert result.returncode != 0 and "--fixed-flags '--no-such-flag 3' are not flags of c51.py" in result.stderr

@@ -12,7 +12,8 @@ ROOT = Path(__file__).resolve().parents[2]
 
 THESIS_TIMESTEPS = 305_000
 ALGORITHMS = ("c51", "os_c51", "qrdqn", "iqn", "fqf")
-#: Table 7.1, by each script's flags: what all five share, then each one's own
+#: Table 7.1, by each script's flags: what all five share, then each one's own. Its hard target updates (τ 1), one
+#: gradient step per update, 64 cosines and IQN's N' = N are how the scripts always train (issue 47 took the flags)
 TABLE_7_1_COMMON: dict[str, float] = {
     "train-frequency": 8,
     "batch-size": 1024,
@@ -30,26 +31,19 @@ TABLE_7_1: dict[str, dict[str, float]] = {
         "exploration-fraction": 0.8,
         "start-e": 0.4,
         "learning-starts": 122_880,
-        "tau": 1.0,
-        "gradient-steps": 1,
     },
     "iqn": {
         "num-quantile-samples": 100,
-        "num-tau-samples": 64,
-        "num-tau-prime-samples": 64,
-        "num-cosines": 64,
+        "num-tau-samples": 64,  # N' = N = 64, as the table has it
         "learning-rate": 4e-4,
         "exploration-fraction": 0.6,
         "start-e": 0.4,
         "learning-starts": 122_880,
-        "tau": 1.0,
-        "gradient-steps": 1,
     },
     "fqf": {
         "num-fractions": 128,
         "learning-rate": 0.02,
         "fraction-lr": 1e-8,
-        "num-cosines": 64,
         "exploration-fraction": 0.5,
         "start-e": 0.6,
         "learning-starts": 30_700,

@@ -69,7 +69,7 @@ FAST_FLAGS = {
     "c51": FAST_COMMON + ["--n-atoms", "101"],
     "os_c51": FAST_COMMON + ["--n-atoms", "101"],
     "qrdqn": FAST_COMMON + ["--n-quantiles", "50"],
-    "iqn": FAST_COMMON + ["--num-tau-samples", "32", "--num-tau-prime-samples", "32", "--num-quantile-samples", "32"],
+    "iqn": FAST_COMMON + ["--num-tau-samples", "32", "--num-quantile-samples", "32"],  # N' = N = 32
     "fqf": FAST_COMMON + ["--num-fractions", "32"],
 }
 #: CartPole-v1 for a fixed budget of 50,000 steps, after RL Zoo's CartPole settings (the learning tests' flags)
@@ -99,26 +99,17 @@ CARTPOLE_DQN = [
     "--learning-rate",
     "2.3e-3",
 ]
-CARTPOLE_IMPLICIT = ["--train-frequency", "256", "--target-network-frequency", "256", "--learning-rate", "1e-3"]
+#: IQN and FQF trained in bursts until issue 47 took --gradient-steps (128 and 64 updates every 256 steps, BENCHMARKS.md
+#: §4's CartPole rows); now an update every 2 and 4 steps, the same number of updates, spread out
+CARTPOLE_IMPLICIT = ["--target-network-frequency", "256", "--learning-rate", "1e-3"]
 CARTPOLE_FLAGS = {
     "c51": CARTPOLE_COMMON + CARTPOLE_DQN + ["--n-atoms", "51"],
     "os_c51": CARTPOLE_COMMON + CARTPOLE_DQN + ["--n-atoms", "51"],
     "qrdqn": CARTPOLE_COMMON + CARTPOLE_DQN + ["--n-quantiles", "10"],
     "iqn": CARTPOLE_COMMON
     + CARTPOLE_IMPLICIT
-    + [
-        "--batch-size",
-        "64",
-        "--gradient-steps",
-        "128",
-        "--num-tau-samples",
-        "8",
-        "--num-tau-prime-samples",
-        "8",
-        "--num-quantile-samples",
-        "8",
-    ],
-    "fqf": CARTPOLE_COMMON + CARTPOLE_IMPLICIT + ["--batch-size", "128", "--gradient-steps", "64", "--num-fractions", "8"],
+    + ["--batch-size", "64", "--train-frequency", "2", "--num-tau-samples", "8", "--num-quantile-samples", "8"],
+    "fqf": CARTPOLE_COMMON + CARTPOLE_IMPLICIT + ["--batch-size", "128", "--train-frequency", "4", "--num-fractions", "8"],
 }
 SETTINGS = {"table": TABLE_FLAGS, "fast": FAST_FLAGS, "cartpole": CARTPOLE_FLAGS}
 #: the best return known for each environment: BlowOut-v0's best schedule, CartPole-v1's maximum

@@ -69,7 +69,7 @@ class Args:
     recipe: str = str(pump.RECIPE)
     """the recipe file every run trains from"""
     extra_flags: str = ""
-    """flags added to every run after the recipe's and the plant's, e.g. "--no-demo-td-loss" """
+    """flags added to every run after the recipe's and the plant's, e.g. "--n-step-cut off-greedy" """
     variant: str = "recipe"
     """the name of the runs in the tables"""
     episodes: int = 1000

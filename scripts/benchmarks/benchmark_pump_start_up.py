@@ -61,7 +61,7 @@ ABLATIONS = {
         "--action-repeat", "1", "--gamma", "0.99933", "--n-step", "30", "--total-timesteps", "600000",
         "--train-frequency", "12", "--target-network-frequency", "750", "--eval-interval", "30000",
     ],
-    "no-stop-at-exploration": ["--no-n-step-stop-at-exploration"],
+    "no-stop-at-exploration": ["--n-step-cut", "none"],  # the 10-step returns run on through random actions
     "gamma-0.995": ["--gamma", "0.995"],
     "no-averaging": ["--policy-averaging", "0"],  # the same training: only the greedy policy differs
 }  # fmt: skip
@@ -73,7 +73,6 @@ DIAGNOSTICS = [
     "losses/td_loss",
     "losses/td_error",
     "losses/margin_loss",
-    "losses/return_bound_loss",
     "losses/target_gap",
     "charts/demo_share",
     "start_q/4",

@@ -11,8 +11,11 @@
    (``BASELINE_SPS``) or, with ``--baseline-algos-dir``, against another copy of the scripts
    timed in the same run; ``--profile`` adds where an update's time goes (cProfile).
 4. ``algos/qrdqn.py`` with its defaults alone and two runs at once, started as from a user's
-   shell (no ``OMP_NUM_THREADS``), with its default ``--torch-threads 1`` and with torch's own
-   thread count (``--torch-threads 0``): what a user who trains two seeds at once gets.
+   shell (no ``OMP_NUM_THREADS``): what a user who trains two seeds at once gets. The scripts
+   always train on one torch thread, so this part no longer compares thread counts: the
+   comparison with torch's own count went with ``--torch-threads`` (issue 47), and the numbers
+   it gave (BENCHMARKS.md §3, "Runs side by side", commit ``cadb132``) cannot be rerun with
+   today's scripts.
 
 Every run of 1 and 2 trains from ``--learning-starts`` on (Table 7.1's later starts would leave
 a short run without a single update), so the rates are those of training, not of collection
@@ -68,8 +71,8 @@ class Args:
     profile: bool = False
     """also run each default-settings run under cProfile and print the time per update of its parts"""
     side_by_side_env_ids: list[str] = field(default_factory=lambda: ["BlowOut-v0"])
-    """environments on which qrdqn.py runs alone and two at once, as from a user's shell (no OMP_NUM_THREADS), with
-    its default --torch-threads and with torch's own count (empty: skip it)"""
+    """environments on which qrdqn.py runs alone and two at once, as from a user's shell (no OMP_NUM_THREADS; the
+    script takes one torch thread itself) (empty: skip it)"""
 
 
 #: charts/SPS of the scripts with their defaults, 10,000 steps, one at a time on the idle 2-core machine of
@@ -146,7 +149,7 @@ def run_sps(script: Path, env_id: str, flags: list[str], args: Args, profile: Op
 def script_sps(algo: str, env_id: str, args: Args) -> float:
     """The final charts/SPS of one run of algos/{algo}.py with its Table 7.1 settings (training from --learning-starts)."""
     flags = {**settings(algo, THESIS_TIMESTEPS, fqf_table_settings=True), "learning-starts": args.learning_starts}
-    quiet = ["--eval-interval", "0", "--distribution-log-interval", str(args.total_timesteps)]
+    quiet = ["--eval-interval", "0"]  # no evaluations, checkpoints or distribution logs: the updates' time alone
     return run_sps(ROOT / "algos" / f"{algo}.py", env_id, quiet + as_flags(flags), args)
 
 
@@ -220,18 +223,20 @@ def main(args: Args) -> None:
 
 
 def side_by_side(args: Args) -> None:
-    """Part 4: qrdqn.py with its defaults alone and two at once, from a user's shell, with --torch-threads 1 (the
-    default) and 0 (torch's own count, one per core), each rate against the default run alone."""
-    print(f"\nqrdqn.py with its defaults from a user's shell (no OMP_NUM_THREADS), on {os.cpu_count()} cores")
-    print(f"{'environment':<16}{'--torch-threads':<17}{'runs at once':>13}{'SPS of each':>18}{'of alone, 1 thread':>20}")
+    """Part 4: qrdqn.py with its defaults alone and two at once, from a user's shell (on its one torch thread),
+    each rate against the run alone."""
+    print(
+        f"\nqrdqn.py with its defaults from a user's shell (no OMP_NUM_THREADS), one torch thread, on {os.cpu_count()} cores"
+    )
+    print(f"{'environment':<16}{'runs at once':>13}{'SPS of each':>18}{'of alone':>12}")
     script, flags = ROOT / "algos" / "qrdqn.py", shlex.split(args.fast_flags)
     for env_id in args.side_by_side_env_ids:
         alone = None
-        for threads, at_once in (("1", 1), ("0", 1), ("1", 2), ("0", 2)):
-            rates = runs_sps(script, env_id, [*flags, "--torch-threads", threads], args, at_once=at_once, env=users_shell())
+        for at_once in (1, 2):
+            rates = runs_sps(script, env_id, flags, args, at_once=at_once, env=users_shell())
             alone = alone or rates[0]
             shares = " / ".join(f"{rate / alone:.0%}" for rate in rates)
-            print(f"{env_id:<16}{threads:<17}{at_once:>13}{' / '.join(f'{r:.0f}' for r in rates):>18}{shares:>20}", flush=True)
+            print(f"{env_id:<16}{at_once:>13}{' / '.join(f'{r:.0f}' for r in rates):>18}{shares:>12}", flush=True)
 
 
 def fast_settings(args: Args) -> None:

@@ -202,7 +202,8 @@ def main(args: Args) -> Path:
     runs_dir = out_dir / "runs"
     before = set(runs_dir.glob("*")) if runs_dir.exists() else set()
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    # runs side by side share the cores: one torch thread pool each, of its share
+    # runs side by side share the cores: the scripts train on one torch thread, and this caps the other OpenMP
+    # pools under them (BLAS) to each run's share
     env.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // args.jobs)))
     print(f"{len(jobs)} runs of {args.total_timesteps} steps on {args.env_id}, {args.jobs} at a time, in {out_dir}")
     finished, failed = [], []

@@ -9,23 +9,19 @@ from algo_contract import (
     COMMON_BAD_FLAGS,
     ENV_IDS,
     HISTOGRAM_TAG,
-    check_act_with_averaged,
-    check_anneal_lr,
     check_bad_flags,
     check_bad_resume_and_run_directory,
     check_collection,
-    check_demo_td_loss,
     check_end_to_end,
     check_env_kwargs,
     check_fmu_errors_stay_out_of_the_buffer,
     check_interrupt_and_resume,
-    check_kappa_end,
     check_learns,
-    check_n_step_stop_off_greedy,
+    check_n_step_cut_off_greedy,
     check_n_step_transitions,
     check_policy_averaging,
     check_return_distribution,
-    check_terminate_without_buffer,
+    check_terminate,
     run_script,
 )
 from conftest import load_script
@@ -160,11 +156,20 @@ def test_distortion_maps_the_unit_interval_monotonically_into_itself(measure, et
         torch.testing.assert_close(distorted, eta * grid)
 
 
+@pytest.mark.parametrize(
+    "risk, parsed",
+    [
+        ("neutral", ("neutral", None)),
+        *((measure, (measure, eta)) for measure, eta in RISK_AVERSE),
+        ("wang:-0.5", ("wang", -0.5)),
+    ],
+)
+def test_risk_names_a_measure_and_its_eta_or_the_measures_default(risk, parsed):
+    assert fqf.parse_risk(risk) == parsed
+
+
 class KnownQuantiles(torch.nn.Module):
     """A stand-in quantile network: action 0 returns Exp(1), action 1 the constant 0.9."""
-
-    def embed(self, obs):
-        return obs
 
     def forward(self, embedding, taus):
         return torch.stack([-torch.log1p(-taus), torch.full_like(taus, 0.9)], dim=-1)
@@ -207,22 +212,6 @@ def test_quantile_huber_loss_matches_its_definition(kappa):
     assert loss == pytest.approx(reference_loss(pred, tau_hats, target, weights, kappa).item())
 
 
-def test_a_transition_of_weight_zero_counts_zero_in_the_mean_over_the_batch():
-    """weights (what --no-demo-td-loss passes, 1 - demos): the loss of the weighted batch is that of its rows of
-    weight 1 times their share of the batch; all-one weights change nothing."""
-    generator = torch.Generator().manual_seed(3)
-    pred = torch.randn(6, 4, generator=generator, dtype=torch.float64)
-    tau_hats = torch.rand(6, 4, generator=generator, dtype=torch.float64).sort(1).values
-    target = torch.randn(6, 4, generator=generator, dtype=torch.float64) * 2
-    widths = torch.softmax(torch.randn(6, 4, generator=generator, dtype=torch.float64), 1)
-    own = torch.tensor([True, False, True, True, False, True])
-    weighted = fqf.quantile_huber_loss(pred, tau_hats, target, widths, 1.0, own.double())
-    alone = fqf.quantile_huber_loss(pred[own], tau_hats[own], target[own], widths[own], 1.0)
-    torch.testing.assert_close(weighted, alone * 4 / 6)
-    all_ones = fqf.quantile_huber_loss(pred, tau_hats, target, widths, 1.0, torch.ones(6, dtype=torch.float64))
-    torch.testing.assert_close(all_ones, fqf.quantile_huber_loss(pred, tau_hats, target, widths, 1.0))
-
-
 def test_minimising_the_loss_recovers_the_quantiles_of_a_weighted_target():
     """Targets 0, 1, 2, 3 with probabilities 0.1, 0.2, 0.3, 0.4: the τ̂-quantiles of that distribution."""
     target = torch.tensor([[0.0, 1.0, 2.0, 3.0]])
@@ -250,7 +239,7 @@ COUNTER_ARGS = dict(
     buffer_size=64,
     num_fractions=5,
     target_network_frequency=10,
-    distribution_log_interval=20,
+    eval_interval=20,
     cuda=False,
 )
 
@@ -271,9 +260,9 @@ def test_prediction_and_target_share_the_detached_tau_hats(tmp_path, monkeypatch
         fraction_inputs.append(embedding)
         return fraction_forward(self, embedding)
 
-    def recording_loss(quantiles, tau_hats, target_quantiles, target_weights, kappa, weights=None):
+    def recording_loss(quantiles, tau_hats, target_quantiles, target_weights, kappa=1.0):
         losses.append((tau_hats, target_weights))
-        return loss_fn(quantiles, tau_hats, target_quantiles, target_weights, kappa, weights)
+        return loss_fn(quantiles, tau_hats, target_quantiles, target_weights, kappa)
 
     monkeypatch.setattr(fqf.QuantileNetwork, "forward", recording_quantiles)
     monkeypatch.setattr(fqf.FractionProposalNetwork, "forward", recording_fractions)
@@ -301,28 +290,12 @@ def test_collection_stores_true_next_states_and_sums_reward_terms(tmp_path, monk
     check_collection(fqf, tmp_path, monkeypatch, num_fractions=5)
 
 
-def test_anneal_lr_falls_linearly_to_zero(tmp_path, monkeypatch):
-    check_anneal_lr(fqf, tmp_path, monkeypatch, num_fractions=5)
-
-
-def test_kappa_end_sets_the_huber_threshold_of_the_runs_last_part(tmp_path, monkeypatch):
-    check_kappa_end(fqf, tmp_path, monkeypatch, num_fractions=5)
-
-
 def test_policy_averaging_acts_with_a_moving_average_of_the_weights(tmp_path, monkeypatch):
     check_policy_averaging(fqf, tmp_path, monkeypatch, num_fractions=5)
 
 
-def test_act_with_averaged_takes_the_training_actions_with_the_averaged_network(tmp_path, monkeypatch):
-    check_act_with_averaged(fqf, tmp_path, monkeypatch, num_fractions=5)
-
-
-def test_n_step_stop_off_greedy_marks_the_actions_the_averaged_network_would_not_take(tmp_path, monkeypatch):
-    check_n_step_stop_off_greedy(fqf, tmp_path, monkeypatch, num_fractions=5)
-
-
-def test_no_demo_td_loss_leaves_the_demonstrations_out_of_the_distributional_loss(tmp_path, monkeypatch):
-    check_demo_td_loss(fqf, tmp_path, monkeypatch, num_fractions=5)
+def test_n_step_cut_off_greedy_marks_the_actions_the_averaged_network_would_not_take(tmp_path, monkeypatch):
+    check_n_step_cut_off_greedy(fqf, tmp_path, monkeypatch, num_fractions=5)
 
 
 def test_n_step_transitions_sum_the_discounted_rewards_and_stop_at_the_episode_end(tmp_path, monkeypatch):
@@ -337,14 +310,13 @@ def test_steps_that_ended_with_an_fmu_error_stay_out_of_the_buffer(tmp_path, mon
 
 BAD_FLAGS = [
     pytest.param(["--num-fractions", "1"], "at least 2 are needed", id="fractions"),
-    pytest.param(["--num-cosines", "0"], "at least 1 cosine", id="cosines"),
     pytest.param(["--fraction-lr", "-1e-5"], "--fraction-lr (-1e-05) must not be negative", id="fraction_lr"),
     pytest.param(["--ent-coef", "-0.1"], "--ent-coef (-0.1) must not be negative", id="ent_coef"),
-    pytest.param(["--kappa", "0"], "--kappa (0.0) must be positive", id="kappa"),
-    pytest.param(["--kappa-end", "0"], "--kappa-end (0.0) must be positive", id="kappa_end"),
-    pytest.param(["--kappa-end-fraction", "1.5"], "--kappa-end-fraction (1.5) must lie in (0, 1]", id="kappa_end_fraction"),
-    pytest.param(["--risk-measure", "cvar", "--risk-eta", "0"], "--risk-eta (0.0) of cvar", id="cvar"),
-    pytest.param(["--risk-measure", "cpw", "--risk-eta", "0.1"], "--risk-eta (0.1) of cpw must be >= 0.28", id="cpw"),
+    pytest.param(["--risk", "cvar:0"], "--risk 'cvar:0': cvar's η is the fraction of worst returns", id="cvar"),
+    pytest.param(["--risk", "cpw:0.1"], "--risk 'cpw:0.1': cpw's η must be >= 0.28", id="cpw"),
+    pytest.param(["--risk", "var"], "--risk 'var': the measure is neutral, cvar, wang, cpw or pow", id="measure"),
+    pytest.param(["--risk", "neutral:1"], "--risk 'neutral:1': the measure is neutral", id="neutral_eta"),
+    pytest.param(["--risk", "wang:x"], "--risk 'wang:x': the η after the colon must be a number", id="eta"),
 ] + COMMON_BAD_FLAGS
 
 
@@ -363,7 +335,7 @@ def test_bad_flag_exits_nonzero_from_the_command_line(tmp_path):
 # --- end to end: TensorBoard tags, saved model, evaluation ------------------------------------
 
 E2E_CASES = [pytest.param(env_id, 1, [], id=env_id) for env_id in ENV_IDS] + [
-    pytest.param("CartPole-v1", 3, ["--risk-measure", "cvar"], id="CartPole-v1-3envs-cvar")
+    pytest.param("CartPole-v1", 3, ["--risk", "cvar"], id="CartPole-v1-3envs-cvar")
 ]
 
 
@@ -377,14 +349,14 @@ def test_end_to_end(tmp_path, env_id, num_envs, extra):
     model, saved = fqf.load_model(str(run_dir / "fqf.pt"))
     args = saved["args"]
     assert args["env_id"] == env_id
-    assert args["risk_eta"] == (0.25 if extra else None)  # the measure's default, as it was used
+    assert args["risk"] == ("cvar:0.25" if extra else "neutral")  # the measure's default η, as it was used
     values, weights, q_values = check_return_distribution(model, saved, 16)
     assert (weights > 0).all()
     obs = torch.randn(5, saved["obs_dim"])
     with torch.no_grad():
-        embedding = model.quantile_network.embed(obs)
+        embedding = model.quantile_network.state_embedding(obs)
         taus, _ = model.fraction_network(embedding)
-        expected = fqf.distorted_q(model.quantile_network, embedding, taus, args["risk_measure"], args["risk_eta"])
+        expected = fqf.distorted_q(model.quantile_network, embedding, taus, *fqf.parse_risk(args["risk"]))
         torch.testing.assert_close(model.q_values(obs), expected)
     if not extra:
         torch.testing.assert_close(q_values, (values * weights).sum(-1))
@@ -401,8 +373,8 @@ def test_ctrl_c_saves_everything_and_the_resumed_run_equals_the_run_left_alone(t
     check_interrupt_and_resume("fqf", fqf, tmp_path)
 
 
-def test_sigterm_saves_a_checkpoint_without_the_buffer_that_resumes(tmp_path):
-    check_terminate_without_buffer("fqf", fqf, tmp_path)
+def test_sigterm_saves_a_checkpoint_that_resumes(tmp_path):
+    check_terminate("fqf", fqf, tmp_path)
 
 
 def test_bad_checkpoint_and_unwritable_run_directory_stop_before_training(tmp_path, monkeypatch):
@@ -413,10 +385,10 @@ def test_bad_checkpoint_and_unwritable_run_directory_stop_before_training(tmp_pa
 
 
 def test_learns_cartpole(tmp_path):
-    """40k steps (about a minute on one core), 10 greedy episodes every 4k steps: their best mean must reach 200.
+    """40k steps (about two minutes on one core), 10 greedy episodes every 4k steps: their best mean must reach 200.
 
-    A random policy lasts 22 steps, the maximum is 500; this run peaks at 244. Greedy returns of DQN-style
-    agents on CartPole swing from one checkpoint to the next (this run's dip: 110), so a single
+    A random policy lasts 22 steps, the maximum is 500; this run peaks at 209. Greedy returns of DQN-style
+    agents on CartPole swing from one checkpoint to the next (this run's dip: 99), so a single
     final snapshot is too noisy to assert on.
     """
     events = check_learns(
@@ -433,9 +405,7 @@ def test_learns_cartpole(tmp_path):
         "--buffer-size",
         "40000",
         "--train-frequency",
-        "256",
-        "--gradient-steps",
-        "64",
+        "4",
         "--target-network-frequency",
         "256",
         "--gamma",

@@ -124,11 +124,13 @@ def test_where_a_learnt_quantile_function_crosses_the_gradient_is_still_that_of_
 def test_descending_the_fraction_loss_lowers_w1():
     torch.manual_seed(0)
     network = fqf.FractionProposalNetwork(8).double()
-    optimizer = torch.optim.RMSprop(network.parameters(), lr=1e-2, alpha=0.95, eps=1e-5)
+    # a rate at which the fractions settle: at 1e-2 they oscillate around the optimum, and where step 300 leaves
+    # them (W1 0.12-0.14) differed between CPUs
+    optimizer = torch.optim.RMSprop(network.parameters(), lr=3e-3, alpha=0.95, eps=1e-5)
     embedding = torch.ones(1, fqf.EMBEDDING_DIM, dtype=torch.float64)
     with torch.no_grad():
         uniform_w1 = w1_of_staircase(network(embedding)[0][0])
-    for _ in range(300):
+    for _ in range(500):
         taus, _ = network(embedding)
         tau_hats = (taus[:, :-1] + taus[:, 1:]) / 2
         loss = fqf.fraction_loss(taus, quantile_function(taus[:, 1:-1]), quantile_function(tau_hats))

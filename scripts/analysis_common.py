@@ -7,9 +7,7 @@ for `run_logged` and `in_parallel`, the one way they run training jobs.
 
 from __future__ import annotations
 
-import contextlib
 import csv
-import dataclasses
 import functools
 import importlib.util
 import json
@@ -174,38 +172,19 @@ def load_saved_model(model_path: str | Path, algo_script: str | Path | None = No
     module = import_script(str(script.resolve()))
     if not hasattr(module, "load_model"):
         raise SystemExit(f"error: {str(script)!r} has no load_model(path, device); is it one of the algos/ scripts?")
+    if "n_step_cut" not in saved["args"]:
+        raise SystemExit(
+            f"error: {str(path)!r} was saved before the scripts' flags were renamed (it has no n_step_cut); "
+            f"convert it with: python scripts/migrate_models.py {path}"
+        )
     try:
-        with risk_spelled_as_today(path, saved, module) as loadable:
-            model, saved = module.load_model(str(loadable), device="cpu")
+        model, saved = module.load_model(str(path), device="cpu")
     except (KeyError, RuntimeError) as error:
         raise SystemExit(
             f"error: {str(path)!r} does not fit {str(script)!r} ({type(error).__name__}: {error}); "
             "name the script that trained it with --algo-script"
         ) from None
     return model, saved
-
-
-def risk_spec(saved_args: Mapping) -> str:
-    """The --risk of a model saved before issue 47, from its ``risk_measure`` and ``risk_eta``: ``"neutral"``,
-    ``"cvar:0.25"``."""
-    measure, eta = saved_args["risk_measure"], saved_args.get("risk_eta")
-    return measure if measure == "neutral" or eta is None else f"{measure}:{eta}"
-
-
-@contextlib.contextmanager
-def risk_spelled_as_today(path: Path, saved: dict, module) -> Iterator[Path]:
-    """The model file for `module`'s ``load_model``: `path` itself, or, for an IQN or FQF model saved before issue 47
-    (``risk_measure``/``risk_eta`` in its args, where today's scripts read ``risk``) by a script that takes --risk,
-    a temporary copy whose args say ``risk`` as well (`risk_spec`), so that older models still load."""
-    args = saved["args"]
-    fields = {field.name for field in dataclasses.fields(module.Args)} if hasattr(module, "Args") else set()
-    if "risk" in args or "risk_measure" not in args or "risk" not in fields:
-        yield path
-        return
-    with tempfile.TemporaryDirectory() as folder:
-        copy = Path(folder) / path.name
-        torch.save({**saved, "args": {**args, "risk": risk_spec(args)}}, copy)
-        yield copy
 
 
 def make_env(env_id: str, saved: dict, **overrides) -> gym.Env:

@@ -15,7 +15,7 @@ import pytest
 import torch
 import tyro
 
-from conftest import load_script
+from conftest import DATA_DIR, load_script
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -610,24 +610,25 @@ def test_model_files_that_are_not_ours(trained, tmp_path):
         common.load_saved_model(trained["qrdqn"], REPO / "algos" / "c51.py")
 
 
-def test_a_model_saved_before_the_risk_flag_loads_with_its_measure(tmp_path):
-    """IQN and FQF models saved before issue 47 hold risk_measure and risk_eta; today's scripts read --risk
-    ("cvar:0.25"): the analysis scripts load them as if saved so, with the same measure."""
+def test_a_model_saved_before_issue_47_is_named_and_migrate_models_converts_it(tmp_path, capsys):
+    """IQN and FQF models saved before the flags were renamed (risk_measure/risk_eta, FQF's two state dicts): the
+    analysis scripts say how to convert one, and scripts/migrate_models.py makes it load with the same Q-values as the
+    shipped model it was (the same weights, converted so in the repository)."""
+    migrate = load_script("scripts/migrate_models.py")
     for algo in ("iqn", "fqf"):
-        saved = torch.load(REPO / "models" / f"pump_start_up_{algo}.pt", weights_only=True)
+        old = tmp_path / f"{algo}.pt"
+        shutil.copy(DATA_DIR / f"{algo}_saved_before_issue_47.pt", old)
+        with pytest.raises(SystemExit, match=f"convert it with: python scripts/migrate_models.py {old}"):
+            common.load_saved_model(old)
+        assert migrate.main(migrate.Args(models=[str(old)])) == 0
+        assert f"{old}: converted" in capsys.readouterr().out
+        model, saved = common.load_saved_model(old)
+        shipped, shipped_saved = common.load_saved_model(REPO / "models" / f"pump_start_up_{algo}.pt")
+        assert saved["args"] == shipped_saved["args"] and saved["args"]["risk"] == "neutral"
         obs = torch.rand(4, saved["obs_dim"], generator=torch.Generator().manual_seed(0))
-        args = {key: value for key, value in saved["args"].items() if key not in ("risk", "risk_measure", "risk_eta")}
-        torch.save({**saved, "args": {**args, "risk": "cvar:0.25"}}, tmp_path / f"{algo}_today.pt")
-        torch.save({**saved, "args": {**args, "risk_measure": "cvar", "risk_eta": 0.25}}, tmp_path / f"{algo}.pt")
-        model, loaded = common.load_saved_model(tmp_path / f"{algo}.pt")
-        assert loaded["args"]["risk"] == "cvar:0.25" and loaded["args"]["risk_measure"] == "cvar", algo
-        today, _ = common.load_saved_model(tmp_path / f"{algo}_today.pt")
-        torch.manual_seed(0)
-        q_values = model.q_values(obs)
-        torch.manual_seed(0)
-        assert torch.equal(q_values, today.q_values(obs)), algo  # the same distorted expectation
-        torch.save({**saved, "args": {**args, "risk_measure": "neutral", "risk_eta": None}}, tmp_path / f"{algo}.pt")
-        assert common.load_saved_model(tmp_path / f"{algo}.pt")[1]["args"]["risk"] == "neutral", algo
+        assert torch.equal(model.q_values(obs), shipped.q_values(obs)), algo
+        migrate.main(migrate.Args(models=[str(old)]))
+        assert "already in today's form" in capsys.readouterr().out
 
 
 def test_unknown_or_unfitting_environments(trained, tmp_path):

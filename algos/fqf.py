@@ -5,8 +5,6 @@ state embedding ⊙ cosine embedding of a level, thesis eq. 25) evaluates F⁻¹
 so the return distribution of (s, a) is Σ_i (τ_i+1 - τ_i) δ_F⁻¹(τ̂_i | s, a) (thesis eq. 26). ψ learns by the quantile
 Huber loss against the target r + γ F⁻¹_target(τ̂ | s', a*) at the same (detached) τ̂; ξ, fed a detached state
 embedding and trained by its own optimizer, follows the 1-Wasserstein gradient of the fractions (thesis eq. 28).
-Top to bottom: the flags, the networks and their losses, the replay buffer, the training loop, then the run machinery
-(flag checks, logging, checkpoints and resume, stop signals, evaluation), which is the same in every algos/ script.
 """
 
 import copy
@@ -55,12 +53,12 @@ class Args:
     env_id: str = "BlowOut-v0"  # the id of the environment
     env_kwargs: dict[str, Union[bool, int, float, str]] = field(default_factory=dict)  # of gym.make: `--env-kwargs w3 0.5`
     total_timesteps: int = 60_000  # total timesteps of the experiments (Table 7.1: 305,000)
-    learning_rate: float = 1e-3  # the learning rate of the quantile network's Adam (Table 7.1: 0.02; README.md says why not)
+    learning_rate: float = 1e-3  # the learning rate of the quantile network's Adam (Table 7.1: 0.02)
     num_envs: int = 1  # the number of parallel environments feeding the replay buffer
     num_fractions: int = 32  # N, the fractions of each state (Table 7.1: 128; the FQF paper's 32 cost a quarter)
     fraction_lr: float = 2.5e-5  # the learning rate of the fraction proposal network's RMSprop (Table 7.1: 1e-8)
     ent_coef: float = 0.0  # the weight of the fractions' entropy bonus in their loss (> 0 counters collapsing fractions)
-    risk: str = "neutral"  # the actions' distortion β: neutral, cvar, wang, cpw or pow, with η as `cvar:0.1` (default η 0.25, -0.75, 0.71, -2)
+    risk: str = "neutral"  # the actions' distortion β: neutral, cvar, wang, cpw, pow, η as in cvar:0.1 (RISK_ETA's by default)
     buffer_size: int = 122_880  # the replay memory buffer size
     gamma: float = 0.99  # the discount factor gamma (Table 7.1: 0.9995)
     target_network_frequency: int = 1_000  # the timesteps it takes to update the target network (Table 7.1: 10,000)
@@ -72,9 +70,7 @@ class Args:
     train_frequency: int = 4  # the frequency of training (Table 7.1: 8)
     action_repeat: int = 1  # hold each action for this many env steps; the other flags count decisions
     n_step: int = 1  # the rewards in each target: r_t + γ r_t+1 + ... + γ^(n-1) r_t+n-1 + γ^n Z(s_t+n)
-    n_step_cut: Literal["none", "exploration", "off-greedy"] = (
-        "none"  # stop n-step returns before random actions or non-greedy ones
-    )
+    n_step_cut: Literal["none", "exploration", "off-greedy"] = "none"  # stop n-step returns before random/non-greedy actions
     demo_episodes: int = 0  # episodes of the env's expert (`expert_policy()`) in the replay buffer for good, as in DQfD
     demo_batch_share: Optional[float] = None  # the demonstrations' share of every batch (None: uniform over the buffer)
     demo_n_step: Optional[int] = None  # the demonstrations' returns bootstrap after this many steps (None: --n-step)
@@ -141,7 +137,7 @@ def midpoints(n: int, device=None) -> torch.Tensor:
 
 
 EMBEDDING_DIM = 64  # the width of the state embedding, which both networks read
-NUM_COSINES = 64  # the cosines cos(π i τ), i = 1..64, that embed a level τ (thesis eq. 25)
+NUM_COSINES = 64  # cos(π i τ), i = 1..64, embed a level τ (thesis eq. 25; i = 0's constant is the bias)
 
 
 class QuantileNetwork(nn.Module):
@@ -152,7 +148,6 @@ class QuantileNetwork(nn.Module):
         self.state_embedding = nn.Sequential(nn.Linear(obs_dim, 64), nn.ReLU(), nn.Linear(64, EMBEDDING_DIM), nn.ReLU())
         self.tau_embedding = nn.Sequential(nn.Linear(NUM_COSINES, EMBEDDING_DIM), nn.ReLU())
         self.head = nn.Sequential(nn.Linear(EMBEDDING_DIM, 64), nn.ReLU(), nn.Linear(64, n_actions))
-        # cos(π i τ) for i = 1..n: the i = 0 term of eq. 25 is a constant, which the bias already is
         self.register_buffer("frequencies", torch.pi * torch.arange(1, NUM_COSINES + 1), persistent=False)
 
     def forward(self, embedding: torch.Tensor, taus: torch.Tensor) -> torch.Tensor:

@@ -128,6 +128,20 @@ CHECKS = [
             " --eval.model models/blow_out_qrdqn.pt --eval.epsilon 0.05 --truth runs/ope/truth.npz"
         ),
     ),
+    Check(
+        "doubly robust estimates from the fitted values",
+        "python scripts/ope_fle.py --data runs/ope/logged.npz --eval.kind epsilon-greedy \\",
+        {
+            "90.31": ("DR {} ± 0.13", "DR        {}"),
+            "90.38": ("WDR {} ± 0.09", "WDR       {}"),
+        },
+        quick=False,
+        run_instead=(
+            "python scripts/ope_is.py --data runs/ope/logged.npz --eval.kind epsilon-greedy"
+            " --eval.model models/blow_out_qrdqn.pt --eval.epsilon 0.05 --truth runs/ope/truth.npz"
+            " --dr-values runs/ope/fle_values.npz"
+        ),
+    ),
 ]
 
 

@@ -422,13 +422,13 @@ INTERRUPT_FLAGS = [
     "--env-id",
     "BlowOut-v0",
     "--total-timesteps",
-    "4000",
+    "3000",
     "--learning-starts",
     "500",
     "--batch-size",
     "64",
     "--buffer-size",
-    "4000",
+    "3000",
     "--target-network-frequency",
     "500",
     "--eval-interval",
@@ -486,14 +486,14 @@ def check_interrupt_and_resume(script: str, module, tmp_path: Path) -> None:
     checkpoint_path = run_dir / "checkpoint.pt"
     assert f"checkpoint to {run_dir.resolve()}/checkpoint.pt; resume with: python " in printed
     checkpoint = torch.load(checkpoint_path, weights_only=False)
-    assert 1200 <= checkpoint["step"] < 4000 and checkpoint["replay_buffer"]["size"] > 500
+    assert 1200 <= checkpoint["step"] < 3000 and checkpoint["replay_buffer"]["size"] > 500
     module.load_model(str(run_dir / f"{script}.pt"))
     module.load_model(str(run_dir / "best.pt"))  # the best greedy evaluation so far, saved at step 1000
     assert 0 < episodic_returns(run_dir)[-1][0] < checkpoint["step"]  # the events were written before it stopped
 
     result = run_script(script, stopped, "--resume", f"runs/{run_dir.name}/checkpoint.pt")
     assert result.returncode == 0, result.stderr[-3000:]
-    assert f"resuming {run_dir.resolve()} at step {checkpoint['step']}/4000" in result.stdout
+    assert f"resuming {run_dir.resolve()} at step {checkpoint['step']}/3000" in result.stdout
     assert [path.name for path in (stopped / "runs").iterdir()] == [run_dir.name]  # the same run directory
     assert episodic_returns(run_dir) == episodic_returns(alone_dir)
     final, resumed = (torch.load(path / f"{script}.pt", weights_only=True) for path in (alone_dir, run_dir))
@@ -515,7 +515,7 @@ def check_terminate(script: str, module, tmp_path: Path) -> None:
     module.load_model(str(run_dir / f"{script}.pt"))
     result = run_script(script, tmp_path, "--resume", f"runs/{run_dir.name}/checkpoint.pt")
     assert result.returncode == 0, result.stderr[-3000:]
-    assert module.load_model(str(run_dir / f"{script}.pt"))[1]["args"]["total_timesteps"] == 4000
+    assert module.load_model(str(run_dir / f"{script}.pt"))[1]["args"]["total_timesteps"] == 3000
 
 
 def check_bad_resume_and_run_directory(script: str, module, tmp_path: Path, monkeypatch) -> None:

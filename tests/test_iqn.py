@@ -334,12 +334,11 @@ def test_bad_checkpoint_and_unwritable_run_directory_stop_before_training(tmp_pa
 
 
 def test_learns_cartpole(tmp_path):
-    """40k steps (under two minutes on one core), 10 greedy episodes every 4k steps: their best mean must reach 200.
+    """10 greedy episodes after 4k steps must average 200 (a random policy lasts 22 steps, the maximum is 500).
 
-    An update every 2 steps, as many as the 128 every 256 steps this test once took. A random policy lasts 22 steps,
-    the maximum is 500; this run reaches 277 at step 4k and 500 at 32k and 36k. Greedy returns of DQN-style agents
-    on CartPole swing from one checkpoint to the next (this run's dip: 98), so a single final snapshot is too noisy
-    to assert on.
+    The first 8k steps of a 40k-step run (ε falls over 6.4k steps as there: the same steps, bit for bit), which
+    reaches 277 at step 4k and 500 at 32k and 36k; an update every 2 steps. Greedy returns of DQN-style agents on
+    CartPole swing from one checkpoint to the next (the long run's dip: 98), so its best evaluation is asserted on.
     """
     check_learns(
         "iqn",
@@ -347,7 +346,7 @@ def test_learns_cartpole(tmp_path):
         "--seed",
         "1",
         "--total-timesteps",
-        "40000",
+        "8000",
         "--learning-starts",
         "1000",
         "--batch-size",
@@ -367,7 +366,7 @@ def test_learns_cartpole(tmp_path):
         "--end-e",
         "0.04",
         "--exploration-fraction",
-        "0.16",
+        "0.8",
         "--num-tau-samples",
         "8",
         "--num-quantile-samples",

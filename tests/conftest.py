@@ -1,7 +1,13 @@
+import os
 import sys
 from pathlib import Path
 
-import pytest
+# one intra-op thread, in this process and the commands the tests start, as the scripts take: the test files run
+# side by side (pytest-xdist) on shared cores, where torch's own count of threads per process spins and waits
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import pytest  # noqa: E402
+import torch  # noqa: E402
 
 TESTS_DIR = Path(__file__).parent
 sys.path.insert(0, str(TESTS_DIR))  # for the reference models next to the tests
@@ -10,6 +16,7 @@ sys.path.insert(0, str(TESTS_DIR.parent / "scripts" / "benchmarks"))
 sys.path.insert(0, str(TESTS_DIR.parent / "scripts"))
 
 DATA_DIR = TESTS_DIR / "data"
+torch.set_num_threads(1)
 
 
 @pytest.fixture(scope="session")

@@ -30,8 +30,9 @@ class Check:
     name: str
     command: str
     """the command as the README gives it (a fenced block's line, or a Python block's first line)"""
-    claims: dict[str, tuple[str, str]] = field(default_factory=dict)
-    """value -> (its words in the README, its words in the output), each with {} where the value stands"""
+    claims: dict[str, tuple[str | None, str]] = field(default_factory=dict)
+    """value -> (its words in the README, its words in the output), each with {} where the value stands; None for the
+    README's words: the output must show it, the README gives no number for it"""
     quick: bool = True
     run_instead: str | None = None
     """a shortened form that is run instead of the README's command (its claims must hold for it)"""
@@ -97,7 +98,7 @@ CHECKS = [
     Check(
         "simulating an FMU with fmpy",
         "mkdir -p runs && fmpy simulate ~/.cache/pumpturbine-drl/BlowOut.fmu --output-file runs/blow_out.csv  # every output, each second",  # noqa: E501
-        {"water_level": ("{}", "{}")},
+        {"water_level": (None, "{}")},  # the CSV's header: every output of the FMU
         run_instead="mkdir -p runs && fmpy simulate ~/.cache/pumpturbine-drl/BlowOut.fmu --output-file runs/blow_out.csv"
         " && head -1 runs/blow_out.csv",
     ),
@@ -163,7 +164,7 @@ def run(check: Check, readme: str) -> list[str]:
     if check.command not in readme:
         problems.append(f"the README lacks the command {check.command!r}")
     for value, (in_readme, in_output) in check.claims.items():
-        if in_readme.format(value) not in readme:
+        if in_readme is not None and in_readme.format(value) not in readme:
             problems.append(f"the README does not say {in_readme.format(value)!r}")
     if problems:
         return problems

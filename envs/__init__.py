@@ -22,6 +22,7 @@ from envs.pump_start_up import NOISY_DISTURBANCES as _PUMP_START_UP_NOISY
 from envs.pump_start_up import STOCHASTIC_PARAMETERS as _PUMP_START_UP_STOCHASTIC
 from envs.specs import BoxActions, DiscreteActions, FMUEnvError, MultiDiscreteActions, Observation, Uniform
 from envs.vector import make_env, make_vector_env, return_bounds
+from envs.workers import ProcessVectorEnv, record_crashes
 from envs.wrappers import ActionRepeat
 
 __all__ = [
@@ -35,6 +36,8 @@ __all__ = [
     "Uniform",
     "make_env",
     "make_vector_env",
+    "ProcessVectorEnv",
+    "record_crashes",
     "return_bounds",
 ]
 

@@ -43,8 +43,8 @@ MODELS_DIR = Path(__file__).parent / "fmus"
 COMMON_DIR = MODELS_DIR / "common"
 FMI_HEADERS_DIR = Path(fmpy.__file__).parent / "c-code"
 CFLAGS = ["-O2", "-std=c99", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra"]
-#: the FMI layer of each FMI version; a build compiles its own and leaves the others out,
-#: and compiles everything else in common/ (the layers' shared core fmu_core.c too) into both
+#: the FMI layer of each FMI version; a build compiles its own and leaves the others out, with
+#: the other C files the model's <SourceFiles> names (the layers' shared core fmu_core.c too)
 FMI_LAYERS = {2: "fmi2_cosimulation.c", 3: "fmi3_cosimulation.c"}
 
 
@@ -52,8 +52,8 @@ class FMUBuildError(RuntimeError):
     """The FMU could not be built (no compiler, or the compiler failed)."""
 
 
-def available_models() -> list[str]:
-    return sorted(p.name for p in MODELS_DIR.iterdir() if (p / "modelDescription.xml").is_file())
+def available_models(models_dir: Path | None = None) -> list[str]:
+    return sorted(p.name for p in (models_dir or MODELS_DIR).iterdir() if (p / "modelDescription.xml").is_file())
 
 
 def cache_dir() -> Path:
@@ -79,11 +79,15 @@ def find_compiler() -> str:
     )
 
 
-def _source_files(model: str, fmi_version: int) -> list[Path]:
-    model_dir = MODELS_DIR / model
-    other_layers = {name for version, name in FMI_LAYERS.items() if version != fmi_version}
+def _source_files(model_dir: Path, fmi_version: int) -> list[Path]:
+    """The headers of the model and of common/, and the C files its description's <SourceFiles> names (with the FMI
+    layer of `fmi_version`), from either folder."""
+    listed = ET.parse(model_dir / "modelDescription.xml").findall("CoSimulation/SourceFiles/File")
+    compiled = {FMI_LAYERS[fmi_version] if file.get("name") == FMI_LAYERS[2] else file.get("name") for file in listed}
     return [
-        path for path in sorted(model_dir.glob("*.[ch]")) + sorted(COMMON_DIR.glob("*.[ch]")) if path.name not in other_layers
+        path
+        for path in sorted(model_dir.glob("*.[ch]")) + sorted(COMMON_DIR.glob("*.[ch]"))
+        if path.suffix == ".h" or path.name in compiled
     ]
 
 
@@ -163,9 +167,9 @@ def fmi3_descriptions(fmi2_model_description: bytes) -> tuple[bytes, bytes]:
     return document(root), document(build)
 
 
-def _descriptions(model: str, fmi_version: int) -> dict[str, bytes]:
+def _descriptions(model_dir: Path, fmi_version: int) -> dict[str, bytes]:
     """The description files of the FMU by their path in it."""
-    fmi2_model_description = (MODELS_DIR / model / "modelDescription.xml").read_bytes()
+    fmi2_model_description = (model_dir / "modelDescription.xml").read_bytes()
     if fmi_version == 2:
         return {"modelDescription.xml": fmi2_model_description}
     model_description, build_description = fmi3_descriptions(fmi2_model_description)
@@ -237,16 +241,18 @@ def _compile(
         os.replace(partial, target)
 
 
-def fmu_path(model: str, force: bool = False, fmi_version: int = 2) -> Path:
+def fmu_path(model: str, force: bool = False, fmi_version: int = 2, models_dir: Path | None = None) -> Path:
     """Path of the built FMU of ``model`` (e.g. ``"BlowOut"``), building it if needed:
-    ``<cache>/<model>.fmu`` for FMI 2.0, ``<cache>/<model>-fmi3.fmu`` for FMI 3.0."""
-    if model not in available_models():
-        raise ValueError(f"No FMU source named {model!r}; available: {', '.join(available_models())}")
+    ``<cache>/<model>.fmu`` for FMI 2.0, ``<cache>/<model>-fmi3.fmu`` for FMI 3.0. `models_dir` holds the model's
+    folder (the tests keep a model of their own), which compiles with ``envs/fmus/common/``."""
+    models_dir = models_dir or MODELS_DIR
+    if model not in available_models(models_dir):
+        raise ValueError(f"No FMU source named {model!r}; available: {', '.join(available_models(models_dir))}")
     if fmi_version not in FMI_LAYERS:
         raise ValueError(f"fmi_version must be one of {', '.join(map(str, FMI_LAYERS))}, got {fmi_version!r}")
     compiler = find_compiler()
-    descriptions = _descriptions(model, fmi_version)
-    source_files = _source_files(model, fmi_version)
+    descriptions = _descriptions(models_dir / model, fmi_version)
+    source_files = _source_files(models_dir / model, fmi_version)
     # FMI 3.0 names the binaries' folder by platform tuple: x86_64-linux, not linux64
     platform = fmpy.platform if fmi_version == 2 else fmpy.platform_tuple
     digest = _digest(descriptions, source_files, [compiler, *CFLAGS], platform)

@@ -315,6 +315,9 @@ class PumpStartUpEnv(FMUEnv):
         observe_flow_error: append the flow's deviation from its target to the observation.
         observe_flow_target_time: append the time the flow has been at its target in a row,
             over ``t_done`` (the FMU's ``flow_target_time`` and ``t_done``).
+        internal_step: the FMU's integration substep in s (its ``internal_step``, 0.01 by
+            default): finer costs more, as a real export with a fine solver step does (1e-4
+            makes a step about a millisecond; the worker benchmarks use it).
         normalize_obs, step_size: see `FMUEnv`.
     """
 
@@ -347,8 +350,11 @@ class PumpStartUpEnv(FMUEnv):
         step_size: float = 0.2,
         observe_flow_error: bool = False,
         observe_flow_target_time: bool = False,
+        internal_step: float | None = None,
     ):
         names = dict(variable_names or {})
+        if internal_step is not None:  # a parameter of its own: --env-kwargs takes no dicts
+            parameters = {**(parameters or {}), "internal_step": internal_step}
 
         def fmu_name(ours: str) -> str:
             return names.get(ours, ours)

@@ -8,6 +8,7 @@ import warnings
 import gymnasium as gym
 import numpy as np
 
+from envs.workers import ProcessVectorEnv
 from envs.wrappers import ActionRepeat
 
 
@@ -35,9 +36,10 @@ class EpisodeRecorder(gym.Wrapper):
             info = {**info, "episode_reward_terms": dict(self.reward_terms)}
         return obs, reward, terminated, truncated, info
 
-    def replay(self, episode: dict) -> np.ndarray:
-        """Begin the episode as `episode` (an earlier `self.episode`) began and take its actions again; the
-        observation it ends on."""
+    def replay(self) -> np.ndarray:
+        """Begin the episode again as `self.episode` (set to an earlier one, from a checkpoint) says it began and take
+        its actions again; the observation it ends on."""
+        episode = self.episode
         if "seed" in episode["start"]:
             obs, _ = self.reset(seed=episode["start"]["seed"])
         else:
@@ -62,12 +64,17 @@ def make_env(env_id: str, env_kwargs: dict, action_repeat: int = 1):
 
 
 def make_vector_env(env_id: str, env_kwargs: dict, action_repeat: int, num_envs: int, needs_expert: bool = False):
-    """`num_envs` copies of the environment (a `SyncVectorEnv`), with Discrete actions, flat Box observations and, if
-    `needs_expert`, an `expert_policy()`. Autoreset disabled: the observation a step returns is always the one that step
-    produced (the last one of an episode included), and the training loop resets finished environments itself."""
+    """`num_envs` copies of the environment, with Discrete actions, flat Box observations and, if `needs_expert`, an
+    `expert_policy()`: one in this process (a `SyncVectorEnv`), or each in a worker process of its own
+    (`ProcessVectorEnv`: they step side by side, and a crashing or hanging FMU costs an episode, not the run).
+    Autoreset disabled: the observation a step returns is always the one that step produced (the last one of an
+    episode included), and the training loop resets finished environments itself."""
     try:
         thunks = [make_env(env_id, env_kwargs, action_repeat) for _ in range(num_envs)]
-        envs = gym.vector.SyncVectorEnv(thunks, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+        if num_envs == 1:
+            envs = gym.vector.SyncVectorEnv(thunks, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+        else:
+            envs = ProcessVectorEnv(thunks)
     except (gym.error.Error, TypeError) as error:  # unknown id, or a keyword the environment does not take
         raise SystemExit(f"error: cannot make --env-id {env_id} with --env-kwargs {env_kwargs}: {error}")
     if not isinstance(envs.single_action_space, gym.spaces.Discrete):
@@ -77,7 +84,7 @@ def make_vector_env(env_id: str, env_kwargs: dict, action_repeat: int, num_envs:
     observation_space = envs.single_observation_space
     if not isinstance(observation_space, gym.spaces.Box) or len(observation_space.shape) != 1:
         raise SystemExit(f"error: {env_id} has observation space {observation_space}; this script needs a 1-D Box.")
-    if needs_expert and not hasattr(envs.envs[0].unwrapped, "expert_policy"):
+    if needs_expert and not hasattr(thunks[0]().unwrapped, "expert_policy"):
         raise SystemExit(f"error: --demo-episodes needs an environment with an expert policy; {env_id} has none.")
     return envs
 

@@ -29,7 +29,7 @@ import torch.nn.functional as F
 import tyro
 from torch.utils.tensorboard import SummaryWriter
 
-from envs import make_env, make_vector_env  # importing envs registers the project's environments
+from envs import make_env, make_vector_env, record_crashes  # importing envs registers the environments
 from envs.recipes import recipe_words
 
 RECIPE_TABLE = "fqf"  # the table of a --recipe file whose flags this script takes over the shared ones (a copy keeps it)
@@ -620,6 +620,7 @@ def make_run_dir(args, checkpoint: Optional[dict]) -> str:
         tempfile.TemporaryFile(dir=run_dir).close()
     except OSError as error:
         raise SystemExit(f"error: cannot write the run directory {run_dir}: {error}")
+    record_crashes(run_dir)  # says where an earlier run beside it crashed, and has this one say it
     return run_dir
 
 
@@ -639,7 +640,7 @@ def save_checkpoint(path: str, args, step: int, obs, book: SimpleNamespace, trai
     rng["action_space"] = envs.action_space.np_random.bit_generator.state
     parts = {name: part.state_dict() for name, part in trained.items()}
     state = {"script": os.path.basename(__file__), "args": dict(vars(args)), "step": step, "rng": rng, "obs": obs}
-    episodes = [env.episode for env in envs.envs]  # what each environment's episode so far is made of
+    episodes = envs.get_attr("episode")  # what each environment's episode so far is made of
     torch.save({**state, **parts, "replay_buffer": rb.state_dict(), "book": vars(book), "episodes": episodes}, path + ".tmp")
     os.replace(path + ".tmp", path)
 
@@ -661,8 +662,9 @@ def resume_run(checkpoint: dict, trained: dict, rb, envs) -> tuple[int, np.ndarr
         part.load_state_dict(checkpoint[name])
     rb.load_state_dict(checkpoint["replay_buffer"])
     book = SimpleNamespace(**{**checkpoint["book"], "start_time": time.time(), "last_lines": [time.time()] * 2})
-    for i, (env, episode) in enumerate(zip(envs.envs, checkpoint["episodes"])):
-        if not np.array_equal(env.replay(episode), checkpoint["obs"][i]):
+    envs.set_attr("episode", list(checkpoint["episodes"]))
+    for i, obs in enumerate(envs.call("replay")):
+        if not np.array_equal(obs, checkpoint["obs"][i]):
             raise SystemExit(f"error: environment {i} did not return to the checkpoint's state: --resume needs an environment whose episodes depend only on its seed and actions.")  # fmt: skip
     random.setstate(checkpoint["rng"]["python"])
     np.random.set_state(checkpoint["rng"]["numpy"])

@@ -27,7 +27,7 @@ import torch.nn.functional as F
 import tyro
 from torch.utils.tensorboard import SummaryWriter
 
-from envs import make_env, make_vector_env, return_bounds  # importing envs registers the project's environments
+from envs import make_env, make_vector_env, record_crashes, return_bounds  # importing envs registers the environments
 from envs.recipes import recipe_words
 
 RECIPE_TABLE = "os_c51"  # the table of a --recipe file whose flags this script takes over the shared ones (a copy keeps it)
@@ -264,7 +264,9 @@ def main(args: Args) -> None:
     device = set_up_torch(args)
     envs = make_vector_env(args.env_id, args.env_kwargs, args.action_repeat, args.num_envs, args.demo_episodes > 0)
     if args.v_min is None or args.v_max is None:
-        v_min, v_max = return_bounds(envs.envs[0], args.gamma, args.action_repeat)
+        bounds_env = make_env(args.env_id, args.env_kwargs, args.action_repeat)()  # one more instance, here
+        v_min, v_max = return_bounds(bounds_env, args.gamma, args.action_repeat)
+        bounds_env.close()
         args.v_min, args.v_max = v_min if args.v_min is None else args.v_min, v_max if args.v_max is None else args.v_max
         check_args(args)
     obs_dim, n_actions = envs.single_observation_space.shape[0], int(envs.single_action_space.n)
@@ -515,6 +517,7 @@ def make_run_dir(args, checkpoint: Optional[dict]) -> str:
         tempfile.TemporaryFile(dir=run_dir).close()
     except OSError as error:
         raise SystemExit(f"error: cannot write the run directory {run_dir}: {error}")
+    record_crashes(run_dir)  # says where an earlier run beside it crashed, and has this one say it
     return run_dir
 
 
@@ -534,7 +537,7 @@ def save_checkpoint(path: str, args, step: int, obs, book: SimpleNamespace, trai
     rng["action_space"] = envs.action_space.np_random.bit_generator.state
     parts = {name: part.state_dict() for name, part in trained.items()}
     state = {"script": os.path.basename(__file__), "args": dict(vars(args)), "step": step, "rng": rng, "obs": obs}
-    episodes = [env.episode for env in envs.envs]  # what each environment's episode so far is made of
+    episodes = envs.get_attr("episode")  # what each environment's episode so far is made of
     torch.save({**state, **parts, "replay_buffer": rb.state_dict(), "book": vars(book), "episodes": episodes}, path + ".tmp")
     os.replace(path + ".tmp", path)
 
@@ -556,8 +559,9 @@ def resume_run(checkpoint: dict, trained: dict, rb, envs) -> tuple[int, np.ndarr
         part.load_state_dict(checkpoint[name])
     rb.load_state_dict(checkpoint["replay_buffer"])
     book = SimpleNamespace(**{**checkpoint["book"], "start_time": time.time(), "last_lines": [time.time()] * 2})
-    for i, (env, episode) in enumerate(zip(envs.envs, checkpoint["episodes"])):
-        if not np.array_equal(env.replay(episode), checkpoint["obs"][i]):
+    envs.set_attr("episode", list(checkpoint["episodes"]))
+    for i, obs in enumerate(envs.call("replay")):
+        if not np.array_equal(obs, checkpoint["obs"][i]):
             raise SystemExit(f"error: environment {i} did not return to the checkpoint's state: --resume needs an environment whose episodes depend only on its seed and actions.")  # fmt: skip
     random.setstate(checkpoint["rng"]["python"])
     np.random.set_state(checkpoint["rng"]["numpy"])

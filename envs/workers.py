@@ -259,17 +259,21 @@ def record_crashes(run_dir: str) -> None:
         if text.strip():
             print(describe_crash(os.path.dirname(record), text), flush=True)
             os.replace(record, record[: -len(".txt")] + "-reported.txt")
+    if _crash_record is None:
+        atexit.register(_close_crash_record)
+    else:  # a second run in this process (tests, notebooks): the first one's record is done with
+        _close_crash_record()
     path = os.path.join(run_dir, CRASH_RECORD)
     _crash_record = open(path, "w")
     faulthandler.enable(file=_crash_record)
-    atexit.register(_remove_if_empty, _crash_record, path)
 
 
-def _remove_if_empty(file, path: str) -> None:
+def _close_crash_record() -> None:
+    """At the end of the process (or of its run): a record that stayed empty goes."""
     faulthandler.disable()
-    file.close()
-    if os.path.getsize(path) == 0:
-        os.remove(path)
+    _crash_record.close()
+    if os.path.isfile(_crash_record.name) and os.path.getsize(_crash_record.name) == 0:
+        os.remove(_crash_record.name)
 
 
 def describe_crash(run_dir: str, text: str) -> str:

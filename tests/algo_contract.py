@@ -470,17 +470,17 @@ def episodic_returns(run_dir: Path) -> list[tuple[int, float]]:
     return [(e.step, e.value) for e in events.Scalars("charts/episodic_return")]
 
 
-def check_interrupt_and_resume(script: str, module, tmp_path: Path) -> None:
+def check_interrupt_and_resume(script: str, module, tmp_path: Path, *flags: str) -> None:
     """Ctrl-C after training has started: exit status 130, the model, the checkpoint and the events are there and
     load; resumed, the run ends with the same episodic returns and the same final weights, bit for bit, as the
-    same run (same seed) left alone, on the real blow-out FMU."""
+    same run (same seed) left alone, on the real blow-out FMU (with `flags` added to INTERRUPT_FLAGS)."""
     alone, stopped = tmp_path / "alone", tmp_path / "stopped"
     alone.mkdir(), stopped.mkdir()
-    result = run_script(script, alone, *INTERRUPT_FLAGS)
+    result = run_script(script, alone, *INTERRUPT_FLAGS, *flags)
     assert result.returncode == 0, result.stderr[-3000:]
     (alone_dir,) = (alone / "runs").iterdir()
 
-    status, printed = stop_with_signal(script, stopped, signal.SIGINT, 1200, *INTERRUPT_FLAGS)
+    status, printed = stop_with_signal(script, stopped, signal.SIGINT, 1200, *INTERRUPT_FLAGS, *flags)
     assert status == 130, printed[-3000:]
     (run_dir,) = (stopped / "runs").iterdir()
     checkpoint_path = run_dir / "checkpoint.pt"
@@ -527,7 +527,8 @@ def check_bad_resume_and_run_directory(script: str, module, tmp_path: Path, monk
     with pytest.raises(SystemExit, match="fill the whole buffer: enlarge --buffer-size"):
         module.main(module.Args(env_id="PumpStartUp-v0", demo_episodes=1, buffer_size=300, batch_size=32))
     (run_dir,) = (tmp_path / "runs").iterdir()
-    assert run_dir.name.startswith("PumpStartUp-v0__") and not any(run_dir.iterdir())  # made and tried, no events
+    # made and tried, no events (the empty crash record that this process leaves until it ends aside)
+    assert run_dir.name.startswith("PumpStartUp-v0__") and [path.name for path in run_dir.iterdir()] == ["crash.txt"]
     shutil.rmtree(tmp_path / "runs")
     torch.save({"script": "another.py", "args": {}}, tmp_path / "other.pt")
     with pytest.raises(SystemExit, match=f"is not a checkpoint of {script}.py"):

@@ -14,6 +14,8 @@ import pytest
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 import envs  # noqa: F401  (registers the environments)
+from algo_contract import check_interrupt_and_resume
+from conftest import load_script
 from envs import make_env, make_vector_env
 from envs.build import fmu_path
 from envs.workers import ProcessVectorEnv
@@ -191,3 +193,9 @@ def test_training_goes_on_past_crashing_workers_and_repeats_itself(tmp_path, fau
         curves.append({tag: [(e.step, e.value) for e in events.Scalars(tag)] for tag in ("charts/episodic_return", "losses/loss", "charts/fmu_failures")})  # fmt: skip
     assert curves[0] == curves[1]
     assert curves[0]["charts/fmu_failures"][-1][1] >= 2 and len(curves[0]["charts/episodic_return"]) > 60
+
+
+def test_a_run_with_instances_in_workers_resumes_bit_for_bit(tmp_path):
+    """Ctrl-C and --resume with two instances in workers: each worker's episode is replayed where it was, and the
+    run ends with the same episodes and weights as the run left alone."""
+    check_interrupt_and_resume("qrdqn", load_script("algos/qrdqn.py"), tmp_path, "--num-envs", "2")

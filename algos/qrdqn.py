@@ -14,7 +14,6 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 from functools import partial
-from itertools import islice
 from types import SimpleNamespace
 from typing import Literal, NamedTuple, Optional, Union
 
@@ -188,9 +187,7 @@ class ReplayBuffer:
         if steps < len(pending):
             last_obs, terminated = pending[steps][0], False
         self.obs[self.pos], self.actions[self.pos], self.next_obs[self.pos] = pending[0][0], pending[0][1], last_obs
-        self.rewards[self.pos] = sum(
-            step[2] * discount for step, discount in zip(islice(pending, steps), self.discount_powers)
-        )
+        self.rewards[self.pos] = sum(step[2] * discount for step, discount in zip(pending, self.discount_powers[:steps]))
         self.discounts[self.pos] = 0.0 if terminated else self.discount_powers[steps]
         self.demos[self.pos] = demo
         self.pos = self.pos + 1 if self.pos + 1 < self.capacity else self.demo_size
@@ -620,9 +617,7 @@ def parse_args(argv: Optional[list[str]] = None) -> Args:
     """The command line's flags (sys.argv by default), over those of the --recipe file if it names one."""
     argv = sys.argv[1:] if argv is None else argv
     args = tyro.cli(Args, args=argv)
-    if args.recipe is None:
-        return args
-    return tyro.cli(Args, args=recipe_words(args.recipe, RECIPE_TABLE, Args) + argv)
+    return args if args.recipe is None else tyro.cli(Args, args=recipe_words(args.recipe, RECIPE_TABLE, Args) + argv)
 
 
 if __name__ == "__main__":

@@ -167,10 +167,8 @@ class QuantileNetwork(nn.Module):
 def quantile_huber_loss(quantiles, taus, target_quantiles, kappa: float = 1.0) -> torch.Tensor:
     """Quantile Huber loss (thesis eq. 24) of quantiles [batch, N] at taus [batch, N] against targets [batch, N']: with
     δ[b, i, j] = target_j - pred_i, |τ_i - 1{δ < 0}| L_κ(δ) / κ summed over i, averaged over j and the batch."""
-    n, n_target = quantiles.shape[1], target_quantiles.shape[1]
     # [batch, N, N'] views, no copies: huber_loss forms δ in the same pass
-    pred = quantiles[:, :, None].expand(-1, -1, n_target)
-    target = target_quantiles[:, None, :].expand(-1, n, -1)
+    pred, target = torch.broadcast_tensors(quantiles[:, :, None], target_quantiles[:, None, :])
     weight = torch.where(target < pred, 1 - taus[:, :, None], taus[:, :, None])
     return (weight * F.huber_loss(pred, target, reduction="none", delta=kappa)).sum(1).mean() / kappa
 

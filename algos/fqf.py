@@ -223,8 +223,7 @@ def fraction_loss(taus: torch.Tensor, quantiles_at_taus: torch.Tensor, quantiles
 
 
 def log_start_distribution(writer: SummaryWriter, agent: FQF, start_obs: torch.Tensor, step: int) -> None:
-    """Each action's distorted expected return at the start state, and the favoured one's distribution: the staircase
-    quantile function of eq. 26 at 1000 midpoint levels, 1000 equally likely returns."""
+    """Each action's distorted expected return at the start, and the favoured one's staircase (eq. 26) at 1000 midpoints."""
     with torch.no_grad():
         values, weights = agent.return_distribution(start_obs)
         start_q = agent.q_values(start_obs)[0]
@@ -351,9 +350,8 @@ def main(args: Args) -> None:
     obs_dim, n_actions = envs.single_observation_space.shape[0], int(envs.single_action_space.n)
     run_dir = make_run_dir(args, checkpoint)
 
-    q_network = FQF(QuantileNetwork(obs_dim, n_actions), FractionProposalNetwork(args.num_fractions), risk_measure, risk_eta)
-    q_network = q_network.to(device)
-    quantile_network, fraction_network = q_network.quantile_network, q_network.fraction_network  # ψ and ξ
+    quantile_network, fraction_network = QuantileNetwork(obs_dim, n_actions), FractionProposalNetwork(args.num_fractions)
+    q_network = FQF(quantile_network, fraction_network, risk_measure, risk_eta).to(device)  # the agent: ψ and ξ
     # fused: one kernel for all parameters, a third of an update's time on small networks
     optimizer = torch.optim.Adam(quantile_network.parameters(), lr=args.learning_rate, eps=0.01 / args.batch_size, fused=True)
     # the FQF paper's optimizer for ξ: RMSprop, whose steps are about lr whatever the gradient's scale

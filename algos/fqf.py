@@ -17,7 +17,6 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 from functools import partial
-from itertools import islice
 from types import SimpleNamespace
 from typing import Literal, NamedTuple, Optional, Union
 
@@ -224,8 +223,7 @@ def fraction_loss(taus: torch.Tensor, quantiles_at_taus: torch.Tensor, quantiles
 
 
 def log_start_distribution(writer: SummaryWriter, agent: FQF, start_obs: torch.Tensor, step: int) -> None:
-    """Each action's distorted expected return at the start state, and the favoured one's distribution: the staircase
-    quantile function of eq. 26 at 1000 midpoint levels, 1000 equally likely returns."""
+    """Each action's distorted expected return at the start, and the favoured one's staircase (eq. 26) at 1000 midpoints."""
     with torch.no_grad():
         values, weights = agent.return_distribution(start_obs)
         start_q = agent.q_values(start_obs)[0]
@@ -286,9 +284,7 @@ class ReplayBuffer:
         if steps < len(pending):
             last_obs, terminated = pending[steps][0], False
         self.obs[self.pos], self.actions[self.pos], self.next_obs[self.pos] = pending[0][0], pending[0][1], last_obs
-        self.rewards[self.pos] = sum(
-            step[2] * discount for step, discount in zip(islice(pending, steps), self.discount_powers)
-        )
+        self.rewards[self.pos] = sum(step[2] * discount for step, discount in zip(pending, self.discount_powers[:steps]))
         self.discounts[self.pos] = 0.0 if terminated else self.discount_powers[steps]
         self.demos[self.pos] = demo
         self.pos = self.pos + 1 if self.pos + 1 < self.capacity else self.demo_size
@@ -354,9 +350,8 @@ def main(args: Args) -> None:
     obs_dim, n_actions = envs.single_observation_space.shape[0], int(envs.single_action_space.n)
     run_dir = make_run_dir(args, checkpoint)
 
-    q_network = FQF(QuantileNetwork(obs_dim, n_actions), FractionProposalNetwork(args.num_fractions), risk_measure, risk_eta)
-    q_network = q_network.to(device)
-    quantile_network, fraction_network = q_network.quantile_network, q_network.fraction_network  # ψ and ξ
+    quantile_network, fraction_network = QuantileNetwork(obs_dim, n_actions), FractionProposalNetwork(args.num_fractions)
+    q_network = FQF(quantile_network, fraction_network, risk_measure, risk_eta).to(device)  # the agent: ψ and ξ
     # fused: one kernel for all parameters, a third of an update's time on small networks
     optimizer = torch.optim.Adam(quantile_network.parameters(), lr=args.learning_rate, eps=0.01 / args.batch_size, fused=True)
     # the FQF paper's optimizer for ξ: RMSprop, whose steps are about lr whatever the gradient's scale
@@ -747,9 +742,7 @@ def parse_args(argv: Optional[list[str]] = None) -> Args:
     """The command line's flags (sys.argv by default), over those of the --recipe file if it names one."""
     argv = sys.argv[1:] if argv is None else argv
     args = tyro.cli(Args, args=argv)
-    if args.recipe is None:
-        return args
-    return tyro.cli(Args, args=recipe_words(args.recipe, RECIPE_TABLE, Args) + argv)
+    return args if args.recipe is None else tyro.cli(Args, args=recipe_words(args.recipe, RECIPE_TABLE, Args) + argv)
 
 
 if __name__ == "__main__":

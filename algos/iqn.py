@@ -17,7 +17,6 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 from functools import partial
-from itertools import islice
 from types import SimpleNamespace
 from typing import Literal, NamedTuple, Optional, Union
 
@@ -168,10 +167,8 @@ class QuantileNetwork(nn.Module):
 def quantile_huber_loss(quantiles, taus, target_quantiles, kappa: float = 1.0) -> torch.Tensor:
     """Quantile Huber loss (thesis eq. 24) of quantiles [batch, N] at taus [batch, N] against targets [batch, N']: with
     δ[b, i, j] = target_j - pred_i, |τ_i - 1{δ < 0}| L_κ(δ) / κ summed over i, averaged over j and the batch."""
-    n, n_target = quantiles.shape[1], target_quantiles.shape[1]
     # [batch, N, N'] views, no copies: huber_loss forms δ in the same pass
-    pred = quantiles[:, :, None].expand(-1, -1, n_target)
-    target = target_quantiles[:, None, :].expand(-1, n, -1)
+    pred, target = torch.broadcast_tensors(quantiles[:, :, None], target_quantiles[:, None, :])
     weight = torch.where(target < pred, 1 - taus[:, :, None], taus[:, :, None])
     return (weight * F.huber_loss(pred, target, reduction="none", delta=kappa)).sum(1).mean() / kappa
 
@@ -236,9 +233,7 @@ class ReplayBuffer:
         if steps < len(pending):
             last_obs, terminated = pending[steps][0], False
         self.obs[self.pos], self.actions[self.pos], self.next_obs[self.pos] = pending[0][0], pending[0][1], last_obs
-        self.rewards[self.pos] = sum(
-            step[2] * discount for step, discount in zip(islice(pending, steps), self.discount_powers)
-        )
+        self.rewards[self.pos] = sum(step[2] * discount for step, discount in zip(pending, self.discount_powers[:steps]))
         self.discounts[self.pos] = 0.0 if terminated else self.discount_powers[steps]
         self.demos[self.pos] = demo
         self.pos = self.pos + 1 if self.pos + 1 < self.capacity else self.demo_size
@@ -680,9 +675,7 @@ def parse_args(argv: Optional[list[str]] = None) -> Args:
     """The command line's flags (sys.argv by default), over those of the --recipe file if it names one."""
     argv = sys.argv[1:] if argv is None else argv
     args = tyro.cli(Args, args=argv)
-    if args.recipe is None:
-        return args
-    return tyro.cli(Args, args=recipe_words(args.recipe, RECIPE_TABLE, Args) + argv)
+    return args if args.recipe is None else tyro.cli(Args, args=recipe_words(args.recipe, RECIPE_TABLE, Args) + argv)
 
 
 if __name__ == "__main__":

@@ -22,10 +22,15 @@ def optuna_module():
 def open_storage(url_or_path: str):
     """An SQLAlchemy URL as Optuna's RDBStorage, anything else as a journal file that processes share through a
     lock. A plain postgresql:// URL gets the driver of the sweep extra, psycopg 3 (SQLAlchemy < 2.1 would pick
-    psycopg2). A server that cannot be reached stops with one line that says which and what to check."""
+    psycopg2). A journal file that cannot be written, or a server that cannot be reached, stops with one line that
+    says which and what to check."""
     optuna = optuna_module()
     if "://" not in url_or_path:
-        Path(url_or_path).parent.mkdir(parents=True, exist_ok=True)
+        try:
+            Path(url_or_path).parent.mkdir(parents=True, exist_ok=True)
+            open(url_or_path, "ab").close()  # now, not at the study's first write, deep inside Optuna
+        except OSError as error:
+            raise SystemExit(f"error: cannot write the journal file {url_or_path}: {why_not_written(error)}") from None
         return optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(url_or_path))
     import sqlalchemy
 
@@ -39,9 +44,18 @@ def open_storage(url_or_path: str):
     except sqlalchemy.exc.OperationalError as error:
         reason = "; ".join(" ".join(line.split()) for line in str(error.orig or error).splitlines() if line.strip())
         raise SystemExit(
-            f"error: cannot open the storage {shown(url_or_path)}: {reason} (check the URL's host, port, database and "
-            "user, and that the server is running)"
+            f"error: cannot open the storage {shown(url_or_path)}: {reason} (check the URL's host, port, database, "
+            "user and password, and that the server is running)"
         ) from None
+
+
+def why_not_written(error: OSError) -> str:
+    """An OSError of making or writing a path, in words: a folder on the way that is a file is named as such (mkdir
+    says "File exists" of it, open says "Not a directory")."""
+    if isinstance(error, (FileExistsError, NotADirectoryError)):
+        blocking = next((parent for parent in Path(error.filename).parents if parent.is_file()), Path(error.filename))
+        return f"{blocking} is not a folder"
+    return error.strerror
 
 
 def rdb_storage_under_lock(url: str):

@@ -210,5 +210,7 @@ def test_a_storage_that_cannot_be_reached_stops_with_one_line_that_says_which_an
     assert result.returncode == 1
     (line,) = result.stderr.splitlines()
     assert line.startswith(f"error: cannot open the storage {url.replace(':secret@', ':***@')}: ")
-    assert reason in line and line.endswith("(check the URL's host, port, database and user, and that the server is running)")
+    assert reason in line and line.endswith(
+        "(check the URL's host, port, database, user and password, and that the server is running)"
+    )
     assert "secret" not in result.stdout + result.stderr

@@ -21,19 +21,27 @@ pruner (median by default) stops a bad trial early, and the trial's value is the
 its last ``--last-evaluations`` evaluations, not one lucky one. ``--sampler`` proposes the
 flags: TPE (Optuna's default), multivariate TPE, or at random. A trial whose run fails (bad
 flags, an FMU failure that kills the process) is marked failed with its last output lines
-and the sweep goes on; Ctrl-C stops the running trials cleanly (each saves its model and
-checkpoint) and marks them failed, with the user attributes ``interrupted`` and
-``checkpoint`` (the file to ``--resume`` the run from), both in ``trials.csv``. As in RL Zoo,
-only complete, pruned and running trials count toward ``--trials``: failed and interrupted
-ones are replaced, so the same command after a Ctrl-C runs the trials still missing. A
-worker stops after 3 failed trials in a row, which bad flags would otherwise repeat forever.
+and the sweep goes on, with the run's error line printed. Ctrl-C (to the sweep alone or to
+its whole process group) reaches each running trial's run exactly once, which then saves its
+model and checkpoint: the trial is marked failed, with the user attributes ``interrupted`` and
+``checkpoint`` (the file to ``--resume`` the run from), both in ``trials.csv``; a run that
+finishes anyway keeps its result. As in RL Zoo, only complete, pruned and running trials count
+toward ``--trials``: failed and interrupted ones are replaced, so the same command after a
+Ctrl-C runs the trials still missing. A proposal whose flags a complete, pruned or running
+trial already has is not run again (the trial fails with the user attribute ``repeats``, the
+number of that trial). A worker stops after 3 failed trials in a row, which bad flags would
+otherwise repeat forever, or after 10 repeated proposals in a row, when the space has (nearly)
+no flags left to try; a sweep that ends with fewer than ``--trials`` trials exits with status 1
+and one line that says how many are missing and why.
 
 The study lives in ``--storage``: by default a journal file (``<out-dir>/<study>/journal.log``)
 that any number of processes on this machine share safely; any SQLAlchemy URL, e.g.
 ``postgresql://user@host/db``, for many machines: the same command on each joins one study
 (``--study``, loaded if it exists; on a fresh PostgreSQL database one process at a time
 creates Optuna's tables), until the study holds ``--trials`` trials (workers that finish at
-the same moment may each start one more). ``--workers K`` runs K worker processes here. At
+the same moment may each start one more). With ``--seed``, trial n's flags are drawn from the
+seed and n: a resumed or joined study goes on with new proposals, and the same commands on a
+fresh study propose the same flags trial by trial (TPE's, given the same results). ``--workers K`` runs K worker processes here. At
 the end, or with ``--report`` on an existing study: the best trial's command, every trial
 in ``trials.csv``, and the figures ``optimization_history.png`` and
 ``param_importances.png``, in ``<out-dir>/<study>/``.
@@ -58,6 +66,7 @@ import shlex
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 import warnings
 from collections import deque
@@ -67,7 +76,7 @@ from typing import Literal
 
 from analysis_common import ALGOS_DIR, import_script, pyplot, run_cli
 from envs.specs import closest_matches
-from sweep_common import open_storage, optuna_module, shown
+from sweep_common import open_storage, optuna_module, shown, why_not_written
 
 try:
     import tomllib
@@ -95,9 +104,11 @@ SPACES = {
 }
 #: the line each script prints after a greedy evaluation
 GREEDY_LINE = re.compile(r"global_step=(\d+), greedy_return=(\S+)")
-INTERRUPTED = (130, 143, -signal.SIGINT, -signal.SIGTERM)
 #: a worker that fails this many trials in a row stops: its runs fail for a reason no sampled flag changes
 MAX_FAILURES_IN_A_ROW = 3
+#: a worker whose sampler proposes this many flag sets in a row that the study has run stops: the space is (nearly)
+#: exhausted. Cheap, as a repeat runs nothing: more than the failures, not to stop on a run of bad luck
+MAX_REPEATS_IN_A_ROW = 10
 
 
 @dataclass
@@ -134,7 +145,8 @@ class Args:
     workers: int = 1
     """worker processes on this machine, each running one trial at a time"""
     seed: int | None = None
-    """seed of the sampler (worker i: seed + i); the same on two machines would propose the same trials"""
+    """seed of the sampler: trial n's flags are drawn from the seed and n, so that a resumed study goes on with new
+    proposals and the same commands propose the same flags again"""
     out_dir: str = "sweeps"
     """where each trial's run directory and log, the CSV and the figures go (<out-dir>/<study>/)"""
     report: bool = False
@@ -143,6 +155,39 @@ class Args:
 
 class TrialFailed(Exception):
     """The trial's run ended with an error: the trial is marked failed and the sweep goes on."""
+
+
+class TrialRepeated(Exception):
+    """The trial's flags are those of a trial that has run or is running: the trial is marked failed, unrun."""
+
+
+class TrialInterrupted(Exception):
+    """The sweep was stopped while the trial ran: the trial is marked failed and interrupted, and the worker stops."""
+
+
+class StopSignal:
+    """SIGINT or SIGTERM to a worker, passed on once to the run of its trial. The run lies in a process group of its
+    own, so that this is the only signal it gets: Ctrl-C reaches the sweep, its workers or both, and a second signal
+    would stop the run before it saves its model and checkpoint."""
+
+    def __init__(self):
+        self.signum = None
+        self.run: subprocess.Popen | None = None
+        self.passed_on = False
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            if signal.getsignal(signum) is not signal.SIG_IGN:  # not where a background shell left it ignored
+                signal.signal(signum, self.handle)
+
+    def handle(self, signum, frame) -> None:
+        if self.signum is None:
+            self.signum = signum
+        self.pass_on()
+
+    def pass_on(self) -> None:
+        """The signal to the run, once, if both have come."""
+        if self.signum is not None and self.run is not None and not self.passed_on:
+            self.passed_on = True
+            self.run.send_signal(self.signum)
 
 
 def load_space(args: Args, flag_names: set[str]) -> dict[str, dict]:
@@ -196,7 +241,7 @@ def study_paths(args: Args) -> tuple[str, Path, str]:
     return name, folder, args.storage or str(folder / "journal.log")
 
 
-def make_objective(args: Args, space: dict, folder: Path, fixed: list[str]):
+def make_objective(args: Args, space: dict, folder: Path, fixed: list[str], stop: StopSignal):
     optuna = optuna_module()
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     env.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // args.workers)))
@@ -204,53 +249,52 @@ def make_objective(args: Args, space: dict, folder: Path, fixed: list[str]):
     def objective(trial) -> float:
         command = ["python", f"algos/{args.algo}.py", "--env-id", args.env_id, *fixed, *suggest(trial, space)]
         trial.set_user_attr("command", shlex.join(command))
+        repeated = repeated_trial(trial)
+        if repeated is not None:
+            trial.set_user_attr("repeats", repeated.number)
+            print(f"trial {trial.number}: the flags of trial {repeated.number}, not run again", flush=True)
+            raise TrialRepeated
         print(f"trial {trial.number}: {shlex.join(command)}", flush=True)
         trial_dir = folder / f"trial_{trial.number:04d}"
         trial_dir.mkdir(parents=True, exist_ok=True)
         returns, last_lines = [], deque(maxlen=20)
-        try:
-            with (
-                open(trial_dir / "log.txt", "w", buffering=1) as log,
-                subprocess.Popen(
-                    [sys.executable, str(ALGOS_DIR / f"{args.algo}.py"), *command[2:]],
-                    cwd=trial_dir,
-                    env=env,
-                    stdout=subprocess.PIPE,
-                    stderr=subprocess.STDOUT,
-                    text=True,
-                ) as process,
-            ):
-                try:
-                    for line in process.stdout:
-                        log.write(line)
-                        last_lines.append(line)
-                        evaluation = GREEDY_LINE.match(line)
-                        if evaluation:
-                            step, value = int(evaluation.group(1)), float(evaluation.group(2))
-                            returns.append(value)
-                            trial.report(value, step)
-                            if trial.should_prune():
-                                process.terminate()
-                                process.wait()
-                                print(f"trial {trial.number}: pruned at step {step} (greedy return {value:.2f})", flush=True)
-                                raise optuna.TrialPruned(f"greedy return {value} at step {step}")
-                    code = process.wait()
-                finally:
-                    if process.poll() is None:  # interrupted here; Ctrl-C reached the run too, unless it went to us alone
-                        try:
-                            process.wait(timeout=10)
-                        except subprocess.TimeoutExpired:  # the run saves its model and checkpoint on SIGINT
-                            process.send_signal(signal.SIGINT)
-                            process.wait()
-        except KeyboardInterrupt:
+        with (
+            open(trial_dir / "log.txt", "w", buffering=1) as log,
+            subprocess.Popen(
+                [sys.executable, str(ALGOS_DIR / f"{args.algo}.py"), *command[2:]],
+                cwd=trial_dir,
+                env=env,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+                start_new_session=True,  # no Ctrl-C of the terminal's: StopSignal passes one on
+            ) as process,
+        ):
+            stop.run, stop.passed_on = process, False
+            stop.pass_on()  # a signal that came before the run did
+            # to its end, stopped or not: the lines after a stop say where the model and checkpoint went
+            for line in process.stdout:
+                log.write(line)
+                last_lines.append(line)
+                evaluation = GREEDY_LINE.match(line)
+                if evaluation:
+                    step, value = int(evaluation.group(1)), float(evaluation.group(2))
+                    returns.append(value)
+                    trial.report(value, step)
+                    if trial.should_prune() and not stop.passed_on:  # a second signal would cut the run's save short
+                        process.terminate()
+                        process.wait()
+                        print(f"trial {trial.number}: pruned at step {step} (greedy return {value:.2f})", flush=True)
+                        raise optuna.TrialPruned(f"greedy return {value} at step {step}")
+            code = process.wait()
+            stop.run = None
+        if stop.passed_on and code != 0:  # a run that finished before the signal keeps its result
             mark_interrupted(trial, trial_dir)
-            raise
-        if code in INTERRUPTED:
-            mark_interrupted(trial, trial_dir)
-            raise KeyboardInterrupt
+            raise TrialInterrupted
         if code != 0:
             trial.set_user_attr("last_output", "".join(last_lines))
-            raise TrialFailed(f"exit status {code}; its last lines:\n{''.join(last_lines)}")
+            error_line = next((line.strip() for line in reversed(last_lines) if line.strip()), "no output")
+            raise TrialFailed(f"exit status {code}: {error_line}")
         if not returns:
             raise TrialFailed("the run printed no greedy evaluation: give --eval-interval in --fixed-flags")
         value = sum(returns[-args.last_evaluations :]) / len(returns[-args.last_evaluations :])
@@ -258,6 +302,18 @@ def make_objective(args: Args, space: dict, folder: Path, fixed: list[str]):
         return value
 
     return objective
+
+
+def repeated_trial(trial):
+    """The trial that has run, or is running, with this trial's flags, if any. Each trial writes its flags before it
+    looks, so of two running with the same flags the later sees the earlier, and it is the later that yields."""
+    from optuna.trial import TrialState
+
+    for other in trial.study.get_trials(deepcopy=False, states=counted_states()):
+        if other.number != trial.number and other.params == trial.params:
+            if other.state != TrialState.RUNNING or other.number < trial.number:
+                return other
+    return None
 
 
 def mark_interrupted(trial, trial_dir: Path) -> None:
@@ -281,50 +337,54 @@ def counted_trials(study) -> int:
     return len(study.get_trials(deepcopy=False, states=counted_states()))
 
 
-def make_sampler(args: Args, index: int):
-    """Worker ``index``'s sampler, of --sampler."""
+def make_sampler(args: Args):
+    """The sampler of --sampler; with --seed, one whose random numbers for trial n come from the seed and n alone. A
+    sampler seeded once per process would start its sequence again in each: a resumed study, or a worker beside
+    another, would propose the flags of its first trials again."""
     optuna = optuna_module()
-    seed = None if args.seed is None else args.seed + index
-    if args.sampler == "random":
-        return optuna.samplers.RandomSampler(seed=seed)
-    return optuna.samplers.TPESampler(
-        n_startup_trials=args.sampler_startup_trials, multivariate=args.sampler == "multivariate-tpe", seed=seed
-    )
+
+    def build(seed: int | None):
+        if args.sampler == "random":
+            return optuna.samplers.RandomSampler(seed=seed)
+        return optuna.samplers.TPESampler(
+            n_startup_trials=args.sampler_startup_trials, multivariate=args.sampler == "multivariate-tpe", seed=seed
+        )
+
+    if args.seed is None:
+        return build(None)
+
+    class SeededPerTrial(optuna.samplers.BaseSampler):
+        def __init__(self):
+            self.sampler = build(args.seed)
+
+        def before_trial(self, study, trial) -> None:
+            import numpy
+
+            self.sampler = build(int(numpy.random.SeedSequence([args.seed, trial.number]).generate_state(1)[0]))
+            self.sampler.before_trial(study, trial)
+
+        def infer_relative_search_space(self, study, trial):
+            return self.sampler.infer_relative_search_space(study, trial)
+
+        def sample_relative(self, study, trial, search_space):
+            return self.sampler.sample_relative(study, trial, search_space)
+
+        def sample_independent(self, study, trial, param_name, param_distribution):
+            return self.sampler.sample_independent(study, trial, param_name, param_distribution)
+
+        def after_trial(self, study, trial, state, values) -> None:
+            self.sampler.after_trial(study, trial, state, values)
+
+    return SeededPerTrial()
 
 
-def stop_after_failures_in_a_row(index: int):
-    """A callback that stops worker ``index`` after MAX_FAILURES_IN_A_ROW failed trials in a row: with failed trials
-    replaced, a run that always fails would otherwise be started forever."""
+def work(args: Args, index: int, stop_reasons) -> None:
+    """One worker: trials of the study, one at a time, until the study is full or a stop signal comes (exit status
+    130). Where it stops before, it puts the reason on ``stop_reasons``."""
+    stop = StopSignal()
+    optuna = optuna_module()
     from optuna.trial import TrialState
 
-    failures_in_a_row = 0
-
-    def callback(study, trial) -> None:
-        nonlocal failures_in_a_row
-        failures_in_a_row = failures_in_a_row + 1 if trial.state == TrialState.FAIL else 0
-        if failures_in_a_row >= MAX_FAILURES_IN_A_ROW:
-            print(
-                f"worker {index}: stopped after {failures_in_a_row} failed trials in a row (the last: trial {trial.number}, "
-                "its output in its log.txt)",
-                flush=True,
-            )
-            study.stop()
-
-    return callback
-
-
-def interrupt_once(signum, frame) -> None:
-    """SIGINT stops a worker's trial once: a second one (main passes Ctrl-C on to its workers, which the terminal
-    reached too) must not cut short the wait for the run to save its checkpoint."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    raise KeyboardInterrupt
-
-
-def work(args: Args, index: int) -> None:
-    """One worker: trials of the study, one at a time, until the study is full."""
-    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not where SIGINT was ignored
-        signal.signal(signal.SIGINT, interrupt_once)
-    optuna = optuna_module()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     name, folder, storage = study_paths(args)
     fixed = fixed_flags(args)
@@ -338,23 +398,49 @@ def work(args: Args, index: int) -> None:
     study = optuna.create_study(
         study_name=name,
         storage=open_storage(storage),
-        sampler=make_sampler(args, index),
+        sampler=make_sampler(args),
         pruner=pruner,
         direction="maximize",
         load_if_exists=True,
     )
-    if counted_trials(study) >= args.trials:  # filled by other machines since main counted
-        return
-    try:
-        study.optimize(
-            make_objective(args, space, folder, fixed),
-            catch=(TrialFailed,),
-            callbacks=[
-                optuna.study.MaxTrialsCallback(args.trials, states=counted_states()),
-                stop_after_failures_in_a_row(index),
-            ],
-        )
-    except KeyboardInterrupt:
+    objective = make_objective(args, space, folder, fixed, stop)
+    # ask and tell rather than study.optimize: a failed trial is one line of ours, not Optuna's traceback
+    failures_in_a_row = repeats_in_a_row = 0
+    while stop.signum is None and counted_trials(study) < args.trials:
+        trial = study.ask()
+        try:
+            value = objective(trial)
+        except optuna.TrialPruned:
+            study.tell(trial, state=TrialState.PRUNED)
+            failures_in_a_row = repeats_in_a_row = 0
+        except TrialRepeated:
+            study.tell(trial, state=TrialState.FAIL)
+            repeats_in_a_row += 1
+            if repeats_in_a_row >= MAX_REPEATS_IN_A_ROW:
+                stop_reasons.put(
+                    f"worker {index} stopped after {repeats_in_a_row} proposals in a row of flags the study has run "
+                    "(its space has few or none left)"
+                )
+                break
+        except TrialFailed as error:
+            study.tell(trial, state=TrialState.FAIL)
+            print(f"trial {trial.number} failed: {error}", flush=True)
+            failures_in_a_row, repeats_in_a_row = failures_in_a_row + 1, 0
+            if failures_in_a_row >= MAX_FAILURES_IN_A_ROW:
+                stop_reasons.put(
+                    f"worker {index} stopped after {failures_in_a_row} failed trials in a row (the last: trial "
+                    f"{trial.number}, its output in its log.txt)"
+                )
+                break
+        except TrialInterrupted:
+            study.tell(trial, state=TrialState.FAIL)
+        except BaseException:  # a fault of the sweep's own: the trial is not left running forever
+            study.tell(trial, state=TrialState.FAIL)
+            raise
+        else:
+            study.tell(trial, value)
+            failures_in_a_row = repeats_in_a_row = 0
+    if stop.signum is not None:
         sys.exit(130)
 
 
@@ -404,11 +490,14 @@ def report(args: Args) -> None:
     trials = study.get_trials(deepcopy=False)
     states = {state: sum(t.state == state for t in trials) for state in optuna.trial.TrialState}
     interrupted = sum(bool(t.user_attrs.get("interrupted")) for t in trials)
-    folder.mkdir(parents=True, exist_ok=True)
+    repeats = sum("repeats" in t.user_attrs for t in trials)
+    writable_folder(folder)
     params = sorted({param for t in trials for param in t.params})
     with open(folder / "trials.csv", "w", newline="") as file:
         writer = csv.writer(file)
-        writer.writerow(["number", "state", "interrupted", "value", "seconds", "last_step", *params, "command", "checkpoint"])
+        writer.writerow(
+            ["number", "state", "interrupted", "repeats", "value", "seconds", "last_step", *params, "command", "checkpoint"]
+        )
         for t in trials:
             seconds = (t.datetime_complete - t.datetime_start).total_seconds() if t.datetime_complete else ""
             last_step = max(t.intermediate_values, default="")
@@ -417,6 +506,7 @@ def report(args: Args) -> None:
                     t.number,
                     t.state.name,
                     "yes" if t.user_attrs.get("interrupted") else "",
+                    t.user_attrs.get("repeats", ""),
                     "" if t.value is None else t.value,
                     seconds,
                     last_step,
@@ -429,6 +519,7 @@ def report(args: Args) -> None:
         f"study {name} ({shown(storage)}): {len(trials)} trials, {states[optuna.trial.TrialState.COMPLETE]} complete, "
         f"{states[optuna.trial.TrialState.PRUNED]} pruned, {states[optuna.trial.TrialState.FAIL]} failed "
         f"({interrupted} interrupted), {states[optuna.trial.TrialState.RUNNING]} running"
+        + (f"; {repeats} repeated the flags of another and did not run" if repeats else "")
     )
     print(f"wrote {folder / 'trials.csv'}")
     if not states[optuna.trial.TrialState.COMPLETE]:
@@ -458,6 +549,15 @@ def report(args: Args) -> None:
         print(f"wrote {folder / f'{figure}.png'}")
 
 
+def writable_folder(folder: Path) -> None:
+    """Stop with one line where the study's folder (of --out-dir) cannot be made or written."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=folder).close()
+    except OSError as error:
+        raise SystemExit(f"error: cannot write in {folder} (of --out-dir): {why_not_written(error)}") from None
+
+
 def main(args: Args) -> None:
     if args.trials < 1 or args.workers < 1 or args.last_evaluations < 1:
         raise SystemExit("error: --trials, --workers and --last-evaluations must be >= 1")
@@ -472,6 +572,7 @@ def main(args: Args) -> None:
     load_space(args, flag_names(args.algo))
     check_fixed_flags(args)
     name, folder, storage = study_paths(args)
+    writable_folder(folder)
     study = optuna.create_study(study_name=name, storage=open_storage(storage), direction="maximize", load_if_exists=True)
     for key, value in (("algo", args.algo), ("env_id", args.env_id), ("fixed_flags", args.fixed_flags)):
         started_with = study.user_attrs.get(key)
@@ -491,7 +592,8 @@ def main(args: Args) -> None:
     )
     start = time.time()
     context = multiprocessing.get_context("spawn")
-    workers = [context.Process(target=work, args=(args, i)) for i in range(min(args.workers, remaining))]
+    stop_reasons = context.SimpleQueue()
+    workers = [context.Process(target=work, args=(args, i, stop_reasons)) for i in range(min(args.workers, remaining))]
     for worker in workers:
         worker.start()
     try:
@@ -507,6 +609,15 @@ def main(args: Args) -> None:
         sys.exit(130)
     print(f"sweep done in {time.time() - start:.0f} s")
     report(args)
+    held = counted_trials(study)
+    if held < args.trials:
+        reasons = [stop_reasons.get() for _ in workers if not stop_reasons.empty()]
+        reasons += [f"worker {i} exited with status {w.exitcode}" for i, w in enumerate(workers) if w.exitcode]
+        why = "; ".join(reasons) or "trials that ran elsewhere when the workers here stopped have failed since"
+        raise SystemExit(
+            f"error: the study {name} holds {held} of the {args.trials} trials asked for (complete, pruned or running): "
+            f"{args.trials - held} missing, as {why}"
+        )
 
 
 if __name__ == "__main__":

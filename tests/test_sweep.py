@@ -29,8 +29,9 @@ CARTPOLE_RUN = (
 #: the same run of c51.py
 CARTPOLE_FLAGS = f"--fixed-flags={CARTPOLE_RUN} --n-atoms 51"
 #: half the trials cannot learn (a learning rate of 1e-9 moves no weight in these few steps): the pruner has
-#: something to cut
-LEARNING_RATE_SPACE = "[learning-rate]\nchoices = [0.0023, 1e-9]\n"
+#: something to cut. The fade of a margin loss these runs do not have (no --demo-margin) makes each trial's flags its
+#: own (a repeat would not run) while the trials of one learning rate learn alike
+LEARNING_RATE_SPACE = "[demo-margin-fade]\nlow = 0.1\nhigh = 1.0\n\n[learning-rate]\nchoices = [0.0023, 1e-9]\n"
 
 
 def sweep(cwd: Path, *flags: str, timeout: float = 600) -> subprocess.CompletedProcess:
@@ -41,6 +42,13 @@ def sweep(cwd: Path, *flags: str, timeout: float = 600) -> subprocess.CompletedP
 
 def journal_study(path: Path, name: str) -> optuna.Study:
     return optuna.load_study(study_name=name, storage=JournalStorage(JournalFileBackend(str(path))))
+
+
+def storage_of(storage: str):
+    """What the scripts' `--storage` names, for Optuna here: a PostgreSQL URL with psycopg's driver, or a journal file."""
+    if storage.startswith("postgresql://"):
+        return storage.replace("postgresql://", "postgresql+psycopg://")
+    return JournalStorage(JournalFileBackend(storage))
 
 
 def check_sweep_of_six_trials(tmp_path: Path, *storage_flags: str) -> optuna.Study:
@@ -60,7 +68,7 @@ def check_sweep_of_six_trials(tmp_path: Path, *storage_flags: str) -> optuna.Stu
         "--space",
         "space.toml",
         "--seed",
-        "3",
+        "10",  # TPE's first trials at random: 0.0023 twice, then 1e-9 three times in four
         "--pruner-startup-trials",
         "1",
         CARTPOLE_FLAGS,
@@ -68,11 +76,7 @@ def check_sweep_of_six_trials(tmp_path: Path, *storage_flags: str) -> optuna.Stu
     )
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     folder = tmp_path / "sweeps" / "c51__CartPole-v1"
-    storage = (
-        storage_flags[1].replace("postgresql://", "postgresql+psycopg://")
-        if storage_flags
-        else JournalStorage(JournalFileBackend(str(folder / "journal.log")))
-    )
+    storage = storage_of(storage_flags[1] if storage_flags else str(folder / "journal.log"))
     study = optuna.load_study(study_name="c51__CartPole-v1", storage=storage)
     trials = study.get_trials()
     assert sorted(t.number for t in trials) == list(range(6))
@@ -125,10 +129,20 @@ def test_a_failing_trial_is_marked_failed_with_its_last_lines_and_a_worker_stops
         "space.toml",
         "--fixed-flags=--total-timesteps 2000 --buffer-size 1000",
     )
-    assert result.returncode == 0, result.stderr[-3000:]
-    # failed trials do not count toward --trials 2: the worker replaces them until three have failed in a row
-    assert "worker 0: stopped after 3 failed trials in a row (the last: trial 2" in result.stdout
+    # failed trials do not count toward --trials 2: the worker replaces them until three have failed in a row, and
+    # the sweep, short of its trials, says so in one line and exits non-zero
+    assert result.returncode == 1, result.stdout[-3000:] + result.stderr[-3000:]
+    assert result.stderr.splitlines()[-1] == (
+        "error: the study qrdqn__CartPole-v1 holds 0 of the 2 trials asked for (complete, pruned or running): 2 missing, "
+        "as worker 0 stopped after 3 failed trials in a row (the last: trial 2, its output in its log.txt)"
+    )
     assert "3 trials, 0 complete, 0 pruned, 3 failed (0 interrupted), 0 running" in result.stdout
+    # each failed trial is the run's own error line, not a traceback
+    error = "error: --batch-size (5000) is larger than --buffer-size (1000): lower the batch size or enlarge the buffer."
+    assert [line for line in result.stdout.splitlines() if "failed: " in line] == [
+        f"trial {n} failed: exit status 1: {error}" for n in range(3)
+    ]
+    assert "Traceback" not in result.stdout + result.stderr
     study = journal_study(tmp_path / "sweeps/qrdqn__CartPole-v1/journal.log", "qrdqn__CartPole-v1")
     assert len(study.trials) == 3
     for trial in study.trials:
@@ -152,42 +166,70 @@ def test_a_failing_trial_is_marked_failed_with_its_last_lines_and_a_worker_stops
     )
 
 
-def test_failed_trials_are_replaced_until_the_study_holds_trials_complete_ones_with_the_random_sampler(tmp_path):
-    # half the batch sizes fail the run's flag check; the random sampler's seed 6 draws 5000, 5000, 64, 5000, 64
-    (tmp_path / "space.toml").write_text("[batch-size]\nchoices = [5000, 64]\n")
+def test_failed_trials_are_replaced_and_repeated_flags_are_not_run_until_the_study_holds_its_trials(tmp_path):
+    # a third of the batch sizes fail the run's flag check; the random sampler's seed 18 draws 32, 5000, 5000, 32, 32, 64
+    (tmp_path / "space.toml").write_text("[batch-size]\nchoices = [5000, 32, 64]\n")
     flags = (
         "--fixed-flags=--total-timesteps 1500 --learning-starts 500 --eval-interval 500 --eval-episodes 1 --buffer-size 1000"
     )
     result = sweep(
         tmp_path,
         *("--algo", "qrdqn", "--env-id", "CartPole-v1", "--trials", "2", "--space", "space.toml"),
-        *("--sampler", "random", "--seed", "6", flags),
+        *("--sampler", "random", "--seed", "18", flags),
     )
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    study = journal_study(tmp_path / "sweeps/qrdqn__CartPole-v1/journal.log", "qrdqn__CartPole-v1")
-    assert [(t.params["batch-size"], t.state) for t in study.trials] == [
-        (5000, TrialState.FAIL),
-        (5000, TrialState.FAIL),
-        (64, TrialState.COMPLETE),
-        (5000, TrialState.FAIL),
-        (64, TrialState.COMPLETE),
+    folder = tmp_path / "sweeps/qrdqn__CartPole-v1"
+    study = journal_study(folder / "journal.log", "qrdqn__CartPole-v1")
+    assert [(t.params["batch-size"], t.state, t.user_attrs.get("repeats")) for t in study.trials] == [
+        (32, TrialState.COMPLETE, None),
+        (5000, TrialState.FAIL, None),
+        (5000, TrialState.FAIL, None),  # a failed trial's flags are tried again: two failures in a row go on
+        (32, TrialState.FAIL, 0),  # trial 0's flags: not run again
+        (32, TrialState.FAIL, 0),
+        (64, TrialState.COMPLETE, None),
     ]
-    assert "5 trials, 2 complete, 0 pruned, 3 failed (0 interrupted), 0 running" in result.stdout
-    assert "in a row" not in result.stdout  # two failures in a row do not stop the worker
+    assert sorted(path.name for path in folder.glob("trial_*")) == ["trial_0000", "trial_0001", "trial_0002", "trial_0005"]
+    assert "trial 3: the flags of trial 0, not run again" in result.stdout
+    assert (
+        "6 trials, 2 complete, 0 pruned, 4 failed (0 interrupted), 0 running; 2 repeated the flags of another" in result.stdout
+    )
+    assert (folder / "trials.csv").read_text().splitlines()[4].startswith("3,FAIL,,0,")
+
+
+def test_a_space_with_no_flags_left_is_not_run_again_by_two_workers_and_the_short_study_exits_with_one_line(tmp_path):
+    # one flag set in all: the first trial runs it, every later proposal on either worker repeats it (while it runs
+    # or after), and each worker stops after 10 repeats in a row
+    (tmp_path / "space.toml").write_text("[batch-size]\nchoices = [64]\n")
+    result = sweep(
+        tmp_path,
+        *("--algo", "qrdqn", "--env-id", "CartPole-v1", "--trials", "2", "--workers", "2", "--space", "space.toml"),
+        "--fixed-flags=--total-timesteps 1000 --learning-starts 500 --eval-interval 500 --eval-episodes 1 --buffer-size 1000",
+    )
+    assert result.returncode == 1, result.stdout[-3000:] + result.stderr[-3000:]
+    line = result.stderr.splitlines()[-1]
+    assert "Traceback" not in result.stdout + result.stderr
+    stopped = "stopped after 10 proposals in a row of flags the study has run (its space has few or none left)"
+    assert line.startswith(
+        "error: the study qrdqn__CartPole-v1 holds 1 of the 2 trials asked for (complete, pruned or running): 1 missing, "
+    )
+    assert line.count(stopped) == 2 and f"worker 0 {stopped}" in line and f"worker 1 {stopped}" in line
+    folder = tmp_path / "sweeps/qrdqn__CartPole-v1"
+    trials = journal_study(folder / "journal.log", "qrdqn__CartPole-v1").trials
+    (ran,) = [t for t in trials if t.state == TrialState.COMPLETE]
+    assert len(trials) == 21 and all(t.user_attrs["repeats"] == ran.number for t in trials if t is not ran)
+    assert [path.name for path in folder.glob("trial_*")] == [f"trial_{ran.number:04d}"]
 
 
 def test_each_sampler_is_built_as_asked_and_a_bad_one_stops_with_a_message(tmp_path):
     sweep_module = load_script("scripts/sweep.py")
-    tpe = sweep_module.make_sampler(sweep_module.Args(sampler="tpe", sampler_startup_trials=4), 0)
+    tpe = sweep_module.make_sampler(sweep_module.Args(sampler="tpe", sampler_startup_trials=4))
     assert isinstance(tpe, optuna.samplers.TPESampler) and tpe._n_startup_trials == 4 and not tpe._multivariate
-    multivariate = sweep_module.make_sampler(sweep_module.Args(sampler="multivariate-tpe"), 0)
+    multivariate = sweep_module.make_sampler(sweep_module.Args(sampler="multivariate-tpe"))
     assert isinstance(multivariate, optuna.samplers.TPESampler) and multivariate._multivariate
     assert multivariate._n_startup_trials == 10  # Optuna's default
-    random_sampler = sweep_module.make_sampler(sweep_module.Args(sampler="random", seed=6), 1)
-    assert isinstance(random_sampler, optuna.samplers.RandomSampler)
-    assert random_sampler._rng.rng.random() == optuna.samplers.RandomSampler(seed=7)._rng.rng.random()  # worker 1: seed + 1
+    assert isinstance(sweep_module.make_sampler(sweep_module.Args(sampler="random")), optuna.samplers.RandomSampler)
     for name in ("tpe", "multivariate-tpe", "random"):  # each proposes flags of a built-in space, TPE past its startup trial
-        sampler = sweep_module.make_sampler(sweep_module.Args(sampler=name, sampler_startup_trials=1, seed=0), 0)
+        sampler = sweep_module.make_sampler(sweep_module.Args(sampler=name, sampler_startup_trials=1, seed=0))
         study = optuna.create_study(sampler=sampler, direction="maximize")
         study.optimize(lambda trial: len(sweep_module.suggest(trial, sweep_module.SPACES["qrdqn"])), n_trials=3)
         assert [t.state for t in study.trials] == [TrialState.COMPLETE] * 3
@@ -199,17 +241,12 @@ def test_each_sampler_is_built_as_asked_and_a_bad_one_stops_with_a_message(tmp_p
     assert not (tmp_path / "sweeps").exists()
 
 
-def test_ctrl_c_stops_the_sweep_cleanly_marks_the_trial_interrupted_and_the_same_command_completes_the_study(tmp_path):
-    (tmp_path / "space.toml").write_text(LEARNING_RATE_SPACE)
-    command = [
-        sys.executable,
-        str(SWEEP),
-        *("--algo", "qrdqn", "--env-id", "CartPole-v1", "--trials", "2", "--space", "space.toml"),
-        f"--fixed-flags={CARTPOLE_RUN}",
-    ]
+def interrupt_in_training(command: list[str], cwd: Path, trial: int, group: bool) -> str:
+    """Start the sweep `command`, and once trial `trial`'s run is training (its first evaluation), SIGINT: to the
+    whole process group, as a terminal's Ctrl-C, or to the sweep's process alone. Its exit status is 130; its output."""
     process = subprocess.Popen(
         command,
-        cwd=tmp_path,
+        cwd=cwd,
         env=ENV,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -219,40 +256,90 @@ def test_ctrl_c_stops_the_sweep_cleanly_marks_the_trial_interrupted_and_the_same
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     for line in process.stdout:
-        if line.startswith("trial 0: python"):
+        if line.startswith(f"trial {trial}: python"):
             break
-    folder = tmp_path / "sweeps/qrdqn__CartPole-v1"
-    log = folder / "trial_0000/log.txt"
+    log = cwd / f"sweeps/c51__CartPole-v1/trial_{trial:04d}/log.txt"
     deadline = time.time() + 120
-    # wait until the run is training (its first evaluation), not for a fixed time: a slow start
-    # would otherwise take the signal before the run's handler is installed
+    # wait until the run is training, not for a fixed time: a slow start would otherwise take the signal before the
+    # run's handler is installed
     while not (log.exists() and "global_step=" in log.read_text()):
         assert time.time() < deadline and process.poll() is None, "the trial never reached its first evaluation"
         time.sleep(0.2)
-    os.killpg(process.pid, signal.SIGINT)  # what Ctrl-C does: the whole foreground group
+    if group:
+        os.killpg(process.pid, signal.SIGINT)
+    else:
+        os.kill(process.pid, signal.SIGINT)
     output = process.stdout.read()
     assert process.wait(timeout=120) == 130, output
-    assert "the same command continues the study qrdqn__CartPole-v1" in output
-    (interrupted,) = journal_study(folder / "journal.log", "qrdqn__CartPole-v1").trials
-    assert interrupted.state == TrialState.FAIL  # nothing left running
-    # the interrupted run saved its model and checkpoint, and the trial says where
-    (run_dir,) = (folder / "trial_0000/runs").iterdir()
-    assert (run_dir / "checkpoint.pt").exists() and (run_dir / "qrdqn.pt").exists()
-    assert interrupted.user_attrs["interrupted"] is True
-    assert interrupted.user_attrs["checkpoint"] == str((run_dir / "checkpoint.pt").resolve())
-    report = sweep(tmp_path, "--algo", "qrdqn", "--env-id", "CartPole-v1", "--report")
-    assert report.returncode == 0 and "1 trials, 0 complete, 0 pruned, 1 failed (1 interrupted), 0 running" in report.stdout
-    header, row = (folder / "trials.csv").read_text().splitlines()
-    assert header.startswith("number,state,interrupted,") and header.endswith(",command,checkpoint")
-    assert row.startswith("0,FAIL,yes,") and row.endswith(str((run_dir / "checkpoint.pt").resolve()))
+    assert "the same command continues the study c51__CartPole-v1" in output
+    return output
 
-    # the interrupted trial does not count: the same command runs two trials more
+
+def test_ctrl_c_to_the_sweep_or_its_group_keeps_each_run_and_a_resumed_seeded_study_repeats_no_trial(tmp_path):
+    # a continuous space: two trials with the same flags can only come from a sampler that starts its sequence again
+    (tmp_path / "space.toml").write_text("[learning-rate]\nlow = 1e-4\nhigh = 3e-3\nlog = true\n")
+    command = [
+        sys.executable,
+        str(SWEEP),
+        *("--algo", "c51", "--env-id", "CartPole-v1", "--trials", "2", "--space", "space.toml"),
+        *("--sampler", "random", "--seed", "7", CARTPOLE_FLAGS),
+    ]
+    folder = tmp_path / "sweeps/c51__CartPole-v1"
+    # trial 0 completes; trial 1 is stopped by SIGINT to the sweep alone, which its workers pass on to the run at once
+    interrupt_in_training(command, tmp_path, trial=1, group=False)
+    # the same command goes on with trial 2, stopped by SIGINT to the whole group (the run gets it only once)
+    interrupt_in_training(command, tmp_path, trial=2, group=True)
+    trials = journal_study(folder / "journal.log", "c51__CartPole-v1").trials
+    assert [t.state for t in trials] == [TrialState.COMPLETE, TrialState.FAIL, TrialState.FAIL]  # nothing left running
+    checkpoints = []
+    for t in trials[1:]:  # each interrupted run saved its model and checkpoint, and the trial says where
+        (run_dir,) = (folder / f"trial_{t.number:04d}/runs").iterdir()
+        assert (run_dir / "checkpoint.pt").exists() and (run_dir / "c51.pt").exists()
+        assert "stopped by SIGINT at step" in (folder / f"trial_{t.number:04d}/log.txt").read_text()
+        assert t.user_attrs["interrupted"] is True
+        checkpoints.append(str((run_dir / "checkpoint.pt").resolve()))
+        assert t.user_attrs["checkpoint"] == checkpoints[-1]
+    report = sweep(tmp_path, "--algo", "c51", "--env-id", "CartPole-v1", "--report")
+    assert report.returncode == 0 and "3 trials, 1 complete, 0 pruned, 2 failed (2 interrupted), 0 running" in report.stdout
+    header, *rows = (folder / "trials.csv").read_text().splitlines()
+    assert header.startswith("number,state,interrupted,") and header.endswith(",command,checkpoint")
+    for row, checkpoint in zip(rows[1:], checkpoints):
+        assert row.split(",")[1:3] == ["FAIL", "yes"] and row.endswith(checkpoint)
+
+    # the interrupted trials do not count: the same command runs one trial more, with flags of its own
     again = subprocess.run(command, cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]
-    assert "0 trials so far" in again.stdout and "2 to go on 1 worker(s) here" in again.stdout
-    trials = journal_study(folder / "journal.log", "qrdqn__CartPole-v1").trials
-    assert [t.state for t in trials[1:]] == [TrialState.COMPLETE, TrialState.COMPLETE]  # the median pruner's 5 startup
-    assert "3 trials, 2 complete, 0 pruned, 1 failed (1 interrupted), 0 running" in again.stdout
+    assert "1 trials so far" in again.stdout and "1 to go on 1 worker(s) here" in again.stdout
+    trials = journal_study(folder / "journal.log", "c51__CartPole-v1").trials
+    assert [t.state for t in trials] == [TrialState.COMPLETE, TrialState.FAIL, TrialState.FAIL, TrialState.COMPLETE]
+    assert trials[3].params != trials[0].params
+    # seeded, each trial's flags are those a fresh study with the same seed proposes for it, stops and resumes aside
+    sweep_module = load_script("scripts/sweep.py")
+    fresh = optuna.create_study(sampler=sweep_module.make_sampler(sweep_module.Args(sampler="random", seed=7)))
+    for t in trials:
+        proposal = fresh.ask()
+        sweep_module.suggest(proposal, {"learning-rate": {"low": 1e-4, "high": 3e-3, "log": True}})
+        fresh.tell(proposal, 0.0)
+        assert proposal.params == t.params
+
+
+@pytest.mark.parametrize("where", ["journal_under_a_file", "journal_is_a_folder", "out_dir_under_a_file"])
+def test_a_path_that_cannot_be_written_stops_with_one_line_that_names_it(tmp_path, where):
+    (tmp_path / "a_file").write_text("")
+    (tmp_path / "a_folder").mkdir()
+    flags, message = {
+        "journal_under_a_file": (
+            ["--storage", "a_file/journal.log"],
+            "error: cannot write the journal file a_file/journal.log: a_file is not a folder",
+        ),
+        "journal_is_a_folder": (["--storage", "a_folder"], "error: cannot write the journal file a_folder: Is a directory"),
+        "out_dir_under_a_file": (
+            ["--out-dir", "a_file/sweeps"],
+            "error: cannot write in a_file/sweeps/c51__CartPole-v1 (of --out-dir): a_file is not a folder",
+        ),
+    }[where]
+    result = sweep(tmp_path, "--algo", "c51", "--env-id", "CartPole-v1", *flags)
+    assert result.returncode == 1 and result.stderr.splitlines() == [message]
 
 
 @pytest.mark.parametrize(

@@ -22,7 +22,10 @@ runs FQF with the script's defaults for these three instead.
 sampler (``sweep.py``'s storages: a journal file, or an SQLAlchemy URL such as
 ``postgresql://user@host/db``): the same command on any number of machines pulls the next
 run that nobody has started until the grid is done, each run exactly once (``--jobs``
-at a time here); each machine draws the curves of the runs it made. Without it, the
+at a time here); each machine draws the curves of the runs it made. Two workers that draw
+the same run at once leave a trial behind that did not run: it is pruned, with the user
+attribute ``repeats`` (the number of the trial that made the run), and the grid's summary
+counts runs, not trials. Without it, the
 runs go ``--jobs`` at a time on this machine alone.
 
 ``--total-timesteps`` below 305,000 makes a quick run: the settings counted in steps
@@ -155,8 +158,17 @@ def run_grid(args: Args, jobs: list[Job], env: dict[str, str], out_dir: Path, re
     for key, states in states_of_runs().items():  # again: the runs that failed or were interrupted, unless queued or going
         if TrialState.FAIL in states and not states & {TrialState.COMPLETE, TrialState.RUNNING, TrialState.WAITING}:
             study.enqueue_trial({"algo": key[0], "seed": key[1]})
+
+    def summary() -> str:
+        """The grid's runs, and the trials that repeated one of them without running it."""
+        done = sum(TrialState.COMPLETE in states for states in states_of_runs().values())
+        repeats = sum("repeats" in t.user_attrs for t in study.get_trials(deepcopy=False))
+        return f"{done} of {len(by_key)} runs done, each by one trial" + (
+            f"; {repeats} more trials drew a run already taken and were pruned without running" if repeats else ""
+        )
+
     if all(TrialState.COMPLETE in states for states in states_of_runs().values()):
-        print(f"the grid of study {study.study_name} is done: every run has finished")
+        print(f"the grid of study {study.study_name} is done: every run has finished ({summary()})")
         return
 
     def objective(trial) -> float:
@@ -168,6 +180,7 @@ def run_grid(args: Args, jobs: list[Job], env: dict[str, str], out_dir: Path, re
                 started = {TrialState.RUNNING, TrialState.COMPLETE, TrialState.FAIL}
                 if all(states & started for states in states_of_runs().values()):
                     trial.study.stop()  # nothing left to start: this worker is done
+                trial.set_user_attr("repeats", other.number)
                 raise optuna.TrialPruned(f"{key} is trial {other.number}'s")
         job = by_key[key]
         code, seconds = run_logged(job.command, out_dir, job.log, env)
@@ -177,6 +190,7 @@ def run_grid(args: Args, jobs: list[Job], env: dict[str, str], out_dir: Path, re
         return seconds  # a grid optimises nothing: the value is the run's wall time
 
     study.optimize(objective, n_jobs=args.jobs, catch=(RunFailed,))
+    print(f"the grid of study {study.study_name}: {summary()}")
 
 
 def best_schedule_return(env_id: str) -> float:

@@ -347,14 +347,8 @@ def main(args: Args) -> None:
                     q_values = policy_network.q_values(obs_tensor)
             cut = actions != q_values.argmax(1).cpu().numpy()
 
-        next_obs, rewards, terminations, truncations, infos = envs.step(actions)
-        # Bootstrapping stops only at a true terminal state, not at a time-limit truncation.
-        rb.add(obs, actions, next_obs, rewards, terminations, truncations, infos.get("_fmu_error", no_fmu_errors), cut)
-        dones = terminations | truncations
-        record_step(writer, book, infos, dones, global_step)
-        if dones.any():
-            next_obs, _ = envs.reset(options={"reset_mask": dones})
-        obs = next_obs
+        # the instances step (in worker processes: side by side) while the network trains on the steps before
+        envs.step_async(actions)
 
         # ALGO LOGIC: training
         if global_step > args.learning_starts:
@@ -393,6 +387,15 @@ def main(args: Args) -> None:
 
             if n_multiples(global_step, args.num_envs, args.target_network_frequency):
                 target_network.load_state_dict(q_network.state_dict())
+
+        next_obs, rewards, terminations, truncations, infos = envs.step_wait()
+        # Bootstrapping stops only at a true terminal state, not at a time-limit truncation.
+        rb.add(obs, actions, next_obs, rewards, terminations, truncations, infos.get("_fmu_error", no_fmu_errors), cut)
+        dones = terminations | truncations
+        record_step(writer, book, infos, dones, global_step)
+        if dones.any():
+            next_obs, _ = envs.reset(options={"reset_mask": dones})
+        obs = next_obs
 
         if n_multiples(global_step, args.num_envs, 100):
             writer.add_scalar("charts/SPS", int((global_step + args.num_envs) / (time.time() - book.start_time)), global_step)

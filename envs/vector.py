@@ -3,6 +3,8 @@ vector environment, made with a clear message for an id, a keyword or a space th
 
 from __future__ import annotations
 
+import os
+import time
 import warnings
 
 import gymnasium as gym
@@ -11,12 +13,16 @@ import numpy as np
 from envs.workers import ProcessVectorEnv
 from envs.wrappers import ActionRepeat
 
+#: the per-step details of an FMU environment's info, which a training run does not read: a vector environment
+#: gathers every key of every step into arrays, and the 40-odd outputs of the pump cost it more than the step itself
+PER_STEP_DETAILS = ("outputs", "reward_terms", "disturbances")
+
 
 class EpisodeRecorder(gym.Wrapper):
     """Keeps what the episode so far is made of, so that a resumed training run can rebuild it exactly: how it
     began (the reset's seed, or the state of the environment's generator before an unseeded reset) and every action
-    since. Sums the environment's ``info["reward_terms"]`` over the episode too, given in
-    ``info["episode_reward_terms"]`` at its end."""
+    since. Sums the environment's ``info["reward_terms"]`` over the episode, given in ``info["episode_reward_terms"]``
+    at its end, and leaves the per-step details (`PER_STEP_DETAILS`) out of the info a step returns."""
 
     def __init__(self, env: gym.Env):
         super().__init__(env)
@@ -32,8 +38,9 @@ class EpisodeRecorder(gym.Wrapper):
         self.episode["actions"].append(action)
         for name, value in info.get("reward_terms", {}).items():
             self.reward_terms[name] = self.reward_terms.get(name, 0.0) + value
+        info = {key: value for key, value in info.items() if key not in PER_STEP_DETAILS}
         if (terminated or truncated) and self.reward_terms:
-            info = {**info, "episode_reward_terms": dict(self.reward_terms)}
+            info["episode_reward_terms"] = dict(self.reward_terms)
         return obs, reward, terminated, truncated, info
 
     def replay(self) -> np.ndarray:
@@ -50,6 +57,17 @@ class EpisodeRecorder(gym.Wrapper):
         return obs
 
 
+class InProcessVectorEnv(gym.vector.SyncVectorEnv):
+    """A `SyncVectorEnv` that takes a step in two, as `ProcessVectorEnv` does (there the instances compute between
+    the two): `step_async` keeps the actions, `step_wait` steps the instances with them."""
+
+    def step_async(self, actions) -> None:
+        self._actions = actions
+
+    def step_wait(self):
+        return self.step(self._actions)
+
+
 def make_env(env_id: str, env_kwargs: dict, action_repeat: int = 1):
     """A thunk that makes the environment, holds each action for `action_repeat` steps, records each episode's return
     and length in ``info["episode"]`` and keeps what its episode is made of (`EpisodeRecorder`)."""
@@ -63,18 +81,46 @@ def make_env(env_id: str, env_kwargs: dict, action_repeat: int = 1):
     return thunk
 
 
+#: a decision (an action held for --action-repeat steps) at least this long, in seconds, goes to worker processes
+SLOW_DECISION = 2e-3
+
+
+def in_workers(make_one) -> bool:
+    """Whether instances of the environment `make_one` makes step in worker processes: where a decision costs at least
+    `SLOW_DECISION` (three decisions of a probe instance here, holding action 0, timed), or where
+    ``$PUMPTURBINE_ENV_WORKERS`` says so (1: always, for an export that may crash; 0: never). A worker's round trip
+    costs 0.1-1 ms (more on a small virtual machine than on a workstation), which our models' steps (15-50 µs) do not
+    repay; a real export's milliseconds do."""
+    forced = os.environ.get("PUMPTURBINE_ENV_WORKERS")
+    if forced in ("0", "1"):
+        return forced == "1"
+    probe = make_one()
+    probe.reset(seed=0)
+    action = 0 if isinstance(probe.action_space, gym.spaces.Discrete) else probe.action_space.sample()
+    start, decisions = time.perf_counter(), 0
+    while decisions < 3:
+        *_, terminated, truncated, _ = probe.step(action)
+        decisions += 1
+        if terminated or truncated:
+            break
+    cost = (time.perf_counter() - start) / decisions
+    probe.close()
+    return cost >= SLOW_DECISION
+
+
 def make_vector_env(env_id: str, env_kwargs: dict, action_repeat: int, num_envs: int, needs_expert: bool = False):
     """`num_envs` copies of the environment, with Discrete actions, flat Box observations and, if `needs_expert`, an
-    `expert_policy()`: one in this process (a `SyncVectorEnv`), or each in a worker process of its own
-    (`ProcessVectorEnv`: they step side by side, and a crashing or hanging FMU costs an episode, not the run).
+    `expert_policy()`: all in this process (`InProcessVectorEnv`), or, where a decision is slow (`in_workers`), each in
+    a worker process of its own (`ProcessVectorEnv`: they step side by side and while the network trains, and a
+    crashing or hanging FMU costs an episode, not the run).
     Autoreset disabled: the observation a step returns is always the one that step produced (the last one of an
     episode included), and the training loop resets finished environments itself."""
     try:
         thunks = [make_env(env_id, env_kwargs, action_repeat) for _ in range(num_envs)]
-        if num_envs == 1:
-            envs = gym.vector.SyncVectorEnv(thunks, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
-        else:
+        if num_envs > 1 and in_workers(thunks[0]):
             envs = ProcessVectorEnv(thunks)
+        else:
+            envs = InProcessVectorEnv(thunks, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
     except (gym.error.Error, TypeError) as error:  # unknown id, or a keyword the environment does not take
         raise SystemExit(f"error: cannot make --env-id {env_id} with --env-kwargs {env_kwargs}: {error}")
     if not isinstance(envs.single_action_space, gym.spaces.Discrete):

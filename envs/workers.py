@@ -149,10 +149,9 @@ class ProcessVectorEnv(gym.vector.VectorEnv):
         self._fresh_seed[i] = int(np.random.SeedSequence([self._base_seed, i, self.replacements]).generate_state(1)[0])
         self._start_worker(i)
 
-    def _ask_all(self, command: str, payloads: list, indices: list[int] | None = None) -> list:
-        """Send each worker of `indices` its payload, then collect the answers in order: each an answer or the
-        exception `_receive` raised, all collected before any is raised (a worker's answer left in its pipe would
-        be taken for the answer to the next command)."""
+    def _answers(self, command: str, payloads: list, indices: list[int] | None = None) -> list:
+        """Send each worker of `indices` its payload, collect every answer (none may stay in a pipe, where it would
+        be taken for the answer to the next command), then raise the first exception (lost workers replaced)."""
         indices = list(range(self.num_envs)) if indices is None else indices
         for i, payload in zip(indices, payloads):
             self._workers[i][1].send((command, payload))
@@ -162,12 +161,7 @@ class ProcessVectorEnv(gym.vector.VectorEnv):
                 answers.append(self._receive(i, command, self.step_timeout))
             except Exception as error:
                 answers.append(error)
-        return answers
-
-    def _answers(self, command: str, payloads: list, indices: list[int] | None = None) -> list:
-        """`_ask_all`'s answers, where any exception is raised (a lost worker replaced first)."""
-        answers = self._ask_all(command, payloads, indices)
-        for i, answer in zip(range(self.num_envs) if indices is None else indices, answers):
+        for i, answer in zip(indices, answers):
             if isinstance(answer, WorkerLost):
                 self._replace_worker(i)
         for answer in answers:
@@ -195,20 +189,38 @@ class ProcessVectorEnv(gym.vector.VectorEnv):
         return deepcopy(self._observations), infos
 
     def step(self, actions):
-        answers = self._ask_all("step", list(iterate(self.action_space, actions)))
+        self.step_async(actions)
+        return self.step_wait()
+
+    def step_async(self, actions) -> None:
+        """Send every worker its action: the instances compute while this process does what it will."""
+        for i, action in enumerate(iterate(self.action_space, actions)):
+            self._workers[i][1].send(("step", action))
+
+    def step_wait(self):
+        """The step `step_async` began: each instance's answer, a lost worker's episode ended (see the module)."""
+        answers = []
+        for i in range(self.num_envs):
+            try:
+                answers.append(self._receive(i, "step", self.step_timeout))
+            except Exception as error:  # collected first, so that no answer is left in a pipe
+                answers.append(error)
+        for i, answer in enumerate(answers):
+            if isinstance(answer, WorkerLost):
+                self._replace_worker(i)
+        for answer in answers:
+            if isinstance(answer, Exception) and not isinstance(answer, WorkerLost):
+                raise answer
         rewards = np.zeros(self.num_envs, dtype=np.float64)
         terminations, truncations = np.zeros(self.num_envs, dtype=bool), np.zeros(self.num_envs, dtype=bool)
         # the last observations, which an instance whose worker was lost keeps
         observations, infos = [deepcopy(obs) for obs in iterate(self.observation_space, self._observations)], {}
         for i, answer in enumerate(answers):
             if isinstance(answer, WorkerLost):
-                self._replace_worker(i)
                 message = f"{answer}; a fresh worker takes its place"
                 logger.warning(message)
                 episode = {"r": self._episode_returns[i], "l": self._episode_lengths[i]}
                 truncations[i], info = True, {"fmu_error": message, "fmu_status": "worker lost", "episode": episode}
-            elif isinstance(answer, Exception):
-                raise answer
             else:
                 observations[i], rewards[i], terminations[i], truncations[i], info = answer
                 self._episode_returns[i] += rewards[i]

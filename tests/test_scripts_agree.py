@@ -23,11 +23,7 @@ MAIN_STRETCHES = [
     pytest.param("    obs_dim, n_actions =", "\n\n", id="run_dir"),
     pytest.param("    rb = ReplayBuffer(", "    stop, steps_done = StopSignal(), start_step", id="buffer"),
     pytest.param("    stop, steps_done = StopSignal(), start_step", "        # ALGO LOGIC: ε-greedy", id="loop"),
-    pytest.param(
-        "        next_obs, rewards, terminations, truncations, infos = envs.step(actions)",
-        "        # ALGO LOGIC: training",
-        id="step",
-    ),  # fmt: skip
+    pytest.param("        # the instances step (in worker processes", "        # ALGO LOGIC: training", id="step"),
     pytest.param("                optimizer.zero_grad()", "            if n_updates and n_multiples(", id="update"),
     pytest.param(
         "            if n_multiples(global_step, args.num_envs, args.target_network_frequency):", "\n\n# --- the run", id="end"

@@ -18,6 +18,7 @@ from algo_contract import check_interrupt_and_resume
 from conftest import load_script
 from envs import make_env, make_vector_env
 from envs.build import fmu_path
+from envs.vector import InProcessVectorEnv
 from envs.workers import ProcessVectorEnv
 
 TESTS_DIR = Path(__file__).parent
@@ -59,11 +60,19 @@ def faulty_envs(tmp_path, faulty_fmu, num_envs=2, step_timeout=60.0, **parameter
     return ProcessVectorEnv(thunks, step_timeout=step_timeout)
 
 
-def test_more_than_one_instance_steps_in_workers():
-    envs_ = make_vector_env("BlowOut-v0", {}, 1, 2)
-    assert isinstance(envs_, ProcessVectorEnv)
-    assert isinstance(make_vector_env("BlowOut-v0", {}, 1, 1), gym.vector.SyncVectorEnv)
-    envs_.close()
+def test_instances_of_a_slow_fmu_step_in_workers_those_of_a_fast_one_here(monkeypatch):
+    """The pump with a 5 µs substep (a decision of two steps: about 6 ms here) goes to workers, the blow-out (20 µs a
+    step) stays in this process, as does a single instance; $PUMPTURBINE_ENV_WORKERS overrides the choice."""
+    monkeypatch.delenv("PUMPTURBINE_ENV_WORKERS", raising=False)
+    slow = make_vector_env("PumpStartUp-v0", {"internal_step": 5e-6}, 2, 2)
+    fast = make_vector_env("BlowOut-v0", {}, 1, 2)
+    assert isinstance(slow, ProcessVectorEnv) and isinstance(fast, InProcessVectorEnv)
+    assert isinstance(make_vector_env("PumpStartUp-v0", {"internal_step": 5e-6}, 2, 1), InProcessVectorEnv)
+    monkeypatch.setenv("PUMPTURBINE_ENV_WORKERS", "1")
+    forced = make_vector_env("BlowOut-v0", {}, 1, 2)
+    assert isinstance(forced, ProcessVectorEnv)
+    for vector_env in (slow, fast, forced):
+        vector_env.close()
 
 
 def test_workers_give_what_one_process_gives():
@@ -171,7 +180,8 @@ def test_a_crash_in_one_process_is_reported_at_the_next_start(tmp_path, faulty_f
 
 def run_training(cwd: Path, *flags: str) -> subprocess.CompletedProcess:
     command = [sys.executable, str(ROOT / "algos" / "qrdqn.py"), *flags]
-    return subprocess.run(command, cwd=cwd, capture_output=True, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    environment = {**os.environ, "OMP_NUM_THREADS": "1", "PUMPTURBINE_ENV_WORKERS": "1"}  # Faulty is fast
+    return subprocess.run(command, cwd=cwd, capture_output=True, text=True, env=environment)
 
 
 def test_training_goes_on_past_crashing_workers_and_repeats_itself(tmp_path, faulty_fmu):
@@ -195,7 +205,8 @@ def test_training_goes_on_past_crashing_workers_and_repeats_itself(tmp_path, fau
     assert curves[0]["charts/fmu_failures"][-1][1] >= 2 and len(curves[0]["charts/episodic_return"]) > 60
 
 
-def test_a_run_with_instances_in_workers_resumes_bit_for_bit(tmp_path):
+def test_a_run_with_instances_in_workers_resumes_bit_for_bit(tmp_path, monkeypatch):
     """Ctrl-C and --resume with two instances in workers: each worker's episode is replayed where it was, and the
     run ends with the same episodes and weights as the run left alone."""
+    monkeypatch.setenv("PUMPTURBINE_ENV_WORKERS", "1")  # the blow-out is fast: in workers only when told
     check_interrupt_and_resume("qrdqn", load_script("algos/qrdqn.py"), tmp_path, "--num-envs", "2")

@@ -7,8 +7,8 @@ for each substep and each instance count N:
 
 1. the environments alone: random actions, one instance in this process (N = 1, `SyncVectorEnv`) or N in worker
    processes of their own (`ProcessVectorEnv`), steps per second over `--seconds`;
-2. training: ``algos/qrdqn.py`` on those environments with ``--num-envs N`` (one torch thread), its final
-   ``charts/SPS``: there the instances wait while the network updates.
+2. training: ``algos/qrdqn.py`` on those environments with ``--num-envs N`` and ``--action-repeat 3`` (the
+   pump recipe's: three FMU steps a decision), one torch thread, its final ``charts/SPS`` (decisions a second).
 
 The ratios are against N = 1 of the same substep. It writes ``benchmarks/workers/<machine>.json``.
 
@@ -46,6 +46,8 @@ class Args:
     """how long each environment-only measurement steps"""
     training_steps: int = 3_000
     """decisions of each training run (updates from step 500 on)"""
+    action_repeat: int = 3
+    """FMU steps a decision of the training runs (the pump recipe's 3)"""
     machine: str = "2-core"
     """the name of the results file"""
 
@@ -80,11 +82,12 @@ def env_steps_per_second(internal_step: float, num_envs: int, seconds: float) ->
     return rate
 
 
-def training_sps(internal_step: float, num_envs: int, steps: int) -> float:
-    """The final charts/SPS of a qrdqn.py run with `num_envs` instances."""
+def training_sps(internal_step: float, num_envs: int, steps: int, action_repeat: int) -> float:
+    """The final charts/SPS (decisions a second) of a qrdqn.py run with `num_envs` instances."""
     command = [sys.executable, str(ROOT / "algos" / "qrdqn.py"), "--env-id", "PumpStartUp-v0"]
     command += ["--env-kwargs", "internal_step", str(internal_step), "--num-envs", str(num_envs)]
     command += ["--total-timesteps", str(steps), "--learning-starts", "500", "--eval-interval", "0"]
+    command += ["--action-repeat", str(action_repeat)]
     environment = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)}
     with tempfile.TemporaryDirectory() as folder:
         result = subprocess.run(command, cwd=folder, env=environment, capture_output=True, text=True)
@@ -104,7 +107,7 @@ def main(args: Args) -> None:
         base_env = base_training = None
         for num_envs in args.num_envs:
             env_rate = env_steps_per_second(internal_step, num_envs, args.seconds)
-            train_rate = training_sps(internal_step, num_envs, args.training_steps)
+            train_rate = training_sps(internal_step, num_envs, args.training_steps, args.action_repeat)
             base_env, base_training = base_env or env_rate, base_training or train_rate
             row = {"internal_step": internal_step, "step_ms": 1e3 * cost, "num_envs": num_envs}
             row.update(env_steps_per_second=env_rate, env_ratio=env_rate / base_env)

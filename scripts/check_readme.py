@@ -51,7 +51,7 @@ CHECKS = [
     Check(
         "main command: QR-DQN on the blow-out",
         "python algos/qrdqn.py --env-id BlowOut-v0 --save-model",
-        {"94.78": ("ends with its greedy return,\n{} (97.3 %", "greedy return {} over 10 episodes")},
+        {"94.38": ("ends with its greedy return,\n{} (96.9 %", "greedy return {} over 10 episodes")},
         quick=False,
     ),
     Check(

@@ -5,8 +5,8 @@ with a fine solver step: milliseconds). This benchmark makes such FMUs out of th
 integration substep (``--env-kwargs internal_step``), measures what a step then costs in this process, and times,
 for each substep and each instance count N:
 
-1. the environments alone: random actions, one instance in this process (N = 1, `SyncVectorEnv`) or N in worker
-   processes of their own (`ProcessVectorEnv`), steps per second over `--seconds`;
+1. the environments alone: random actions, one instance in this process (N = 1) or N in worker processes of their
+   own (``PUMPTURBINE_ENV_WORKERS=1``: workers whatever a step costs), steps per second over `--seconds`;
 2. training: ``algos/qrdqn.py`` on those environments with ``--num-envs N`` and ``--action-repeat 3`` (the
    pump recipe's: three FMU steps a decision), one torch thread, its final ``charts/SPS`` (decisions a second).
 
@@ -38,7 +38,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 @dataclass
 class Args:
-    internal_steps: list[float] = field(default_factory=lambda: [0.01, 2e-4, 4e-5])
+    internal_steps: list[float] = field(default_factory=lambda: [0.01, 1e-4, 2e-5, 1e-5])
     """the pump model's integration substeps, s (0.01: the model as shipped; finer ones cost as real exports)"""
     num_envs: list[int] = field(default_factory=lambda: [1, 2])
     """instance counts; N > 1 runs each instance in a worker process"""
@@ -68,6 +68,7 @@ def step_cost(internal_step: float, steps: int = 200) -> float:
 
 
 def env_steps_per_second(internal_step: float, num_envs: int, seconds: float) -> float:
+    os.environ["PUMPTURBINE_ENV_WORKERS"] = "1"  # N > 1 in workers, whatever the step costs
     envs = make_vector_env("PumpStartUp-v0", {"internal_step": internal_step}, 1, num_envs)
     envs.reset(seed=0)
     envs.action_space.seed(0)
@@ -88,7 +89,7 @@ def training_sps(internal_step: float, num_envs: int, steps: int, action_repeat:
     command += ["--env-kwargs", "internal_step", str(internal_step), "--num-envs", str(num_envs)]
     command += ["--total-timesteps", str(steps), "--learning-starts", "500", "--eval-interval", "0"]
     command += ["--action-repeat", str(action_repeat)]
-    environment = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)}
+    environment = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT), "PUMPTURBINE_ENV_WORKERS": "1"}
     with tempfile.TemporaryDirectory() as folder:
         result = subprocess.run(command, cwd=folder, env=environment, capture_output=True, text=True)
         if result.returncode != 0:

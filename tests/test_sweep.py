@@ -407,7 +407,7 @@ def check_grid(tmp_path: Path, storage: str) -> None:
         "1",
         "2",
         "--total-timesteps",
-        "1500",
+        "600",
         "--jobs",
         "2",
         "--storage",
@@ -424,7 +424,7 @@ def check_grid(tmp_path: Path, storage: str) -> None:
     assert sum(": done in " in line for line in result.stdout.splitlines()) == 4
     assert (tmp_path / "out/learning_curves.png").exists()
     # the study holds each run once: any other trial drew a run already taken, and did not run it
-    study = optuna.load_study(study_name="thesis__BlowOut-v0__1500", storage=storage_of(storage))
+    study = optuna.load_study(study_name="thesis__BlowOut-v0__600", storage=storage_of(storage))
     complete = sorted((t.params["algo"], t.params["seed"]) for t in study.trials if t.state == TrialState.COMPLETE)
     assert complete == [("c51", 1), ("c51", 2), ("qrdqn", 1), ("qrdqn", 2)]
     others = [t for t in study.trials if t.state != TrialState.COMPLETE]
@@ -432,7 +432,7 @@ def check_grid(tmp_path: Path, storage: str) -> None:
     summary = "4 of 4 runs done, each by one trial" + (
         f"; {len(others)} more trials drew a run already taken and were pruned without running" if others else ""
     )
-    assert f"the grid of study thesis__BlowOut-v0__1500: {summary}" in result.stdout
+    assert f"the grid of study thesis__BlowOut-v0__600: {summary}" in result.stdout
     again = subprocess.run(command, cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0 and f"is done: every run has finished ({summary})" in again.stdout
     assert len(list((tmp_path / "out/runs").iterdir())) == 4

@@ -85,16 +85,15 @@ def make_env(env_id: str, env_kwargs: dict, action_repeat: int = 1):
 SLOW_DECISION = 2e-3
 
 
-def in_workers(make_one) -> bool:
-    """Whether instances of the environment `make_one` makes step in worker processes: where a decision costs at least
-    `SLOW_DECISION` (three decisions of a probe instance here, holding action 0, timed), or where
+def in_workers(probe: gym.Env) -> bool:
+    """Whether instances of the environment of `probe` step in worker processes: where a decision costs at least
+    `SLOW_DECISION` (three decisions of the probe instance, holding action 0, timed), or where
     ``$PUMPTURBINE_ENV_WORKERS`` says so (1: always, for an export that may crash; 0: never). A worker's round trip
     costs 0.1-1 ms (more on a small virtual machine than on a workstation), which our models' steps (15-50 µs) do not
     repay; a real export's milliseconds do."""
     forced = os.environ.get("PUMPTURBINE_ENV_WORKERS")
     if forced in ("0", "1"):
         return forced == "1"
-    probe = make_one()
     probe.reset(seed=0)
     action = 0 if isinstance(probe.action_space, gym.spaces.Discrete) else probe.action_space.sample()
     start, decisions = time.perf_counter(), 0
@@ -103,9 +102,7 @@ def in_workers(make_one) -> bool:
         decisions += 1
         if terminated or truncated:
             break
-    cost = (time.perf_counter() - start) / decisions
-    probe.close()
-    return cost >= SLOW_DECISION
+    return (time.perf_counter() - start) / decisions >= SLOW_DECISION
 
 
 def make_vector_env(env_id: str, env_kwargs: dict, action_repeat: int, num_envs: int, needs_expert: bool = False):
@@ -117,7 +114,11 @@ def make_vector_env(env_id: str, env_kwargs: dict, action_repeat: int, num_envs:
     episode included), and the training loop resets finished environments itself."""
     try:
         thunks = [make_env(env_id, env_kwargs, action_repeat) for _ in range(num_envs)]
-        if num_envs > 1 and in_workers(thunks[0]):
+        probe = thunks[0]()  # one instance first: whether it has an expert, and whether its decisions are slow
+        lacks_expert = needs_expert and not hasattr(probe.unwrapped, "expert_policy")
+        slow = num_envs > 1 and in_workers(probe)
+        probe.close()
+        if slow:
             envs = ProcessVectorEnv(thunks)
         else:
             envs = InProcessVectorEnv(thunks, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
@@ -130,7 +131,7 @@ def make_vector_env(env_id: str, env_kwargs: dict, action_repeat: int, num_envs:
     observation_space = envs.single_observation_space
     if not isinstance(observation_space, gym.spaces.Box) or len(observation_space.shape) != 1:
         raise SystemExit(f"error: {env_id} has observation space {observation_space}; this script needs a 1-D Box.")
-    if needs_expert and not hasattr(thunks[0]().unwrapped, "expert_policy"):
+    if lacks_expert:
         raise SystemExit(f"error: --demo-episodes needs an environment with an expert policy; {env_id} has none.")
     return envs
 

@@ -28,6 +28,7 @@ import signal
 import traceback
 from copy import deepcopy
 from glob import glob
+from itertools import islice
 from typing import Any, Callable
 
 import cloudpickle
@@ -105,7 +106,6 @@ class ProcessVectorEnv(gym.vector.VectorEnv):
         self._workers: list = [None] * self.num_envs
         for i in range(self.num_envs):
             self._start_worker(i)
-        self.closed = False
 
     # ------------------------------------------------------------------ workers
 
@@ -149,12 +149,10 @@ class ProcessVectorEnv(gym.vector.VectorEnv):
         self._fresh_seed[i] = int(np.random.SeedSequence([self._base_seed, i, self.replacements]).generate_state(1)[0])
         self._start_worker(i)
 
-    def _answers(self, command: str, payloads: list, indices: list[int] | None = None) -> list:
-        """Send each worker of `indices` its payload, collect every answer (none may stay in a pipe, where it would
-        be taken for the answer to the next command), then raise the first exception (lost workers replaced)."""
-        indices = list(range(self.num_envs)) if indices is None else indices
-        for i, payload in zip(indices, payloads):
-            self._workers[i][1].send((command, payload))
+    def _collect(self, command: str, indices: list[int]) -> list:
+        """The answers of the workers of `indices` to `command`, each an answer or the exception `_receive` raised,
+        every one collected (an answer left in a pipe would be taken for the answer to the next command), the lost
+        workers replaced."""
         answers = []
         for i in indices:
             try:
@@ -164,6 +162,14 @@ class ProcessVectorEnv(gym.vector.VectorEnv):
         for i, answer in zip(indices, answers):
             if isinstance(answer, WorkerLost):
                 self._replace_worker(i)
+        return answers
+
+    def _answers(self, command: str, payloads: list, indices: list[int] | None = None) -> list:
+        """Send each worker of `indices` its payload and collect the answers; the first exception is raised."""
+        indices = list(range(self.num_envs)) if indices is None else indices
+        for i, payload in zip(indices, payloads):
+            self._workers[i][1].send((command, payload))
+        answers = self._collect(command, indices)
         for answer in answers:
             if isinstance(answer, Exception):
                 raise answer
@@ -199,30 +205,24 @@ class ProcessVectorEnv(gym.vector.VectorEnv):
 
     def step_wait(self):
         """The step `step_async` began: each instance's answer, a lost worker's episode ended (see the module)."""
-        answers = []
-        for i in range(self.num_envs):
-            try:
-                answers.append(self._receive(i, "step", self.step_timeout))
-            except Exception as error:  # collected first, so that no answer is left in a pipe
-                answers.append(error)
-        for i, answer in enumerate(answers):
-            if isinstance(answer, WorkerLost):
-                self._replace_worker(i)
+        answers = self._collect("step", list(range(self.num_envs)))
         for answer in answers:
             if isinstance(answer, Exception) and not isinstance(answer, WorkerLost):
                 raise answer
         rewards = np.zeros(self.num_envs, dtype=np.float64)
         terminations, truncations = np.zeros(self.num_envs, dtype=bool), np.zeros(self.num_envs, dtype=bool)
-        # the last observations, which an instance whose worker was lost keeps
-        observations, infos = [deepcopy(obs) for obs in iterate(self.observation_space, self._observations)], {}
+        observations, infos = [], {}
         for i, answer in enumerate(answers):
             if isinstance(answer, WorkerLost):
                 message = f"{answer}; a fresh worker takes its place"
                 logger.warning(message)
+                # the instance keeps the last observation its worker gave
+                observations.append(deepcopy(next(islice(iterate(self.observation_space, self._observations), i, None))))
                 episode = {"r": self._episode_returns[i], "l": self._episode_lengths[i]}
                 truncations[i], info = True, {"fmu_error": message, "fmu_status": "worker lost", "episode": episode}
             else:
-                observations[i], rewards[i], terminations[i], truncations[i], info = answer
+                obs, rewards[i], terminations[i], truncations[i], info = answer
+                observations.append(obs)
                 self._episode_returns[i] += rewards[i]
                 self._episode_lengths[i] += 1
             infos = self._add_info(infos, info, i)
@@ -243,7 +243,10 @@ class ProcessVectorEnv(gym.vector.VectorEnv):
         return tuple(self._answers("call", [(name, args, kwargs)] * self.num_envs))
 
     def close_extras(self, **kwargs) -> None:
-        for i, (process, connection) in enumerate(self._workers):
+        for i, worker in enumerate(self._workers):
+            if worker is None:  # the constructor failed before starting it
+                continue
+            process, connection = worker
             try:
                 connection.send(("close", None))
                 self._receive(i, "close", 10.0)

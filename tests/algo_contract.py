@@ -5,7 +5,9 @@ tests need not: running a script, reading its TensorBoard events, the counting e
 of the collection loop, and the checks every script must pass live here once.
 """
 
+import contextlib
 import inspect
+import io
 import os
 import re
 import shutil
@@ -106,6 +108,21 @@ def run_script(script: str, cwd: Path, *flags: str, timeout: float = 300) -> sub
         text=True,
         timeout=timeout,
     )
+
+
+def run_in_process(script: str, cwd: Path, *flags: str) -> str:
+    """``python algos/{script}.py *flags`` in ``cwd`` as its command line parses and runs them, but in this process:
+    a new process spends 4-5 s on importing torch and, at its first optimizer, torch._dynamo. What it printed."""
+    from conftest import load_script
+
+    module, printed, here = load_script(f"algos/{script}.py"), io.StringIO(), os.getcwd()
+    os.chdir(cwd)
+    try:
+        with contextlib.redirect_stdout(printed):
+            module.main(module.parse_args(list(flags)))
+    finally:
+        os.chdir(here)
+    return printed.getvalue()
 
 
 def read_events(tmp_path: Path) -> tuple[Path, EventAccumulator]:
@@ -431,8 +448,8 @@ INTERRUPT_FLAGS = [
     "3000",
     "--target-network-frequency",
     "500",
-    "--eval-interval",
-    "1000",
+    "--eval-interval",  # a line every 500 steps at least: each signal is sent at a known point of the run
+    "500",
     "--eval-episodes",
     "1",
     "--save-model",
@@ -472,8 +489,10 @@ def episodic_returns(run_dir: Path) -> list[tuple[int, float]]:
 
 def check_interrupt_and_resume(script: str, module, tmp_path: Path, *flags: str) -> None:
     """Ctrl-C after training has started: exit status 130, the model, the checkpoint and the events are there and
-    load; resumed, the run ends with the same episodic returns and the same final weights, bit for bit, as the
-    same run (same seed) left alone, on the real blow-out FMU (with `flags` added to INTERRUPT_FLAGS)."""
+    load; resumed, the run is stopped by SIGTERM (a scheduler's stop): exit status 143 with the model and a whole
+    checkpoint (no temporary file left); resumed again, it ends with the same episodic returns and the same final
+    weights, bit for bit, as the same run (same seed) left alone, on the real blow-out FMU (with `flags` added to
+    INTERRUPT_FLAGS)."""
     alone, stopped = tmp_path / "alone", tmp_path / "stopped"
     alone.mkdir(), stopped.mkdir()
     result = run_script(script, alone, *INTERRUPT_FLAGS, *flags)
@@ -488,33 +507,29 @@ def check_interrupt_and_resume(script: str, module, tmp_path: Path, *flags: str)
     checkpoint = torch.load(checkpoint_path, weights_only=False)
     assert 1200 <= checkpoint["step"] < 3000 and checkpoint["replay_buffer"]["size"] > 500
     module.load_model(str(run_dir / f"{script}.pt"))
-    module.load_model(str(run_dir / "best.pt"))  # the best greedy evaluation so far, saved at step 1000
+    module.load_model(str(run_dir / "best.pt"))  # the best greedy evaluation so far
     assert 0 < episodic_returns(run_dir)[-1][0] < checkpoint["step"]  # the events were written before it stopped
 
-    result = run_script(script, stopped, "--resume", f"runs/{run_dir.name}/checkpoint.pt")
+    resume = ("--resume", f"runs/{run_dir.name}/checkpoint.pt")
+    status, printed = stop_with_signal(script, stopped, signal.SIGTERM, checkpoint["step"], *resume)
+    assert status == 143, printed[-3000:]
+    assert f"resuming {run_dir.resolve()} at step {checkpoint['step']}/3000" in printed
+    assert "stopped by SIGTERM at step" in printed
+    terminated = torch.load(checkpoint_path, weights_only=False)
+    assert checkpoint["step"] < terminated["step"] < 3000
+    assert terminated["replay_buffer"]["size"] > checkpoint["replay_buffer"]["size"]
+    assert not (run_dir / "checkpoint.pt.tmp").exists()
+    module.load_model(str(run_dir / f"{script}.pt"))
+
+    result = run_script(script, stopped, *resume)
     assert result.returncode == 0, result.stderr[-3000:]
-    assert f"resuming {run_dir.resolve()} at step {checkpoint['step']}/3000" in result.stdout
+    assert f"resuming {run_dir.resolve()} at step {terminated['step']}/3000" in result.stdout
     assert [path.name for path in (stopped / "runs").iterdir()] == [run_dir.name]  # the same run directory
     assert episodic_returns(run_dir) == episodic_returns(alone_dir)
     final, resumed = (torch.load(path / f"{script}.pt", weights_only=True) for path in (alone_dir, run_dir))
     assert final["model_state_dict"].keys() == resumed["model_state_dict"].keys()
     for name, weights in final["model_state_dict"].items():
         assert torch.equal(weights, resumed["model_state_dict"][name]), name
-
-
-def check_terminate(script: str, module, tmp_path: Path) -> None:
-    """SIGTERM (a scheduler's stop): exit status 143 with the model and a whole checkpoint (no temporary file left),
-    from which the run resumes and finishes."""
-    status, printed = stop_with_signal(script, tmp_path, signal.SIGTERM, 1200, *INTERRUPT_FLAGS)
-    assert status == 143, printed[-3000:]
-    assert "stopped by SIGTERM at step" in printed
-    (run_dir,) = (tmp_path / "runs").iterdir()
-    checkpoint = torch.load(run_dir / "checkpoint.pt", weights_only=False)
-    assert checkpoint["step"] >= 1200 and checkpoint["replay_buffer"]["size"] > 500
-    assert not (run_dir / "checkpoint.pt.tmp").exists()
-    module.load_model(str(run_dir / f"{script}.pt"))
-    result = run_script(script, tmp_path, "--resume", f"runs/{run_dir.name}/checkpoint.pt")
-    assert result.returncode == 0, result.stderr[-3000:]
     assert module.load_model(str(run_dir / f"{script}.pt"))[1]["args"]["total_timesteps"] == 3000
 
 
@@ -544,8 +559,9 @@ def check_end_to_end(script: str, tmp_path: Path, env_id: str, num_envs: int, *f
     start-up with an expert in the buffer, a fixed share of it in every batch and the margin loss on it."""
     pump = env_id.startswith("PumpStartUp")
     demo_flags = PUMP_DEMO_FLAGS if pump else []
-    result = run_script(script, tmp_path, "--env-id", env_id, "--num-envs", str(num_envs), *SMOKE_FLAGS, *demo_flags, *flags)
-    assert result.returncode == 0, result.stderr[-3000:]
+    printed = run_in_process(
+        script, tmp_path, "--env-id", env_id, "--num-envs", str(num_envs), *SMOKE_FLAGS, *demo_flags, *flags
+    )
     run_dir, events = read_events(tmp_path)
 
     scalars = set(events.Tags()["scalars"])
@@ -569,7 +585,7 @@ def check_end_to_end(script: str, tmp_path: Path, env_id: str, num_envs: int, *f
     assert best["args"] == final["args"] and best["model_state_dict"].keys() == final["model_state_dict"].keys()
     final_return = np.mean([e.value for e in events.Scalars("eval/episodic_return")])
     best_return = max(final_return, *(e.value for e in events.Scalars("eval/greedy_return")))
-    assert f"the best greedy evaluation ({best_return:.2f})" in result.stdout
+    assert f"the best greedy evaluation ({best_return:.2f})" in printed
     return run_dir, events
 
 
@@ -624,8 +640,7 @@ def check_learns(script: str, tmp_path: Path, *flags: str, measure: str, thresho
     """A CartPole-v1 run learns: the best mean of 10 consecutive training episodes
     (``measure="training"``) or the best greedy evaluation (``"greedy"``) reaches the threshold.
     A random policy lasts 22 steps on average, the maximum is 500. Returns the events."""
-    result = run_script(script, tmp_path, "--env-id", "CartPole-v1", *flags)
-    assert result.returncode == 0, result.stderr[-3000:]
+    run_in_process(script, tmp_path, "--env-id", "CartPole-v1", *flags)
     _, events = read_events(tmp_path)
     if measure == "training":
         returns = np.array([e.value for e in events.Scalars("charts/episodic_return")])

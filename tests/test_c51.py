@@ -21,7 +21,6 @@ from algo_contract import (
     check_n_step_transitions,
     check_policy_averaging,
     check_return_distribution,
-    check_terminate,
     run_script,
 )
 from conftest import load_script
@@ -169,12 +168,8 @@ def test_env_kwargs_reach_training_and_evaluation(categorical, tmp_path):
 # --- interruption, checkpoints and resumption --------------------------------------------------
 
 
-def test_ctrl_c_saves_everything_and_the_resumed_run_equals_the_run_left_alone(categorical, tmp_path):
+def test_ctrl_c_then_sigterm_save_everything_and_the_twice_resumed_run_equals_the_run_left_alone(categorical, tmp_path):
     check_interrupt_and_resume(categorical.__name__, categorical, tmp_path)
-
-
-def test_sigterm_saves_a_checkpoint_that_resumes(categorical, tmp_path):
-    check_terminate(categorical.__name__, categorical, tmp_path)
 
 
 def test_bad_checkpoint_and_unwritable_run_directory_stop_before_training(categorical, tmp_path, monkeypatch):

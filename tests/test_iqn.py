@@ -21,7 +21,6 @@ from algo_contract import (
     check_n_step_transitions,
     check_policy_averaging,
     check_return_distribution,
-    check_terminate,
     run_script,
 )
 from conftest import load_script
@@ -318,12 +317,8 @@ def test_env_kwargs_reach_training_and_evaluation(tmp_path):
 # --- interruption, checkpoints and resumption --------------------------------------------------
 
 
-def test_ctrl_c_saves_everything_and_the_resumed_run_equals_the_run_left_alone(tmp_path):
+def test_ctrl_c_then_sigterm_save_everything_and_the_twice_resumed_run_equals_the_run_left_alone(tmp_path):
     check_interrupt_and_resume("iqn", iqn, tmp_path)
-
-
-def test_sigterm_saves_a_checkpoint_that_resumes(tmp_path):
-    check_terminate("iqn", iqn, tmp_path)
 
 
 def test_bad_checkpoint_and_unwritable_run_directory_stop_before_training(tmp_path, monkeypatch):

@@ -414,6 +414,8 @@ def check_grid(tmp_path: Path, storage: str) -> None:
         storage,
         "--out-dir",
         "out",
+        "--reference",  # the best schedule's return, searched in 6 s (test_analysis.py searches it)
+        "97.38",
     ]
     result = subprocess.run(command, cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]

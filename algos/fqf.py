@@ -56,7 +56,6 @@ class Args:
     num_envs: int = 1  # the number of parallel environments feeding the replay buffer
     num_fractions: int = 32  # N, the fractions of each state (Table 7.1: 128; the FQF paper's 32 cost a quarter)
     fraction_lr: float = 2.5e-5  # the learning rate of the fraction proposal network's RMSprop (Table 7.1: 1e-8)
-    ent_coef: float = 0.0  # the weight of the fractions' entropy bonus in their loss (> 0 counters collapsing fractions)
     risk: str = "neutral"  # the actions' distortion β: neutral, cvar, wang, cpw, pow, η as in cvar:0.1 (RISK_ETA's by default)
     buffer_size: int = 122_880  # the replay memory buffer size
     gamma: float = 0.99  # the discount factor gamma (Table 7.1: 0.9995)
@@ -85,8 +84,6 @@ def check_args(args: Args) -> None:
         errors.append(f"--num-fractions is {args.num_fractions}: at least 2 are needed for a fraction to move.")
     if args.fraction_lr < 0:
         errors.append(f"--fraction-lr ({args.fraction_lr}) must not be negative (0 freezes the fractions).")
-    if args.ent_coef < 0:
-        errors.append(f"--ent-coef ({args.ent_coef}) must not be negative: it rewards spread-out fractions.")
     try:
         parse_risk(args.risk)
     except ValueError as error:
@@ -430,7 +427,7 @@ def main(args: Args) -> None:
                     batch_q_values = (widths[:, :, None] * all_quantiles).sum(1)
                     demo_loss = margin_loss(batch_q_values, data.actions, data.demos, args.demo_margin)
                     loss = loss + linear_schedule(1.0, 0.0, margin_fade_steps, global_step) * demo_loss
-                fraction_objective = fraction_loss(taus, quantiles_at_taus, quantiles) - args.ent_coef * entropy.mean()
+                fraction_objective = fraction_loss(taus, quantiles_at_taus, quantiles)
 
                 fraction_optimizer.zero_grad()  # the two losses' graphs and parameters are apart: either may step first
                 fraction_objective.backward()

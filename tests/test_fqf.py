@@ -312,7 +312,6 @@ def test_steps_that_ended_with_an_fmu_error_stay_out_of_the_buffer(tmp_path, mon
 BAD_FLAGS = [
     pytest.param(["--num-fractions", "1"], "at least 2 are needed", id="fractions"),
     pytest.param(["--fraction-lr", "-1e-5"], "--fraction-lr (-1e-05) must not be negative", id="fraction_lr"),
-    pytest.param(["--ent-coef", "-0.1"], "--ent-coef (-0.1) must not be negative", id="ent_coef"),
     pytest.param(["--risk", "cvar:0"], "--risk 'cvar:0': cvar's η is the fraction of worst returns", id="cvar"),
     pytest.param(["--risk", "cpw:0.1"], "--risk 'cpw:0.1': cpw's η must be >= 0.28", id="cpw"),
     pytest.param(["--risk", "var"], "--risk 'var': the measure is neutral, cvar, wang, cpw or pow", id="measure"),

@@ -14,7 +14,7 @@
    shell (no ``OMP_NUM_THREADS``): what a user who trains two seeds at once gets. The scripts
    always train on one torch thread, so this part no longer compares thread counts: the
    comparison with torch's own count went with ``--torch-threads`` (issue 47), and the numbers
-   it gave (BENCHMARKS.md §3, "Runs side by side", commit ``cadb132``) cannot be rerun with
+   it gave (``benchmarks/speed/README.md``, "Runs side by side", commit ``cadb132``) cannot be rerun with
    today's scripts.
 
 Every run of 1 and 2 trains from ``--learning-starts`` on (Table 7.1's later starts would leave

@@ -2,9 +2,10 @@
 
 Their weights stay as they are; their saved flags take today's names: the two n-step cut switches become
 --n-step-cut, --risk-measure and --risk-eta become --risk ("cvar:0.25"), and an FQF agent's two state dicts
-(ψ's and ξ's) become the one of its agent. Flags no script has any more are dropped, and where one had a
-value other than its old default, the file keeps it under "removed_flags", so that it still says how it was
-trained. Files already converted are left alone; each file is rewritten in place:
+(ψ's and ξ's) become the one of its agent. Flags no script has any more are dropped (FQF's --ent-coef, cut
+later, from files of today's form too), and where one had a value other than its old default, the file keeps it
+under "removed_flags", so that it still says how it was trained. Files already converted are left alone; each file
+is rewritten in place:
 
     python scripts/migrate_models.py runs/<run>/iqn.pt runs/<run>/best.pt
 """
@@ -27,22 +28,31 @@ OLD_DEFAULTS = {
     "torch_deterministic": True, "checkpoint_interval": 10_000, "checkpoint_buffer": True, "progress_interval": 10.0,
     "distribution_log_interval": 10_000, "kappa": 1.0, "kappa_end_fraction": 0.1, "kappa_end": None, "num_cosines": 64,
     "n_step_stop_at_exploration": False, "n_step_stop_off_greedy": False, "risk_measure": "neutral", "risk_eta": None,
+    "ent_coef": 0.0,
 }  # fmt: skip
 #: the η each risk measure took when --risk-eta was not given
 RISK_ETA = {"cvar": 0.25, "wang": -0.75, "cpw": 0.71, "pow": -2.0}
 
 
+def script_fields(saved: dict) -> dict:
+    """The flags of the script that saved the file (its exp_name's), today."""
+    name = saved["args"]["exp_name"]
+    return import_script(ALGOS_DIR / f"{name}.py", name=name).Args.__dataclass_fields__
+
+
 def is_old(saved: dict) -> bool:
-    """Whether the file was saved before issue 47 (its flags have no --n-step-cut)."""
-    return isinstance(saved, dict) and "args" in saved and "n_step_cut" not in saved["args"]
+    """Whether the file was saved before issue 47 (its flags have no --n-step-cut) or holds a flag its script has
+    no more (FQF's --ent-coef went later)."""
+    if not (isinstance(saved, dict) and "args" in saved):
+        return False
+    return "n_step_cut" not in saved["args"] or any(key not in script_fields(saved) for key in saved["args"])
 
 
 def migrate(saved: dict) -> dict:
     """The model file's contents as today's scripts save them."""
-    old = saved["args"]
-    fields = import_script(ALGOS_DIR / f"{old['exp_name']}.py", name=old["exp_name"]).Args.__dataclass_fields__
+    old, fields = saved["args"], script_fields(saved)
     args = {key: value for key, value in old.items() if key in fields}
-    cuts = (
+    cuts = old.get("n_step_cut") or (
         "off-greedy"
         if old.get("n_step_stop_off_greedy")
         else "exploration"
@@ -50,7 +60,7 @@ def migrate(saved: dict) -> dict:
         else "none"
     )
     args["n_step_cut"] = cuts
-    if "risk" in fields:
+    if "risk" in fields and "risk" not in old:
         measure, eta = old.get("risk_measure", "neutral"), old.get("risk_eta")
         args["risk"] = measure if measure == "neutral" else f"{measure}:{RISK_ETA[measure] if eta is None else eta}"
     renamed = {"n_step_stop_off_greedy", "n_step_stop_at_exploration", "risk_measure", "risk_eta"}

@@ -586,6 +586,23 @@ def test_reproduction_keeps_the_runs_that_finished_when_one_fails(tmp_path, monk
     assert "best return 97.3848" in capsys.readouterr().out
 
 
+def test_migrate_models_drops_a_flag_removed_later_and_keeps_the_rest(tmp_path, capsys):
+    """A model of today's form with FQF's --ent-coef (removed after the others): the flag goes, or stays under
+    removed_flags where it was not the old default; its risk measure and weights stay."""
+    migrate = load_script("scripts/migrate_models.py")
+    shipped = torch.load(REPO / "models" / "pump_start_up_fqf.pt", weights_only=False)
+    for ent_coef, removed in [(0.0, None), (0.05, {"ent_coef": 0.05})]:
+        path = tmp_path / f"fqf_{ent_coef}.pt"
+        torch.save({**shipped, "args": {**shipped["args"], "risk": "cvar:0.1", "ent_coef": ent_coef}}, path)
+        assert migrate.main(migrate.Args(models=[str(path)])) == 0
+        assert f"{path}: converted" in capsys.readouterr().out
+        converted = torch.load(path, weights_only=False)
+        assert converted["args"] == {**shipped["args"], "risk": "cvar:0.1"}
+        assert converted.get("removed_flags") == removed
+        for name, weights in shipped["model_state_dict"].items():
+            assert torch.equal(converted["model_state_dict"][name], weights)
+
+
 # --- bad inputs ----------------------------------------------------------------------------------
 
 

@@ -605,7 +605,7 @@ def check_return_distribution(model, saved: dict, n_atoms: int):
 
 def check_env_kwargs(script: str, module, tmp_path: Path) -> None:
     """--env-kwargs go to gym.make, are saved with the model, and shape the evaluation episodes too."""
-    result = run_script(
+    run_in_process(
         script,
         tmp_path,
         "--env-id",
@@ -625,7 +625,6 @@ def check_env_kwargs(script: str, module, tmp_path: Path) -> None:
         "--eval-episodes",
         "1",
     )
-    assert result.returncode == 0, result.stderr[-3000:]
     run_dir, events = read_events(tmp_path)
     assert {e.value for e in events.Scalars("charts/episodic_length")} == {7}
     _, saved = module.load_model(str(run_dir / f"{script}.pt"))

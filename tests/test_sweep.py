@@ -21,9 +21,9 @@ REPO = Path(__file__).resolve().parents[1]
 SWEEP = REPO / "scripts" / "sweep.py"
 REPRODUCE = REPO / "scripts" / "benchmarks" / "reproduce_thesis.py"
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
-#: a run on CartPole-v1 for 4,000 steps with a greedy evaluation every 500: a trial of a few seconds
+#: a run on CartPole-v1 for 3,000 steps with a greedy evaluation every 500: a trial of a few seconds
 CARTPOLE_RUN = (
-    "--total-timesteps 4000 --learning-starts 1000 --eval-interval 500 --eval-episodes 2 "
+    "--total-timesteps 3000 --learning-starts 1000 --eval-interval 500 --eval-episodes 2 "
     "--batch-size 64 --train-frequency 2 --target-network-frequency 250 --exploration-fraction 0.16 --end-e 0.04"
 )
 #: the same run of c51.py

@@ -180,10 +180,11 @@ def test_bad_checkpoint_and_unwritable_run_directory_stop_before_training(catego
 
 
 def test_learns_cartpole(tmp_path):
-    """15k steps with fast CartPole settings (after RL Zoo's): 10 consecutive episodes must average 200.
+    """8k steps with fast CartPole settings (after RL Zoo's): 10 consecutive episodes must average 200.
 
-    A random policy scores about 22, the maximum is 500. With these settings and seeds 1-4 C51 got
-    there after 5.6k to 7.5k steps (30k-step runs, of which these 15k are an exact prefix).
+    A random policy scores about 22, the maximum is 500. With these settings seed 1 gets there after 5.6k steps
+    (seeds 1-4 of 30k-step runs after 5.6k to 7.5k, before the environments stepped during the update); these 8k
+    are the first 8k of those runs (ε falls over 4.8k steps as there).
     The greedy return of the final snapshot is too noisy to assert on (86 and 189 in 2 of 12 such runs).
     """
     check_learns(
@@ -192,7 +193,7 @@ def test_learns_cartpole(tmp_path):
         "--seed",
         "1",
         "--total-timesteps",
-        "15000",
+        "8000",
         "--learning-starts",
         "1000",
         "--batch-size",
@@ -214,7 +215,7 @@ def test_learns_cartpole(tmp_path):
         "--end-e",
         "0.04",
         "--exploration-fraction",
-        "0.32",
+        "0.6",
         measure="training",
         threshold=200,
     )

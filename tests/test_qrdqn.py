@@ -174,10 +174,11 @@ def test_bad_checkpoint_and_unwritable_run_directory_stop_before_training(tmp_pa
 
 
 def test_learns_cartpole(tmp_path):
-    """15k steps with fast CartPole settings (after RL Zoo's): 10 consecutive episodes must average 200.
+    """6k steps with fast CartPole settings (after RL Zoo's): 10 consecutive episodes must average 200.
 
-    A random policy scores about 22, the maximum is 500. With these settings and seeds 1-4 QR-DQN got
-    there after 4.7k to 4.9k steps (30k-step runs, of which these 15k are an exact prefix).
+    A random policy scores about 22, the maximum is 500. With these settings seed 1 gets there after 5.0k steps
+    (seeds 1-4 of 30k-step runs after 4.7k to 4.9k, before the environments stepped during the update); these 6k
+    are the first 6k of those runs (ε falls over 4.8k steps as there).
     The greedy return of the final snapshot is too noisy to assert on (86 and 189 in 2 of 12 such runs).
     """
     check_learns(
@@ -186,7 +187,7 @@ def test_learns_cartpole(tmp_path):
         "--seed",
         "1",
         "--total-timesteps",
-        "15000",
+        "6000",
         "--learning-starts",
         "1000",
         "--batch-size",
@@ -208,7 +209,7 @@ def test_learns_cartpole(tmp_path):
         "--end-e",
         "0.04",
         "--exploration-fraction",
-        "0.32",
+        "0.8",
         measure="training",
         threshold=200,
     )

@@ -52,11 +52,11 @@ def test_bad_flag_exits_nonzero_from_the_command_line(tmp_path):
 
 
 def test_learns_cartpole(tmp_path):
-    """10k steps with fast CartPole settings (after RL Zoo's): 10 consecutive episodes must average 200.
+    """8k steps with fast CartPole settings (after RL Zoo's): 10 consecutive episodes must average 200.
 
     A random policy scores about 22, the maximum is 500. With these settings over 30k steps, seeds 1-4 OS-C51 got
-    there after 5.6k (seed 1), 8.3k, 19k and 28k steps; these 10k are seed 1's first (ε falls over 4.8k steps as
-    there: the same steps, bit for bit).
+    there after 5.6k (seed 1), 8.3k, 19k and 28k steps (seed 1 now after 5.9k, the environments stepping during the
+    update); these 8k are seed 1's first (ε falls over 4.8k steps as there: the same steps, bit for bit).
     The greedy return of the final snapshot is too noisy to assert on (86 and 189 in 2 of 12 such runs).
     """
     check_learns(
@@ -65,7 +65,7 @@ def test_learns_cartpole(tmp_path):
         "--seed",
         "1",
         "--total-timesteps",
-        "10000",
+        "8000",
         "--learning-starts",
         "1000",
         "--batch-size",
@@ -87,7 +87,7 @@ def test_learns_cartpole(tmp_path):
         "--end-e",
         "0.04",
         "--exploration-fraction",
-        "0.48",
+        "0.6",
         measure="training",
         threshold=200,
     )

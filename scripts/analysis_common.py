@@ -51,7 +51,7 @@ def run_cli(main, args_type: type, description: str) -> None:
 def run_logged(command: Sequence[str], cwd: Path, log_path: Path, env: Mapping[str, str] | None = None) -> tuple[int, float]:
     """Run one job (a training run of an algos/ script) in `cwd`, the command line and then its output in
     `log_path`; its exit status and seconds. By default on one OpenMP thread, which keeps runs side by side at full
-    speed (BENCHMARKS.md §3); `env` replaces the environment."""
+    speed (benchmarks/speed/README.md, "Runs side by side"); `env` replaces the environment."""
     env = {**os.environ, "OMP_NUM_THREADS": "1"} if env is None else dict(env)
     start = time.time()
     with open(log_path, "w") as log:

@@ -7,7 +7,8 @@ for any, so the instances compute at the same time. A worker that dies (a segmen
 answers nothing within `step_timeout` seconds is killed and replaced by a fresh one: its episode ends as truncated
 with the last observation it gave, reward 0, ``info["fmu_error"]`` saying what happened (the way `FMUEnv` ends an
 episode on an FMU error) and ``info["episode"]`` its return and length so far (as `RecordEpisodeStatistics` gives
-them), and the next reset of that instance runs in the new worker. The replacement's first episode
+them), and the next reset of that instance runs in the new worker. A worker lost in a reset is replaced alike, and
+the instance starts again on the fresh one (`RESET_ATTEMPTS` times in a row at most). A replacement's first episode
 is seeded from the run's seed and the number of replacements so far, so a run whose FMU crashes at the same places
 gives the same results again.
 
@@ -81,6 +82,10 @@ def _serve(connection, pickled_env_fn: bytes) -> None:
 
 class WorkerLost(Exception):
     """A worker died or hung: what happened, in words."""
+
+
+#: resets of an instance whose worker is lost each time before the run gives up (each on a fresh worker and seed)
+RESET_ATTEMPTS = 3
 
 
 class ProcessVectorEnv(gym.vector.VectorEnv):
@@ -183,16 +188,30 @@ class ProcessVectorEnv(gym.vector.VectorEnv):
         if isinstance(seed, int):
             self._base_seed, seed = seed, [seed + i for i in range(self.num_envs)]
         seeds = [None] * self.num_envs if seed is None else list(seed)
-        indices = [i for i in range(self.num_envs) if reset_mask[i]]
-        payloads = []
-        for i in indices:
-            payloads.append({"seed": seeds[i] if seeds[i] is not None else self._fresh_seed[i], "options": options})
-            self._fresh_seed[i] = None
-        infos = {}
-        for i, (obs, info) in zip(indices, self._answers("reset", payloads, indices)):
-            self._observations[i], self._episode_returns[i], self._episode_lengths[i] = obs, 0.0, 0
-            infos = self._add_info(infos, info, i)
-        return deepcopy(self._observations), infos
+        indices, infos = [i for i in range(self.num_envs) if reset_mask[i]], {}
+        for _ in range(RESET_ATTEMPTS):  # a worker lost in a reset is replaced, and its fresh worker starts afresh
+            payloads = []
+            for i in indices:
+                payloads.append({"seed": seeds[i] if seeds[i] is not None else self._fresh_seed[i], "options": options})
+                self._workers[i][1].send(("reset", payloads[-1]))
+                seeds[i], self._fresh_seed[i] = None, None
+            answers, lost = self._collect("reset", indices), []
+            for i, answer in zip(indices, answers):
+                if isinstance(answer, WorkerLost):
+                    logger.warning(f"{answer}; a fresh worker takes its place and starts again")
+                    lost.append(i)
+                    last_loss = answer
+                elif isinstance(answer, Exception):
+                    raise answer
+                else:
+                    self._observations[i], self._episode_returns[i], self._episode_lengths[i] = answer[0], 0.0, 0
+                    infos = self._add_info(infos, answer[1], i)
+            if not lost:
+                return deepcopy(self._observations), infos
+            indices = lost
+        raise WorkerLost(
+            f"{last_loss}, in {RESET_ATTEMPTS} resets in a row, each on a fresh worker: the environment cannot start"
+        )
 
     def step(self, actions):
         self.step_async(actions)

@@ -1,6 +1,6 @@
 """Environment instances in worker processes (envs/workers.py), on real FMUs: the shipped models, and Faulty
 (tests/fmus/Faulty), which really dies of a segmentation fault, or computes forever, on the step its input
-`press` has been on for the `crash_at`-th (`hang_at`-th) time."""
+`press` has been on for the `crash_at`-th (`hang_at`-th) time, or in its initialization (`crash_at_start`)."""
 
 import os
 import subprocess
@@ -19,7 +19,7 @@ from conftest import load_script
 from envs import make_env, make_vector_env
 from envs.build import fmu_path
 from envs.vector import InProcessVectorEnv
-from envs.workers import ProcessVectorEnv
+from envs.workers import ProcessVectorEnv, WorkerLost
 
 TESTS_DIR = Path(__file__).parent
 ROOT = TESTS_DIR.parent
@@ -118,6 +118,27 @@ def test_a_crashing_worker_ends_its_episode_and_is_replaced(tmp_path, faulty_fmu
     obs, rewards, terminations, truncations, _ = envs_.step(np.array([1, 1]))
     assert obs[:, 0] == pytest.approx([1 / 20, 1 / 20]) and not truncations.any()
     assert envs_.get_attr("episode")[0]["start"]["seed"] is not None  # seeded: the run stays reproducible
+    envs_.close()
+
+
+def test_a_worker_lost_in_a_reset_is_replaced_and_the_instance_starts_again(tmp_path, faulty_fmu):
+    # crash_at_start drawn in [0, 1) at every reset: the initialization dies where it is 0.5 or more, as with seed 0 and
+    # seed 1 of instances 0 and 1 here, and not with their fresh workers' first seeds
+    envs_ = faulty_envs(tmp_path, faulty_fmu, crash_at_start="{uniform = [0, 1]}")
+    obs, _ = envs_.reset(seed=0)
+    assert envs_.replacements == 2 and list(obs[:, 0]) == [0.0, 0.0]
+    seeds = [episode["start"]["seed"] for episode in envs_.get_attr("episode")]
+    assert None not in seeds and not {0, 1} & set(seeds)  # each started on its fresh worker's own seed
+    obs, _, _, truncations, _ = envs_.step(np.array([1, 1]))
+    assert obs[:, 0] == pytest.approx([1 / 20, 1 / 20]) and not truncations.any()
+    envs_.close()
+
+
+def test_an_environment_whose_every_start_crashes_stops_with_one_message(tmp_path, faulty_fmu):
+    envs_ = faulty_envs(tmp_path, faulty_fmu, num_envs=1, crash_at_start=1.0)
+    with pytest.raises(WorkerLost, match=r"died of SIGSEGV during reset, in 3 resets in a row, each on a fresh worker: the environment cannot start"):  # fmt: skip
+        envs_.reset(seed=0)
+    assert envs_.replacements == 3
     envs_.close()
 
 

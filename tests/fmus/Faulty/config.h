@@ -12,7 +12,8 @@
     X(VR_PRESS, "press", KIND_INPUT, 0.0)                              \
     X(VR_PRESSES, "presses", KIND_OUTPUT, 0.0)                         \
     X(VR_CRASH_AT, "crash_at", KIND_PARAMETER_FIXED, 0.0)              \
-    X(VR_HANG_AT, "hang_at", KIND_PARAMETER_FIXED, 0.0)
+    X(VR_HANG_AT, "hang_at", KIND_PARAMETER_FIXED, 0.0)               \
+    X(VR_CRASH_AT_START, "crash_at_start", KIND_PARAMETER_FIXED, 0.0)
 
 #define DECLARE_REFERENCE(vr, name, kind, start) vr,
 enum { MODEL_VARIABLES(DECLARE_REFERENCE) N_REALS };

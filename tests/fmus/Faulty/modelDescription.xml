@@ -52,6 +52,11 @@
       description="The count of presses whose step never returns (0: never)">
       <Real start="0.0"/>
     </ScalarVariable>
+    <!-- index 6 -->
+    <ScalarVariable name="crash_at_start" valueReference="5" causality="parameter" variability="fixed" initial="exact"
+      description="The initialization dies of a segmentation fault where this is at least 0.5 (drawn at each reset: some starts crash)">
+      <Real start="0.0"/>
+    </ScalarVariable>
   </ModelVariables>
 
   <ModelStructure>

@@ -114,13 +114,12 @@ def make_vector_env(env_id: str, env_kwargs: dict, action_repeat: int, num_envs:
     episode included), and the training loop resets finished environments itself."""
     try:
         thunks = [make_env(env_id, env_kwargs, action_repeat) for _ in range(num_envs)]
-        probe = thunks[0]()  # one instance first: whether it has an expert, and whether its decisions are slow
+        probe = thunks[0]()  # one instance first: whether it has an expert, whether its decisions are slow, the spaces
         lacks_expert = needs_expert and not hasattr(probe.unwrapped, "expert_policy")
-        slow = num_envs > 1 and in_workers(probe)
-        probe.close()
-        if slow:
-            envs = ProcessVectorEnv(thunks)
+        if num_envs > 1 and in_workers(probe):
+            envs = ProcessVectorEnv(thunks, probe=probe)  # which closes the probe
         else:
+            probe.close()
             envs = InProcessVectorEnv(thunks, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
     except (gym.error.Error, TypeError) as error:  # unknown id, or a keyword the environment does not take
         raise SystemExit(f"error: cannot make --env-id {env_id} with --env-kwargs {env_kwargs}: {error}")

@@ -91,9 +91,17 @@ RESET_ATTEMPTS = 3
 class ProcessVectorEnv(gym.vector.VectorEnv):
     """`len(env_fns)` environments, each made by its function in a worker process of its own (see the module)."""
 
-    def __init__(self, env_fns: list[Callable[[], gym.Env]], step_timeout: float = 60.0, start_timeout: float = 120.0):
+    def __init__(
+        self,
+        env_fns: list[Callable[[], gym.Env]],
+        step_timeout: float = 60.0,
+        start_timeout: float = 120.0,
+        probe: gym.Env | None = None,
+    ):
+        """`probe`: an instance one of `env_fns` made already (`make_vector_env`'s), else one is made here (any error in
+        making the environment comes before a worker starts); read for the spaces and closed before a worker forks."""
         self.num_envs, self.step_timeout, self.start_timeout = len(env_fns), step_timeout, start_timeout
-        probe = env_fns[0]()  # the spaces, and any error in making the environment, before a worker starts
+        probe = env_fns[0]() if probe is None else probe
         self.single_observation_space, self.single_action_space = probe.observation_space, probe.action_space
         self.metadata, self.spec = probe.metadata, probe.spec
         probe.close()

@@ -161,11 +161,9 @@ def profile_one(algo: str, decisions: int, seed: int, extra_flags: str) -> dict:
     module.ReplayBuffer.sample = clock.timed(module.ReplayBuffer.sample, "sampling")
     for value in vars(module).values():  # the network the actions come from
         if isinstance(value, type) and issubclass(value, torch.nn.Module) and "q_values" in vars(value):
-            acting = clock.timed(value.q_values, "acting")
             # only the loop's own call outside an update is acting: the update's calls are the update's
-            value.q_values = lambda self, *a, _acting=acting, _plain=value.q_values, **k: (
-                _acting(self, *a, **k) if clock.stack[-1][0] == "acting loop" else _plain(self, *a, **k)
-            )
+            skip = ("updates", "setup", "evaluation", "demonstrations")
+            value.q_values = clock.timed(value.q_values, "acting", skip_within=skip)
 
     flags = ["--recipe", str(RECIPE), "--total-timesteps", str(decisions), "--seed", str(seed), *shlex.split(extra_flags)]
     args = module.parse_args(flags)
